@@ -1,0 +1,1 @@
+"""Code every edgetrace service uses: key expressions, message schemas, the zenoh bus."""

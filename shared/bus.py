@@ -1,0 +1,222 @@
+"""The zenoh bus every service uses: session from the environment, request/reply with typed errors,
+queryables that always finish their query, lossless publishers, liveliness.
+
+Zenoh errors are translated into shared.errors at this boundary. Sessions must be closed (an open
+one hangs the interpreter at exit): use ``Bus`` as a context manager, or ``run_service``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import logging
+import os
+import socket
+import threading
+from collections.abc import Callable, Iterable
+from concurrent.futures import ThreadPoolExecutor
+from typing import Any, Literal, TypeVar
+
+import zenoh
+
+from shared import keys
+from shared.config import from_env
+from shared.errors import (
+    BusError,
+    EdgetraceError,
+    MessageError,
+    NoResponder,
+    RemoteError,
+    RequestTimeout,
+)
+from shared.messages import ErrorReply, Message, decode, encode
+
+log = logging.getLogger(__name__)
+R = TypeVar("R", bound=Message)
+Q = TypeVar("Q", bound=Message)
+
+ENV_PREFIX = "EDGETRACE_ZENOH_"
+
+
+@dataclasses.dataclass(frozen=True)
+class BusConfig:
+    """How to reach the zenoh network (env ``EDGETRACE_ZENOH_*``, set by compose.yaml and the launcher).
+
+    ``connect``: router endpoints; ``listen``: endpoints to listen on (routers, peers); ``mode``:
+    client (default, a star around the router), peer or router; ``connect_timeout_s``: how long to wait
+    for the router at start (-1 = forever, which services use so start order does not matter).
+    """
+
+    mode: Literal["client", "peer", "router"] = "client"
+    connect: tuple[str, ...] = ("tcp/127.0.0.1:7447",)
+    listen: tuple[str, ...] = ()
+    connect_timeout_s: float = 10.0
+
+    def __post_init__(self) -> None:
+        if self.mode not in ("client", "peer", "router"):
+            raise ValueError(f"EDGETRACE_ZENOH_MODE must be one of client, peer, router; got {self.mode!r}")
+        for endpoint in (*self.connect, *self.listen):
+            if "/" not in endpoint:
+                raise ValueError(f"zenoh endpoints look like tcp/127.0.0.1:7447; got {endpoint!r}")
+        if self.mode == "client" and not self.connect:
+            raise ValueError("EDGETRACE_ZENOH_CONNECT must name a router in client mode")
+
+    @classmethod
+    def from_env(cls, **overrides: Any) -> BusConfig:
+        return from_env(cls, ENV_PREFIX, **overrides)
+
+    def zenoh_config(self) -> zenoh.Config:
+        conf = zenoh.Config()
+        conf.insert_json5("mode", json.dumps(self.mode))
+        conf.insert_json5("scouting/multicast/enabled", "false")
+        conf.insert_json5("connect/endpoints", json.dumps(list(self.connect)))
+        conf.insert_json5("listen/endpoints", json.dumps(list(self.listen)))
+        timeout_ms = -1 if self.connect_timeout_s < 0 else int(self.connect_timeout_s * 1000)
+        conf.insert_json5("connect/timeout_ms", json.dumps(timeout_ms))
+        return conf
+
+
+def default_instance() -> str:
+    host = "".join(c if c.isalnum() or c in "_.-" else "-" for c in socket.gethostname())[:40] or "host"
+    return f"{host}-{os.getpid()}"
+
+
+class Bus:
+    """A zenoh session with edgetrace's conventions. Use as a context manager."""
+
+    def __init__(self, config: BusConfig | None = None, *, workers: int = 8) -> None:
+        self.config = config or BusConfig.from_env()
+        try:
+            self.session = zenoh.open(self.config.zenoh_config())
+        except zenoh.ZError as exc:
+            raise BusError(f"cannot open a zenoh session ({self.config}): {exc}") from exc
+        self._executor = ThreadPoolExecutor(max_workers=workers, thread_name_prefix="bus")
+        self._entities: list[Any] = []
+        self._closed = False
+
+    def __enter__(self) -> Bus:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def close(self) -> None:
+        """Undeclare everything and close the session (idempotent)."""
+        if self._closed:
+            return
+        self._closed = True
+        for entity in reversed(self._entities):
+            try:
+                entity.undeclare()
+            except zenoh.ZError:
+                log.debug("undeclare failed during close", exc_info=True)
+        self._executor.shutdown(wait=False, cancel_futures=True)
+        self.session.close()
+
+    def request(self, key: str, msg: Message, reply_type: type[R], *, timeout_s: float = 5.0) -> R:
+        """Query ``key`` with ``msg``; return the decoded reply or raise RemoteError / RequestTimeout /
+        NoResponder / MessageError (the reply did not decode)."""
+        try:
+            replies = list(self.session.get(key, payload=encode(msg), timeout=timeout_s))
+        except zenoh.ZError as exc:
+            raise BusError(f"query {key} failed: {exc}") from exc
+        if not replies:
+            raise NoResponder(f"nobody serves {key}")
+        reply = replies[0]
+        if reply.ok is not None:
+            return decode(reply.ok.payload.to_bytes(), reply_type)
+        raise _reply_error(key, reply.err.payload.to_bytes(), timeout_s)
+
+    def serve(self, key: str, request_type: type[Q], handler: Callable[[Q], Message]) -> None:
+        """Declare a queryable on ``key``: decode each query as ``request_type``, call ``handler`` on a
+        worker thread, and reply with its result or with an ErrorReply. Every query is finished."""
+
+        def on_query(query: zenoh.Query) -> None:
+            self._executor.submit(self._answer, query, request_type, handler)
+
+        self._entities.append(self.session.declare_queryable(key, on_query))
+
+    def _answer(self, query: zenoh.Query, request_type: type[Q], handler: Callable[[Q], Message]) -> None:
+        with query:
+            try:
+                payload = query.payload.to_bytes() if query.payload is not None else encode(Message())
+                result = handler(decode(payload, request_type))
+                query.reply(query.key_expr, encode(result))
+            except EdgetraceError as exc:
+                log.info("%s refused: %s", query.key_expr, exc)
+                query.reply_err(encode(ErrorReply(code=exc.code, message=exc.message, field=exc.field)))
+            except Exception as exc:
+                log.exception("%s failed", query.key_expr)
+                query.reply_err(encode(ErrorReply(code="internal", message=f"{type(exc).__name__}: {exc}")))
+
+    def publisher(self, key: str) -> Callable[[Message], None]:
+        """A lossless (BLOCK) publisher on ``key``; returns a function that publishes one message."""
+        pub = self.session.declare_publisher(key, congestion_control=zenoh.CongestionControl.BLOCK)
+        self._entities.append(pub)
+        return lambda msg: pub.put(encode(msg))
+
+    def subscribe(self, key: str, kind: type[Q], callback: Callable[[str, Q], None]) -> None:
+        """Subscribe to ``key``; each sample is decoded as ``kind`` and passed with its key. Samples that
+        fail to decode are logged and dropped (a publisher cannot be answered)."""
+
+        def on_sample(sample: zenoh.Sample) -> None:
+            try:
+                msg = decode(sample.payload.to_bytes(), kind)
+            except MessageError as exc:
+                log.warning("dropped a sample on %s: %s", sample.key_expr, exc)
+                return
+            try:
+                callback(str(sample.key_expr), msg)
+            except Exception:
+                log.exception("subscriber of %s failed", sample.key_expr)
+
+        self._entities.append(self.session.declare_subscriber(key, on_sample))
+
+    def announce(self, service: str, instance: str | None = None) -> str:
+        """Declare this process's liveliness token; returns its key."""
+        key = keys.alive(service, instance or default_instance())
+        self._entities.append(self.session.liveliness().declare_token(key))
+        return key
+
+    def alive(self, timeout_s: float = 2.0) -> list[keys.AliveKey]:
+        """Every liveliness token currently declared under the edgetrace prefix."""
+        found = [keys.parse_alive(str(r.ok.key_expr)) for r in
+                 self.session.liveliness().get(keys.alive_all(), timeout=timeout_s) if r.ok is not None]
+        return sorted(set(found), key=lambda a: (a.service, a.instance))
+
+    def wait_alive(self, services: Iterable[str], timeout_s: float = 30.0) -> set[str]:
+        """Block until every service named has a liveliness token; return them. Raises RequestTimeout."""
+        wanted = set(services)
+        present: set[str] = set()
+        changed = threading.Condition()
+
+        def on_token(sample: zenoh.Sample) -> None:
+            with changed:
+                try:
+                    name = keys.parse_alive(str(sample.key_expr)).service
+                except EdgetraceError:
+                    return
+                if sample.kind == zenoh.SampleKind.PUT:
+                    present.add(name)
+                changed.notify_all()
+
+        sub = self.session.liveliness().declare_subscriber(keys.alive_all(), on_token, history=True)
+        try:
+            with changed:
+                if not changed.wait_for(lambda: wanted <= present, timeout=timeout_s):
+                    raise RequestTimeout(f"services not alive after {timeout_s} s: {sorted(wanted - present)}")
+        finally:
+            sub.undeclare()
+        return wanted
+
+
+def _reply_error(key: str, payload: bytes, timeout_s: float) -> BusError:
+    try:
+        err = decode(payload, ErrorReply)
+    except MessageError:
+        text = payload.decode("utf-8", "replace")
+        if "timeout" in text.lower():
+            return RequestTimeout(f"no reply from {key} within {timeout_s} s")
+        return BusError(f"{key} replied with an error zenoh gave: {text}")
+    return RemoteError(err.code, err.message, field=err.field, key=key)
+

@@ -1,0 +1,113 @@
+"""Typed message schemas, encoded as msgpack maps that any msgpack client can read.
+
+Every message is a ``Message`` (a msgspec Struct) with a schema version ``v``; arrays travel as
+``Array`` = dtype + shape + raw little-endian bytes. ``decode`` validates types, shapes and finiteness
+at the boundary and raises MessageError naming the offending field, so code inside can trust its inputs.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+from typing import Any, TypeVar
+
+import msgspec
+import numpy as np
+
+from shared.errors import MessageError
+
+SCHEMA_VERSION = 1
+_DTYPES = ("float64", "float32", "uint8", "uint16", "int32", "int64", "bool")
+_PATH = re.compile(r" - at `\$\.?(?P<path>[^`]*)`$")
+
+M = TypeVar("M", bound="Message")
+
+
+class Message(msgspec.Struct, kw_only=True, forbid_unknown_fields=True):
+    """Base of every message: a msgpack map with a schema version."""
+
+    v: int = SCHEMA_VERSION
+
+    def __post_init__(self) -> None:
+        if self.v != SCHEMA_VERSION:
+            raise ValueError(f"schema version must be {SCHEMA_VERSION}; got {self.v}")
+
+
+class Array(msgspec.Struct, forbid_unknown_fields=True):
+    """A numpy array on the wire: dtype name, shape, C-order little-endian bytes."""
+
+    dtype: str
+    shape: list[int]
+    data: bytes
+
+    def __post_init__(self) -> None:
+        if self.dtype not in _DTYPES:
+            raise ValueError(f"dtype must be one of {list(_DTYPES)}; got {self.dtype!r}")
+        if any(d < 0 for d in self.shape):
+            raise ValueError(f"shape must be non-negative; got {self.shape}")
+        expected = math.prod(self.shape) * np.dtype(self.dtype).itemsize
+        if len(self.data) != expected:
+            raise ValueError(f"data must hold {expected} bytes for shape {self.shape} of {self.dtype}; got {len(self.data)}")
+
+    @classmethod
+    def of(cls, array: Any, dtype: str | None = None) -> Array:
+        arr = np.asarray(array, dtype=dtype)
+        arr = np.ascontiguousarray(arr, dtype=arr.dtype.newbyteorder("<"))
+        return cls(dtype=arr.dtype.name, shape=list(arr.shape), data=arr.tobytes())
+
+    def numpy(self) -> np.ndarray:
+        """A read-only view of the bytes as an array."""
+        return np.frombuffer(self.data, dtype=np.dtype(self.dtype).newbyteorder("<")).reshape(self.shape)
+
+
+class ErrorReply(Message):
+    """What a service replies instead of a result: a stable code, a message, and the field concerned."""
+
+    code: str
+    message: str
+    field: str | None = None
+
+
+def finite_array(arr: Array, name: str, *, shape: tuple[int | None, ...] | None = None) -> np.ndarray:
+    """Return ``arr`` as float64, checking its shape (None = any length) and that every value is finite."""
+    values = arr.numpy()
+    if values.dtype.kind not in "fiu":
+        raise ValueError(f"{name} must be numeric; got dtype {values.dtype}")
+    if shape is not None and (
+        values.ndim != len(shape) or any(s is not None and s != d for s, d in zip(shape, values.shape, strict=True))
+    ):
+        want = "×".join("N" if s is None else str(s) for s in shape)
+        raise ValueError(f"{name} must have shape {want}; got {list(values.shape)}")
+    values = values.astype(np.float64)
+    if not np.all(np.isfinite(values)):
+        bad = np.argwhere(~np.isfinite(values))[0].tolist()
+        raise ValueError(f"{name} must be finite; got {values[tuple(bad)]} at index {bad}")
+    return values
+
+
+def check_finite(**values: float) -> None:
+    """Raise ValueError naming the first non-finite scalar (used in __post_init__ of messages)."""
+    for name, value in values.items():
+        if not math.isfinite(value):
+            raise ValueError(f"{name} must be finite; got {value}")
+
+
+_encoder = msgspec.msgpack.Encoder()
+
+
+def encode(msg: Message) -> bytes:
+    return _encoder.encode(msg)
+
+
+def decode(data: bytes | bytearray | memoryview, kind: type[M]) -> M:
+    """Decode and validate ``data`` as ``kind``; raise MessageError naming the field and the problem."""
+    try:
+        return msgspec.msgpack.decode(bytes(data), type=kind)
+    except msgspec.ValidationError as exc:
+        text = str(exc)
+        match = _PATH.search(text)
+        field = match.group("path") if match else None
+        problem = _PATH.sub("", text)
+        raise MessageError(f"invalid {kind.__name__}: {problem}", field=field) from exc
+    except msgspec.DecodeError as exc:
+        raise MessageError(f"{kind.__name__} is not valid msgpack: {exc}") from exc
