@@ -57,3 +57,11 @@ def _parse(text: str, hint: Any, var: str) -> Any:
     except ValueError:
         raise ConfigError(f"{var} must be a {getattr(hint, '__name__', hint)}; got {text!r} instead") from None
     raise ConfigError(f"{var}: unsupported setting type {hint}")
+
+
+def rig_name(env: Mapping[str, str] | None = None) -> str:
+    """The rig this process serves or drives (``EDGETRACE_RIG``, default ``sim``)."""
+    from shared.keys import check_name
+
+    env = os.environ if env is None else env
+    return check_name(env.get("EDGETRACE_RIG", "sim"), "EDGETRACE_RIG")
