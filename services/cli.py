@@ -21,7 +21,9 @@ COMMANDS: dict[str, tuple[str, str]] = {
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="edgetrace", description="Tactile contour following with an online GP-LVM.")
+    parser = argparse.ArgumentParser(
+        prog="edgetrace", description="Tactile contour following with an online GP-LVM."
+    )
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
     argv = sys.argv[1:] if argv is None else argv
     wanted = argv[0] if argv else None

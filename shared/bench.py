@@ -59,7 +59,7 @@ def summarise(
         p95=float(np.percentile(samples_ms, 95)),
         p99=float(np.percentile(samples_ms, 99)),
         unit=unit,
-        samples=int(len(samples_ms)),
+        samples=len(samples_ms),
         baseline=baseline.name if baseline else None,
         ratio=median / baseline.median if baseline and baseline.median > 0 else None,
         note=note,

@@ -125,6 +125,8 @@ class Bus:
         reply = replies[0]
         if reply.ok is not None:
             return decode(reply.ok.payload.to_bytes(), reply_type)
+        if reply.err is None:
+            raise BusError(f"{key} sent a reply with neither a result nor an error")
         raise _reply_error(key, reply.err.payload.to_bytes(), timeout_s)
 
     def serve(self, key: str, request_type: type[Q], handler: Callable[[Q], Message]) -> None:
@@ -184,6 +186,23 @@ class Bus:
                  self.session.liveliness().get(keys.alive_all(), timeout=timeout_s) if r.ok is not None]
         return sorted(set(found), key=lambda a: (a.service, a.instance))
 
+    def watch_alive(self, callback: Callable[[keys.AliveKey, bool], None]) -> None:
+        """Call ``callback(token, present)`` for every liveliness token already declared and every
+        later change (present=False when a process leaves or dies); lives until the bus closes."""
+
+        def on_token(sample: zenoh.Sample) -> None:
+            try:
+                token = keys.parse_alive(str(sample.key_expr))
+            except EdgetraceError:
+                return
+            try:
+                callback(token, sample.kind == zenoh.SampleKind.PUT)
+            except Exception:
+                log.exception("liveliness watcher failed on %s", sample.key_expr)
+
+        sub = self.session.liveliness().declare_subscriber(keys.alive_all(), on_token, history=True)
+        self._entities.append(sub)
+
     def wait_alive(self, services: Iterable[str], timeout_s: float = 30.0) -> set[str]:
         """Block until every service named has a liveliness token; return them. Raises RequestTimeout."""
         wanted = set(services)
@@ -204,7 +223,8 @@ class Bus:
         try:
             with changed:
                 if not changed.wait_for(lambda: wanted <= present, timeout=timeout_s):
-                    raise RequestTimeout(f"services not alive after {timeout_s} s: {sorted(wanted - present)}")
+                    missing = sorted(wanted - present)
+                    raise RequestTimeout(f"services not alive after {timeout_s} s: {missing}")
         finally:
             sub.undeclare()
         return wanted

@@ -55,7 +55,8 @@ def _parse(text: str, hint: Any, var: str) -> Any:
         if origin is None and isinstance(hint, type):
             return hint(text)
     except ValueError:
-        raise ConfigError(f"{var} must be a {getattr(hint, '__name__', hint)}; got {text!r} instead") from None
+        kind = getattr(hint, "__name__", hint)
+        raise ConfigError(f"{var} must be a {kind}; got {text!r} instead") from None
     raise ConfigError(f"{var}: unsupported setting type {hint}")
 
 

@@ -10,6 +10,7 @@ Layout (``{prefix}`` is ``edgetrace/@v1``):
     {prefix}/rig/{rig}/sim/truth                         queryable: ground truth (scoring only)
     {prefix}/model/{model}/{op}                          queryables of the model server
     {prefix}/models/list                                 queryable: every model the server holds
+    {prefix}/bench/{name}                                queryable: benchmark echo (edgetrace bench)
     {prefix}/@alive/{service}/{instance}                 liveliness tokens
 """
 
@@ -94,6 +95,11 @@ def models_list() -> str:
     return f"{PREFIX}/models/list"
 
 
+def bench(name: str) -> str:
+    """Key of a benchmark echo queryable (``edgetrace bench``, section bus)."""
+    return f"{PREFIX}/bench/{check_name(name, 'bench name')}"
+
+
 def alive(service: str, instance: str = "*") -> str:
     """Liveliness token key; ``instance='*'`` gives a selector for every instance of ``service``."""
     seg = "*" if instance == "*" else check_name(instance, "instance")
@@ -127,7 +133,8 @@ def parse_model(key: str) -> ModelKey:
     try:
         op = ModelOp(parts[1])
     except ValueError:
-        raise InvalidName(f"model operation must be one of {[o.value for o in ModelOp]}; got {parts[1]!r}") from None
+        allowed = [o.value for o in ModelOp]
+        raise InvalidName(f"model operation must be one of {allowed}; got {parts[1]!r}") from None
     return ModelKey(check_name(parts[0], "model name"), op)
 
 

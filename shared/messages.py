@@ -19,6 +19,8 @@ from shared.errors import MessageError
 SCHEMA_VERSION = 1
 _DTYPES = ("float64", "float32", "uint8", "uint16", "int32", "int64", "bool")
 _PATH = re.compile(r" - at `\$\.?(?P<path>[^`]*)`$")
+_UNKNOWN = re.compile(r"(?:unknown|missing required) field `(?P<name>[^`]+)`")
+_NAMED = re.compile(r"^(?P<name>[A-Za-z_][A-Za-z0-9_]*) must\b")
 
 M = TypeVar("M", bound="Message")
 
@@ -30,7 +32,7 @@ class Message(msgspec.Struct, kw_only=True, forbid_unknown_fields=True):
 
     def __post_init__(self) -> None:
         if self.v != SCHEMA_VERSION:
-            raise ValueError(f"schema version must be {SCHEMA_VERSION}; got {self.v}")
+            raise ValueError(f"v must be {SCHEMA_VERSION} (the schema version); got {self.v}")
 
 
 class Array(msgspec.Struct, forbid_unknown_fields=True):
@@ -47,7 +49,10 @@ class Array(msgspec.Struct, forbid_unknown_fields=True):
             raise ValueError(f"shape must be non-negative; got {self.shape}")
         expected = math.prod(self.shape) * np.dtype(self.dtype).itemsize
         if len(self.data) != expected:
-            raise ValueError(f"data must hold {expected} bytes for shape {self.shape} of {self.dtype}; got {len(self.data)}")
+            raise ValueError(
+                f"data must hold {expected} bytes for shape {self.shape} of {self.dtype}; "
+                f"got {len(self.data)}"
+            )
 
     @classmethod
     def of(cls, array: Any, dtype: str | None = None) -> Array:
@@ -74,7 +79,8 @@ def finite_array(arr: Array, name: str, *, shape: tuple[int | None, ...] | None 
     if values.dtype.kind not in "fiu":
         raise ValueError(f"{name} must be numeric; got dtype {values.dtype}")
     if shape is not None and (
-        values.ndim != len(shape) or any(s is not None and s != d for s, d in zip(shape, values.shape, strict=True))
+        values.ndim != len(shape)
+        or any(s is not None and s != d for s, d in zip(shape, values.shape, strict=True))
     ):
         want = "×".join("N" if s is None else str(s) for s in shape)
         raise ValueError(f"{name} must have shape {want}; got {list(values.shape)}")
@@ -104,10 +110,19 @@ def decode(data: bytes | bytearray | memoryview, kind: type[M]) -> M:
     try:
         return msgspec.msgpack.decode(bytes(data), type=kind)
     except msgspec.ValidationError as exc:
-        text = str(exc)
-        match = _PATH.search(text)
-        field = match.group("path") if match else None
-        problem = _PATH.sub("", text)
+        problem, field = _locate(str(exc))
         raise MessageError(f"invalid {kind.__name__}: {problem}", field=field) from exc
     except msgspec.DecodeError as exc:
         raise MessageError(f"{kind.__name__} is not valid msgpack: {exc}") from exc
+
+
+def _locate(text: str) -> tuple[str, str | None]:
+    """Split msgspec's error text into (problem, dotted field path); an unknown or missing field, or a
+    ``__post_init__`` message of the form "<field> must ..." names the field itself."""
+    match = _PATH.search(text)
+    path = match.group("path") if match else ""
+    problem = _PATH.sub("", text)
+    named = _UNKNOWN.search(problem) or _NAMED.match(problem)
+    if named:
+        path = f"{path}.{named.group('name')}" if path else named.group("name")
+    return problem, path or None

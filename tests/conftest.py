@@ -34,7 +34,9 @@ class Router:
         env.update(extra)
         return env
 
-    def spawn(self, module: str, *args: str, wait_for: str | None = None, **env: str) -> subprocess.Popen[bytes]:
+    def spawn(
+        self, module: str, *args: str, wait_for: str | None = None, **env: str
+    ) -> subprocess.Popen[bytes]:
         """Start ``python -m module`` joined to this router; with ``wait_for``, block until that
         service's liveliness token appears."""
         proc = subprocess.Popen([sys.executable, "-m", module, *args], env=self.env(**env), cwd=ROOT)
