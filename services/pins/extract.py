@@ -1,0 +1,142 @@
+"""One tap's frames → 254 taxels, as the authors' code did: pin displacement relative to the tap's first
+frame, taken at the frame where the mean displacement over the pins peaks, laid out [dx(127), dy(127)].
+
+Lost pins (the policy): a frame showing fewer than ``min_pins`` pins fails the tap with TooFewPins naming
+the tap, the frame and the count. Otherwise a pin missing from a frame is filled by linear interpolation
+in time between the nearest frames of the same tap where it was found (held at the ends); a pin found in
+no frame fails the tap. ``TapResult.filled_pins`` counts the pins whose taxels used a filled value, and
+``pins_found`` is the fewest pins found in any frame, so no filled value goes unreported.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+from services.pins.detect import Detector, make_detector
+from services.pins.errors import BadFrame, NoFrames, TooFewPins
+from services.pins.settings import DetectorSettings, TrackSettings
+from services.pins.tracker import PinSequence, PinTracker
+from shared.rig_messages import N_PINS, N_TAXELS
+
+
+@dataclasses.dataclass(frozen=True)
+class TapResult:
+    """The taxels of one tap and their quality; ``positions`` are the tracked pins (F×127×2, NaN = lost)."""
+
+    taxels: np.ndarray
+    pins_found: int
+    frames_used: int
+    peak_frame: int
+    filled_pins: int
+    positions: np.ndarray
+
+
+def check_frame(image: object, *, shape: tuple[int, ...] | None, track: TrackSettings, where: str) -> np.ndarray:
+    """``image`` if it is a usable uint8 H×W frame (of ``shape`` when given), else BadFrame saying why."""
+    if not isinstance(image, np.ndarray) or image.dtype != np.uint8 or image.ndim != 2:
+        got = f"{image.dtype} array of shape {list(image.shape)}" if isinstance(image, np.ndarray) else type(image)
+        raise BadFrame(f"{where}: a frame must be a uint8 H×W grayscale array; got {got} instead", field="image")
+    if shape is not None and image.shape != shape:
+        raise BadFrame(f"{where}: frame is {image.shape[1]}×{image.shape[0]} px but the neutral frame is "
+                       f"{shape[1]}×{shape[0]} px", field="image")
+    lo, hi = int(image.min()), int(image.max())
+    if hi - lo < track.blank_contrast:
+        raise BadFrame(f"{where}: frame is blank (intensities {lo}..{hi}, contrast below "
+                       f"{track.blank_contrast}); is the camera covered or its light off?", field="image")
+    saturated = float(np.count_nonzero(image == 255)) / image.size
+    if saturated > track.saturated_fraction:
+        raise BadFrame(f"{where}: frame is saturated ({saturated:.0%} of pixels at 255, more than "
+                       f"{track.saturated_fraction:.0%}); lower the exposure or the light", field="image")
+    return image
+
+
+class TapExtractor:
+    """Pins of a neutral frame (sensor in air) in canonical order; ``extract`` or ``begin`` turns taps into
+    taxels. ``previous`` (an earlier neutral's pins) keeps the pin order of an earlier capture."""
+
+    def __init__(self, neutral_image: np.ndarray, *, detect: DetectorSettings | None = None,
+                 track: TrackSettings | None = None, previous: np.ndarray | None = None) -> None:
+        self.track_settings = track or TrackSettings()
+        image = check_frame(neutral_image, shape=None, track=self.track_settings, where="neutral frame")
+        self.shape = image.shape
+        self.detector: Detector = make_detector(detect)
+        self.tracker = PinTracker(self.detector.detect(image), gate_px=self.track_settings.gate_px,
+                                  previous=previous)
+
+    @property
+    def neutral_pins(self) -> np.ndarray:
+        """The neutral frame's pins (127×2) in canonical order."""
+        return self.tracker.neutral
+
+    def begin(self, label: str = "tap") -> TapTrack:
+        """Start a tap whose frames arrive one at a time; ``label`` names it in errors."""
+        return TapTrack(self, label)
+
+    def extract(self, frames: list[np.ndarray], label: str = "tap") -> TapResult:
+        """The taxels of a tap given all its frames at once."""
+        track = self.begin(label)
+        for frame in frames:
+            track.add(frame)
+        return track.result()
+
+
+class TapTrack:
+    """The pins of one tap so far: ``add`` each frame as it arrives, then ``result``."""
+
+    def __init__(self, extractor: TapExtractor, label: str) -> None:
+        self._ex = extractor
+        self.label = label
+        self._sequence: PinSequence = extractor.tracker.sequence()
+        self._positions: list[np.ndarray] = []
+
+    @property
+    def frames(self) -> int:
+        return len(self._positions)
+
+    def add(self, image: np.ndarray) -> np.ndarray:
+        """Detect and track one frame; returns its pins (127×2, NaN = lost). Raises BadFrame or TooFewPins."""
+        where = f"{self.label} frame {len(self._positions)}"
+        settings = self._ex.track_settings
+        check_frame(image, shape=self._ex.shape, track=settings, where=where)
+        pins = self._sequence.update(self._ex.detector.detect(image))
+        found = int(np.count_nonzero(np.isfinite(pins[:, 0])))
+        if found < settings.min_pins:
+            raise TooFewPins(f"{where}: found {found} of {N_PINS} pins, fewer than the {settings.min_pins} "
+                             "needed (EDGETRACE_PINS_MIN_PINS)", field="image")
+        self._positions.append(pins)
+        return pins
+
+    def result(self) -> TapResult:
+        """Taxels at the frame of peak mean displacement from frame 0, lost pins filled per the policy."""
+        if not self._positions:
+            raise NoFrames(f"{self.label} has no frames: nothing to extract")
+        positions = np.stack(self._positions)
+        lost = ~np.isfinite(positions[:, :, 0])
+        filled = _fill_in_time(positions, lost, self.label)
+        disp = filled - filled[0]
+        peak = int(np.argmax(np.linalg.norm(disp, axis=2).mean(axis=1)))
+        taxels = np.concatenate([disp[peak, :, 0], disp[peak, :, 1]]).astype(np.float64)
+        assert taxels.shape == (N_TAXELS,)
+        return TapResult(
+            taxels=taxels,
+            pins_found=int(N_PINS - lost.sum(axis=1).max()),
+            frames_used=len(positions),
+            peak_frame=peak,
+            filled_pins=int(np.count_nonzero(lost[0] | lost[peak])),
+            positions=positions,
+        )
+
+
+def _fill_in_time(positions: np.ndarray, lost: np.ndarray, label: str) -> np.ndarray:
+    """Positions with each lost value interpolated in time from the same pin's found frames."""
+    out = positions.copy()
+    frames = np.arange(len(positions))
+    for pin in np.flatnonzero(lost.any(axis=0)):
+        seen = ~lost[:, pin]
+        if not seen.any():
+            raise TooFewPins(f"{label}: pin {pin} was found in none of its {len(positions)} frames", field="image")
+        for axis in (0, 1):
+            out[~seen, pin, axis] = np.interp(frames[~seen], frames[seen], positions[seen, pin, axis])
+    return out

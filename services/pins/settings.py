@@ -1,0 +1,118 @@
+"""Typed settings of the pins service, read from ``EDGETRACE_PINS_*`` (e.g. EDGETRACE_PINS_DETECTOR=blob)."""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Mapping
+
+from shared.config import from_env
+
+ENV_PREFIX = "EDGETRACE_PINS_"
+SOURCES = ("zenoh", "usb", "replay")
+DETECTORS = ("components", "blob")
+
+
+@dataclasses.dataclass(frozen=True)
+class DetectorSettings:
+    """Pin detection. ``threshold`` 0 = Otsu; ``background_px`` > 0 removes an uneven background with a
+    top-hat of that size first. ``blob_*`` are cv2.SimpleBlobDetector parameters (bright blobs)."""
+
+    detector: str = "components"
+    threshold: int = 0
+    background_px: int = 0
+    min_area: float = 3.0
+    max_area: float = 2000.0
+    blob_min_threshold: float = 30.0
+    blob_max_threshold: float = 200.0
+    blob_threshold_step: float = 10.0
+    blob_min_area: float = 8.0
+    blob_max_area: float = 2000.0
+    blob_min_circularity: float = 0.5
+    blob_min_convexity: float = 0.6
+    blob_min_inertia: float = 0.3
+
+    def __post_init__(self) -> None:
+        if self.detector not in DETECTORS:
+            raise ValueError(f"EDGETRACE_PINS_DETECTOR must be one of {list(DETECTORS)}; got {self.detector!r} instead")
+        if not 0 <= self.threshold <= 254:
+            raise ValueError(f"EDGETRACE_PINS_THRESHOLD must be 0 (Otsu) or 1-254; got {self.threshold} instead")
+        if self.background_px < 0:
+            raise ValueError(f"EDGETRACE_PINS_BACKGROUND_PX must be >= 0; got {self.background_px} instead")
+        if not 0 < self.min_area < self.max_area:
+            raise ValueError(f"need 0 < min_area < max_area; got {self.min_area}, {self.max_area} instead")
+
+
+@dataclasses.dataclass(frozen=True)
+class TrackSettings:
+    """Tracking and per-tap quality: ``gate_px`` 0 = half the neutral pin spacing; a frame with fewer than
+    ``min_pins`` pins fails its tap; a blank frame has max−min below ``blank_contrast``; a saturated one
+    has more than ``saturated_fraction`` of its pixels at 255."""
+
+    gate_px: float = 0.0
+    min_pins: int = 120
+    blank_contrast: int = 20
+    saturated_fraction: float = 0.3
+
+    def __post_init__(self) -> None:
+        if self.gate_px < 0:
+            raise ValueError(f"EDGETRACE_PINS_GATE_PX must be >= 0 (0 = auto); got {self.gate_px} instead")
+        if not 1 <= self.min_pins <= 127:
+            raise ValueError(f"EDGETRACE_PINS_MIN_PINS must be in 1..127; got {self.min_pins} instead")
+        if not 0.0 < self.saturated_fraction <= 1.0:
+            raise ValueError(f"EDGETRACE_PINS_SATURATED_FRACTION must be in (0, 1]; got {self.saturated_fraction}")
+
+
+@dataclasses.dataclass(frozen=True)
+class SourceSettings:
+    """Where frames come from: ``zenoh`` (the sim's frames), ``usb`` (``device`` = index or path) or
+    ``replay`` (``device`` = a video file or a folder of frames)."""
+
+    source: str = "zenoh"
+    device: str = "0"
+    width: int = 640
+    height: int = 480
+    discard_frames: int = 5
+
+    def __post_init__(self) -> None:
+        if self.source not in SOURCES:
+            raise ValueError(f"EDGETRACE_PINS_SOURCE must be one of {list(SOURCES)}; got {self.source!r} instead")
+        if self.width <= 0 or self.height <= 0:
+            raise ValueError(f"resolution must be positive; got {self.width}×{self.height} instead")
+        if self.discard_frames < 0:
+            raise ValueError(f"EDGETRACE_PINS_DISCARD_FRAMES must be >= 0; got {self.discard_frames} instead")
+
+
+@dataclasses.dataclass(frozen=True)
+class PinsSettings:
+    """Everything the service reads from the environment, grouped by concern."""
+
+    source: SourceSettings = dataclasses.field(default_factory=SourceSettings)
+    detect: DetectorSettings = dataclasses.field(default_factory=DetectorSettings)
+    track: TrackSettings = dataclasses.field(default_factory=TrackSettings)
+    keep_taps: int = 64
+
+    def __post_init__(self) -> None:
+        if self.keep_taps < 1:
+            raise ValueError(f"EDGETRACE_PINS_KEEP_TAPS must be >= 1; got {self.keep_taps} instead")
+
+    @classmethod
+    def from_env(cls, env: Mapping[str, str] | None = None) -> PinsSettings:
+        """All groups share the one prefix, so EDGETRACE_PINS_MIN_PINS sets track.min_pins."""
+        top = from_env(_Top, ENV_PREFIX, env)
+        return cls(
+            source=from_env(SourceSettings, ENV_PREFIX, env),
+            detect=from_env(DetectorSettings, ENV_PREFIX, env),
+            track=from_env(TrackSettings, ENV_PREFIX, env),
+            keep_taps=top.keep_taps,
+        )
+
+
+@dataclasses.dataclass(frozen=True)
+class _Top:
+    """The ungrouped settings, read with the same prefix and checked the same way."""
+
+    keep_taps: int = 64
+
+    def __post_init__(self) -> None:
+        if self.keep_taps < 1:
+            raise ValueError(f"EDGETRACE_PINS_KEEP_TAPS must be >= 1; got {self.keep_taps} instead")

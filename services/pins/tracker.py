@@ -1,0 +1,160 @@
+"""Pin tracking: a neutral frame's pins in a canonical order, then a gated one-to-one assignment per frame.
+
+Canonical order (stable when the neutral frame is recaptured): the centre pin first, then ring by ring
+outwards, each ring in increasing image angle starting at the pin nearest the lattice direction
+(the mean direction of the centre's six neighbours, modulo 60°). Rings are hop counts in the pins'
+Delaunay graph, which equal the hexagonal ring index of a TacTip's lattice however the dome distorts it;
+a layout of concentric circles falls back to rings by radius. A recaptured neutral is matched to the
+previous one, so the order survives even a layout this cannot read.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+
+import numpy as np
+from scipy.optimize import linear_sum_assignment
+from scipy.spatial import Delaunay, cKDTree
+
+from services.pins.errors import TooFewPins
+from shared.rig_messages import N_PINS
+
+_FAR = 1e9
+
+
+def ring_sizes(n: int = N_PINS) -> list[int]:
+    """Pins per ring of a hex TacTip: 1, 6, 12, … summing to ``n`` (127 → six rings)."""
+    sizes, total, k = [1], 1, 1
+    while total < n:
+        sizes.append(6 * k)
+        total += 6 * k
+        k += 1
+    if total != n:
+        raise ValueError(f"{n} pins is not a centred hexagonal number (1, 7, 19, 37, 61, 91, 127, …)")
+    return sizes
+
+
+def pin_spacing(points: np.ndarray) -> float:
+    """Median distance from each pin to its nearest neighbour (px)."""
+    dist, _ = cKDTree(points).query(points, k=2)
+    return float(np.median(dist[:, 1]))
+
+
+def canonical_order(points: np.ndarray) -> np.ndarray:
+    """Indices that put ``points`` (127×2) in the canonical order described in the module docstring."""
+    sizes = ring_sizes(len(points))
+    centre = int(np.argmin(np.linalg.norm(points - points.mean(axis=0), axis=1)))
+    rings = _graph_rings(points, centre)
+    if [int(np.sum(rings == k)) for k in range(len(sizes))] != sizes:
+        rings = _radius_rings(points, centre, sizes)
+    origin = points[centre]
+    angles = np.arctan2(points[:, 1] - origin[1], points[:, 0] - origin[0])
+    ref = _lattice_direction(angles[rings == 1])
+    rel = np.mod(angles - ref + np.pi, 2 * np.pi) - np.pi
+    order = [centre]
+    for k in range(1, len(sizes)):
+        members = np.flatnonzero(rings == k)
+        start = members[np.argmin(np.abs(rel[members]))]
+        ccw = np.mod(rel[members] - rel[start], 2 * np.pi)
+        order.extend(members[np.argsort(ccw, kind="stable")].tolist())
+    return np.asarray(order)
+
+
+def _graph_rings(points: np.ndarray, centre: int) -> np.ndarray:
+    """Hop count of every pin from ``centre`` over Delaunay edges no longer than 1.6 pin spacings."""
+    limit = 1.6 * pin_spacing(points)
+    neighbours: list[set[int]] = [set() for _ in points]
+    for tri in Delaunay(points).simplices:
+        for a, b in ((tri[0], tri[1]), (tri[1], tri[2]), (tri[2], tri[0])):
+            if np.linalg.norm(points[a] - points[b]) <= limit:
+                neighbours[a].add(int(b))
+                neighbours[b].add(int(a))
+    hops = np.full(len(points), -1)
+    hops[centre] = 0
+    queue = deque([centre])
+    while queue:
+        i = queue.popleft()
+        for j in neighbours[i]:
+            if hops[j] < 0:
+                hops[j] = hops[i] + 1
+                queue.append(j)
+    return hops
+
+
+def _radius_rings(points: np.ndarray, centre: int, sizes: list[int]) -> np.ndarray:
+    """Rings of a concentric-circle layout: the pins sorted by distance from the centre, cut by ring size."""
+    dist = np.linalg.norm(points - points[centre], axis=1)
+    rings = np.empty(len(points), dtype=int)
+    bounds = np.cumsum([0, *sizes])
+    for k, (lo, hi) in enumerate(zip(bounds[:-1], bounds[1:], strict=True)):
+        rings[np.argsort(dist, kind="stable")[lo:hi]] = k
+    return rings
+
+
+def _lattice_direction(angles: np.ndarray) -> float:
+    """The mean of six neighbour directions modulo 60°, in [−15°, 45°): a 6-fold lattice must be cut
+    somewhere, and this puts the ambiguous cut halfway between the two usual layouts (a row of pins
+    along x, 0°, or along y, 30°)."""
+    mean = float(np.angle(np.mean(np.exp(6j * angles))) / 6.0)
+    return float(np.mod(mean + np.pi / 12, np.pi / 3) - np.pi / 12)
+
+
+def assign(reference: np.ndarray, points: np.ndarray, gate_px: float) -> np.ndarray:
+    """For each reference pin, the index of its one-to-one match in ``points`` within ``gate_px``, or −1."""
+    match = np.full(len(reference), -1)
+    if len(points) == 0:
+        return match
+    ref = np.where(np.isfinite(reference), reference, _FAR)
+    cost = np.linalg.norm(ref[:, None, :] - points[None, :, :], axis=2)
+    cost[cost > gate_px] = _FAR
+    rows, cols = linear_sum_assignment(cost)
+    ok = cost[rows, cols] <= gate_px
+    match[rows[ok]] = cols[ok]
+    return match
+
+
+class PinTracker:
+    """Pins locked to a neutral frame's canonical order; ``sequence()`` follows them frame by frame.
+
+    Each frame is matched one-to-one to the pins' last known positions (gated by ``gate_px``, default half
+    the neutral pin spacing); a pin with no match within the gate is NaN for that frame, never guessed.
+    """
+
+    def __init__(self, neutral_points: np.ndarray, *, gate_px: float = 0.0,
+                 previous: np.ndarray | None = None) -> None:
+        points = np.asarray(neutral_points, dtype=np.float64)
+        if len(points) != N_PINS:
+            raise TooFewPins(f"the neutral frame must show all {N_PINS} pins; found {len(points)}",
+                             field="neutral")
+        self.spacing = pin_spacing(points)
+        self.gate_px = gate_px if gate_px > 0 else 0.5 * self.spacing
+        self.neutral = self._ordered(points, previous)
+
+    def _ordered(self, points: np.ndarray, previous: np.ndarray | None) -> np.ndarray:
+        """Canonical order, or the previous neutral's order when every pin matches it within the gate."""
+        if previous is not None:
+            match = assign(previous, points, self.gate_px)
+            if np.all(match >= 0):
+                return points[match]
+        return points[canonical_order(points)]
+
+    def sequence(self) -> PinSequence:
+        """A new sequence of frames (one tap) starting from the neutral positions."""
+        return PinSequence(self.neutral.copy(), self.gate_px)
+
+
+class PinSequence:
+    """One run of frames: each frame matched to where every pin was last seen in this run."""
+
+    def __init__(self, start: np.ndarray, gate_px: float) -> None:
+        self._last = start
+        self._gate_px = gate_px
+
+    def update(self, points: np.ndarray) -> np.ndarray:
+        """This frame's pins (127×2, canonical order; NaN rows where a pin was not found)."""
+        match = assign(self._last, points, self._gate_px)
+        out = np.full_like(self._last, np.nan)
+        found = match >= 0
+        out[found] = points[match[found]]
+        self._last[found] = out[found]
+        return out
