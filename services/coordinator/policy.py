@@ -1,0 +1,252 @@
+"""The contour-following policy of the paper: Algorithm 1 (Bootstrap, then Exploration and Localisation
+until back within one step of the start), 2 (Exploration), 3 (Localisation) and 4 (Bootstrap).
+
+Conventions: the trace goes anticlockwise, so the object is on the left of the exploration direction and
+every localisation line points outward (its right normal). ``r`` is the position along that line minus the
+edge's, so r > 0 is over free space and the corrective move is −r. The model's labels keep that sign
+because every line it is given is oriented the same way. Which side of the bootstrap line is the object is
+read off the taps themselves: the pins move more where the sensor presses on the object than over free space.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from services.coordinator import geometry as geo
+from services.coordinator.record import EdgeRecord, LineRecord, RunRecord, TapRecord, finite_or_none
+from services.coordinator.rig import Model, Prediction, Rig, TapSample
+from services.coordinator.settings import PolicySettings
+from shared.errors import Conflict, EdgetraceError, RemoteError
+from shared.rig_messages import Pose
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class Progress:
+    """What a progress display needs after each step."""
+
+    step: int
+    taps: int
+    lines_added: int
+    edge: tuple[float, float] | None
+    phase: str
+    done: bool = False
+    reason: str = ""
+
+
+class RunStopped(Exception):
+    """Raised inside the policy to end a run with a recorded reason."""
+
+    def __init__(self, reason: str, *, completed: bool = False) -> None:
+        super().__init__(reason)
+        self.reason = reason
+        self.completed = completed
+
+
+@dataclass(frozen=True)
+class _Frame:
+    """Where a localisation happens: a point on the exploration line, the outward normal, the sensor angle."""
+
+    point: np.ndarray
+    normal: np.ndarray
+    theta: float
+
+
+class ContourFollower:
+    """Runs the policy once on a rig with a model and fills a RunRecord as it goes."""
+
+    def __init__(self, rig: Rig, model: Model, settings: PolicySettings | None = None, *,
+                 start: Pose | None = None, record: RunRecord | None = None,
+                 on_progress: Callable[[Progress], None] | None = None) -> None:
+        self.rig = rig
+        self.model = model
+        self.s = settings or PolicySettings()
+        self.start = start or Pose(x_mm=0.0, y_mm=0.0, theta_rad=self.s.start_theta_rad)
+        self.record = record or RunRecord(settings=self.s.as_dict())
+        self.record.settings = self.s.as_dict()
+        self.record.start = (self.start.x_mm, self.start.y_mm, self.start.theta_rad)
+        self.on_progress = on_progress
+        self._origin = np.array([self.start.x_mm, self.start.y_mm])
+        self._tangent0 = np.array([0.0, 1.0])
+        self._theta = self.start.theta_rad
+        self._edges: list[np.ndarray] = []
+
+    # Algorithm 1 ---------------------------------------------------------------------------------------
+    def run(self) -> RunRecord:
+        """Trace the contour; always returns the record, with ``completed`` and ``reason`` set."""
+        rec = self.record
+        rec.started_s = time.time()
+        try:
+            self._bootstrap()
+            while True:
+                if geo.loop_closed(self._edges, self._origin, self.s.step_mm, self.s.leave_start_steps):
+                    raise RunStopped(f"back within one step of the start after {rec.steps} steps",
+                                     completed=True)
+                if rec.steps >= self.s.max_steps:
+                    raise RunStopped(f"step limit reached: {rec.steps} steps without returning to the start")
+                rec.steps += 1
+                self._localise(self._explore(), rec.steps)
+        except RunStopped as stop:
+            rec.completed, rec.reason = stop.completed, stop.reason
+        except RemoteError as exc:
+            rec.completed, rec.reason = False, f"the rig or model refused a request: {exc}"
+        except EdgetraceError as exc:
+            rec.completed, rec.reason = False, f"{type(exc).__name__}: {exc}"
+        rec.ended_s = time.time()
+        rec.timings_s["run"] = rec.wall_s
+        log.info("run ended: %s", rec.reason)
+        self._report("done", done=True)
+        return rec
+
+    # Algorithm 4 ---------------------------------------------------------------------------------------
+    def _bootstrap(self) -> None:
+        """Reference tap, triangle, steepest descent of dissimilarity, a labelled line, one step along."""
+        ref = self._tap(self.start, "reference", 0)
+        self.model.set_reference(ref.taxels)
+        corners = geo.triangle(self._origin + self.s.triangle_offset_mm, self.s.triangle_leg_mm)
+        taps = [self._tap(self._pose(p, self._theta), "triangle", 0) for p in corners]
+        dissim = [float(np.linalg.norm(t.taxels - ref.taxels)) for t in taps]
+        descent = geo.steepest_descent(corners, dissim)
+        offsets = geo.line_positions(self.s.taps_per_line, self.s.line_half_width_mm)
+        line_taps = [self._tap(self._pose(self._origin + s * descent, self._theta), "bootstrap_line", 0)
+                     for s in offsets]
+        normal = descent if _outward_last(line_taps) else -descent
+        if normal is not descent:
+            line_taps.reverse()
+        edge = self._collect_line(_Frame(self._origin, normal, self._theta), 0, "bootstrap_line", line_taps)
+        self._add_edge(edge, 0, "line")
+        self._tangent0 = geo.left_normal(normal)
+        self._report("bootstrap")
+        self._localise(_Frame(edge + self.s.step_mm * self._tangent0, normal, self._theta), 0)
+
+    # Algorithm 2 ---------------------------------------------------------------------------------------
+    def _explore(self) -> _Frame:
+        """Extrapolate through the last two edge points; turn the sensor with it; one step along."""
+        point, direction = geo.extrapolate(self._edges[-2], self._edges[-1], self.s.step_mm)
+        if self.s.turn_sensor:
+            turn = geo.heading(direction) - geo.heading(self._tangent0)
+            self._theta = geo.unwrap_to(self.start.theta_rad + turn, self._theta)
+        return _Frame(point, geo.right_normal(direction), self._theta)
+
+    # Algorithm 3 ---------------------------------------------------------------------------------------
+    def _localise(self, frame: _Frame, step: int) -> None:
+        """Tap, move by the predicted r, tap again; if the model contradicts itself, collect a line."""
+        first = self._tap(self._pose(frame.point, frame.theta), "localise", step)
+        r1 = self._predict(first).r_mm
+        r1 = float(np.clip(r1, -self.s.max_move_mm, self.s.max_move_mm))
+        second_at = _xy(first.reached) - r1 * frame.normal
+        second = self._tap(self._pose(second_at, frame.theta), "localise", step)
+        pred = self._predict(second)
+        tolerance = max(self.s.tolerance_mm, self.s.tolerance_sd * pred.r_sd_mm)
+        if abs(pred.r_mm) <= tolerance:
+            at = _xy(second.reached)
+            edge = at - pred.r_mm * frame.normal if self.s.refine_edge else at
+            self._add_edge(edge, step, "prediction")
+        else:
+            self._add_edge(self._collect_line(frame, step, "line"), step, "line")
+        self._report("localise")
+
+    def _collect_line(self, frame: _Frame, step: int, phase: str,
+                      taken: list[TapSample] | None = None) -> np.ndarray:
+        """Taps over ±half width along the outward normal, labelled and added; returns the edge point.
+        An unbracketed minimum is retaken centred on the end it fell at, if the settings allow."""
+        centre = 0.0
+        for attempt in range(self.s.retake_unbracketed + 1):
+            result, line = self._line(frame, step, phase, centre, taken if attempt == 0 else None)
+            edge = frame.point + result * frame.normal
+            if line.bracketed or attempt == self.s.retake_unbracketed:
+                return edge
+            centre += math.copysign(self.s.line_half_width_mm, result - centre)
+            log.info("step %d: line minimum at its end (%.1f mm); retaking centred there", step, result)
+        raise AssertionError("unreachable")
+
+    def _line(self, frame: _Frame, step: int, phase: str, centre: float,
+              taken: list[TapSample] | None) -> tuple[float, LineRecord]:
+        offsets = geo.line_positions(self.s.taps_per_line, self.s.line_half_width_mm, centre)
+        taps = taken or [self._tap(self._pose(frame.point + s * frame.normal, frame.theta), phase, step)
+                         for s in offsets]
+        positions = np.array([float(np.dot(_xy(t.reached) - frame.point, frame.normal)) for t in taps])
+        taxels = np.stack([t.taxels for t in taps])
+        try:
+            res = self.model.add_line(taxels, positions)
+            edge_mm, phi, bracketed = float(res.edge_mm), float(res.phi), bool(res.bracketed)
+            added, revision = bool(res.added), int(res.revision)
+        except (Conflict, RemoteError) as exc:
+            if isinstance(exc, RemoteError) and exc.code != Conflict.code:
+                raise
+            log.warning("step %d: the model refused the line: %s", step, exc)
+            edge_mm, phi, bracketed, added, revision = float(positions[np.argmin(
+                np.linalg.norm(taxels - self._reference_taxels(), axis=1))]), math.nan, False, False, -1
+        line = LineRecord(step=step, phase=phase, taps=[self._index_of(t) for t in taps],
+                          centre=(float(frame.point[0]), float(frame.point[1])),
+                          direction=(float(frame.normal[0]), float(frame.normal[1])),
+                          positions_mm=positions.tolist(), edge_mm=edge_mm, phi=finite_or_none(phi) or 0.0,
+                          bracketed=bracketed, added=added, revision=revision)
+        self.record.lines.append(line)
+        return edge_mm, line
+
+    # plumbing ------------------------------------------------------------------------------------------
+    def _tap(self, pose: Pose, phase: str, step: int) -> TapSample:
+        if len(self.record.taps) >= self.s.max_taps:
+            raise RunStopped(f"tap limit reached: {len(self.record.taps)} taps")
+        sample = self.rig.tap(pose, self.s.tap_depth_mm)
+        self.record.taps.append(TapRecord(
+            index=len(self.record.taps), tap_id=sample.tap_id, phase=phase, step=step,
+            commanded=(pose.x_mm, pose.y_mm, pose.theta_rad),
+            reached=(sample.reached.x_mm, sample.reached.y_mm, sample.reached.theta_rad),
+            taxels=sample.taxels, pins_found=sample.pins_found, started_s=sample.started_s,
+            ended_s=sample.ended_s))
+        return sample
+
+    def _predict(self, sample: TapSample) -> Prediction:
+        pred = self.model.predict(sample.taxels)
+        tap = self.record.taps[-1]
+        tap.r_mm, tap.phi = finite_or_none(pred.r_mm), finite_or_none(pred.phi)
+        tap.r_sd_mm, tap.revision = finite_or_none(pred.r_sd_mm), int(pred.revision)
+        if not math.isfinite(pred.r_mm):
+            raise RunStopped(f"the model predicted a non-finite r at tap {tap.index}")
+        return pred
+
+    def _reference_taxels(self) -> np.ndarray:
+        return self.record.taps[0].taxels
+
+    def _index_of(self, sample: TapSample) -> int:
+        for tap in reversed(self.record.taps):
+            if tap.tap_id == sample.tap_id:
+                return tap.index
+        raise KeyError(sample.tap_id)
+
+    def _add_edge(self, point: np.ndarray, step: int, source: str) -> None:
+        self._edges.append(np.asarray(point, dtype=float))
+        self.record.edges.append(EdgeRecord(step=step, x_mm=float(point[0]), y_mm=float(point[1]),
+                                            source=source))
+
+    def _pose(self, point: np.ndarray, theta: float) -> Pose:
+        return Pose(x_mm=float(point[0]), y_mm=float(point[1]), theta_rad=float(theta))
+
+    def _report(self, phase: str, *, done: bool = False) -> None:
+        if self.on_progress is None:
+            return
+        edge = (float(self._edges[-1][0]), float(self._edges[-1][1])) if self._edges else None
+        self.on_progress(Progress(step=self.record.steps, taps=len(self.record.taps),
+                                  lines_added=self.record.lines_added, edge=edge, phase=phase, done=done,
+                                  reason=self.record.reason if done else ""))
+
+
+def _xy(pose: Pose) -> np.ndarray:
+    return np.array([pose.x_mm, pose.y_mm], dtype=float)
+
+
+def _outward_last(taps: list[TapSample]) -> bool:
+    """True if the last taps of a line are off the object: the pins move much more where the sensor
+    presses on the object than over free space."""
+    k = max(1, len(taps) // 4)
+    contact = [float(np.mean([np.linalg.norm(t.taxels) for t in end])) for end in (taps[:k], taps[-k:])]
+    return contact[1] < contact[0]

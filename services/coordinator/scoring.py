@@ -1,0 +1,58 @@
+"""Scoring a run against the true outline: the paper's metric (shortest distance from each edge estimate
+to the true edge, mean and SD) and the data-efficiency counts."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+from typing import Any
+
+import numpy as np
+
+from services.coordinator.geometry import distances_to_outline
+from services.coordinator.record import RunRecord
+
+
+@dataclass(frozen=True)
+class Metrics:
+    completed: bool
+    reason: str
+    mean_error_mm: float | None
+    sd_error_mm: float | None
+    max_error_mm: float | None
+    edges: int
+    taps_total: int
+    taps_in_model: int
+    lines_added: int
+    lines_taken: int
+    steps: int
+    wall_s: float
+
+    def as_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+def score(record: RunRecord, outline_mm: np.ndarray | None) -> Metrics:
+    """Metrics of ``record``; the error figures are None without a true outline (the real rig)."""
+    mean = sd = worst = None
+    points = record.edge_points()
+    if outline_mm is not None and len(points):
+        dist = distances_to_outline(points, outline_mm)
+        mean, sd, worst = float(dist.mean()), float(dist.std()), float(dist.max())
+    return Metrics(completed=record.completed, reason=record.reason, mean_error_mm=mean, sd_error_mm=sd,
+                   max_error_mm=worst, edges=len(points), taps_total=len(record.taps),
+                   taps_in_model=record.taps_in_model, lines_added=record.lines_added,
+                   lines_taken=len(record.lines), steps=record.steps, wall_s=round(record.wall_s, 3))
+
+
+def format_table(metrics: Metrics) -> str:
+    """The metrics as a two-column text table for the terminal."""
+    rows = [(k, _fmt(v)) for k, v in metrics.as_dict().items()]
+    width = max(len(k) for k, _ in rows)
+    return "\n".join(f"{k:<{width}}  {v}" for k, v in rows)
+
+
+def _fmt(value: Any) -> str:
+    if isinstance(value, float):
+        return "nan" if not math.isfinite(value) else f"{value:.3f}"
+    return "—" if value is None else str(value)

@@ -1,0 +1,124 @@
+"""Every parameter of the contour-following policy in one typed place; the defaults are the paper's.
+
+``PolicySettings()`` is the policy as published (Algorithms 1–4, constants of the authors' code).
+``PolicySettings.improved()`` switches on the documented departures that made the method more robust
+(notes/paper-targets.md): retaking a line whose dissimilarity minimum falls at its end, a 3 mm bootstrap
+triangle, and a tolerance that grows with the model's predicted uncertainty.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+from typing import Any
+
+from shared.config import from_env
+from shared.errors import ConfigError
+
+ENV_PREFIX = "EDGETRACE_POLICY_"
+
+
+@dataclass(frozen=True)
+class PolicySettings:
+    """Contour-following parameters (lengths in mm, angles in rad)."""
+
+    step_mm: float = 5.0
+    """Exploration step length."""
+    taps_per_line: int = 21
+    """Taps in one data-collection line (21, 11, 6 in the paper: 1, 2, 4 mm spacing over ±10 mm)."""
+    line_half_width_mm: float = 10.0
+    """A data-collection line spans ±this about its centre, perpendicular to the exploration line."""
+    tolerance_mm: float = 2.0
+    """Localisation: a second prediction |r| above this means the model is wrong here; collect a line."""
+    tolerance_sd: float = 0.0
+    """If > 0, tolerance = max(tolerance_mm, tolerance_sd × predicted r SD); 0 is the paper's fixed rule."""
+    tap_depth_mm: float | None = None
+    """Tap depth passed to the rig (None = the rig's own setting, 5 mm on the paper's rig)."""
+    max_steps: int = 300
+    """Stop after this many exploration steps (the authors' code used 300) and record why."""
+    max_taps: int = 5000
+    """Stop after this many taps in total, whatever happens, and record why."""
+    max_move_mm: float = 15.0
+    """A predicted displacement is clipped to ±this before the corrective move (the authors' code: 15 mm)."""
+    triangle_offset_mm: tuple[float, float] = (-3.0, 0.0)
+    """Bootstrap triangle: its right-angle corner relative to the start (the authors' code: (−3, 0))."""
+    triangle_leg_mm: float = 1.0
+    """Bootstrap triangle leg length (the authors' code: 1 mm; 3 mm is more robust)."""
+    start_theta_rad: float = 0.0
+    """Sensor angle of the reference tap; later taps turn with the exploration direction relative to it."""
+    turn_sensor: bool = True
+    """Algorithm 2: rotate the sensor to stay aligned with the exploration line."""
+    retake_unbracketed: int = 0
+    """Retake a line centred on its end when the dissimilarity minimum falls there, up to this many times."""
+    refine_edge: bool = True
+    """Edge estimate after Localisation = second tap − its predicted r (False: the second tap itself)."""
+    leave_start_steps: float = 2.0
+    """The loop counts as gone round only after the trace has been this many steps from the start."""
+
+    def __post_init__(self) -> None:
+        positive = {
+            "step_mm": self.step_mm, "line_half_width_mm": self.line_half_width_mm,
+            "tolerance_mm": self.tolerance_mm, "max_move_mm": self.max_move_mm,
+            "triangle_leg_mm": self.triangle_leg_mm, "leave_start_steps": self.leave_start_steps,
+        }
+        for name, value in positive.items():
+            if not (math.isfinite(value) and value > 0):
+                raise ValueError(f"{name} must be a positive finite number; got {value!r} instead")
+        if self.taps_per_line < 3:
+            raise ValueError(f"taps_per_line must be at least 3; got {self.taps_per_line} instead")
+        if self.max_steps < 1 or self.max_taps < 1:
+            raise ValueError(f"max_steps and max_taps must be >= 1; got {self.max_steps}, {self.max_taps}")
+        if self.retake_unbracketed < 0:
+            raise ValueError(f"retake_unbracketed must be >= 0; got {self.retake_unbracketed} instead")
+        if not (math.isfinite(self.tolerance_sd) and self.tolerance_sd >= 0):
+            raise ValueError(f"tolerance_sd must be >= 0; got {self.tolerance_sd} instead")
+        if self.tap_depth_mm is not None and not (0 < self.tap_depth_mm <= 10):
+            raise ValueError(f"tap_depth_mm must be in (0, 10] mm or None; got {self.tap_depth_mm} instead")
+        if len(self.triangle_offset_mm) != 2 or not all(math.isfinite(v) for v in self.triangle_offset_mm):
+            raise ValueError(f"triangle_offset_mm must be two finite numbers; got {self.triangle_offset_mm!r}"
+                             " instead")
+        if not math.isfinite(self.start_theta_rad):
+            raise ValueError(f"start_theta_rad must be finite; got {self.start_theta_rad!r}")
+
+    @property
+    def tap_spacing_mm(self) -> float:
+        return 2 * self.line_half_width_mm / (self.taps_per_line - 1)
+
+    @classmethod
+    def improved(cls, **overrides: Any) -> PolicySettings:
+        """The paper's policy plus the departures that made it complete where it failed (paper-targets.md)."""
+        base: dict[str, Any] = {"retake_unbracketed": 2, "triangle_leg_mm": 3.0, "tolerance_sd": 2.0}
+        return cls(**{**base, **overrides})
+
+    @classmethod
+    def from_env(cls, env: dict[str, str] | None = None, **overrides: Any) -> PolicySettings:
+        return from_env(cls, ENV_PREFIX, env, **overrides)
+
+    def replace(self, **changes: Any) -> PolicySettings:
+        try:
+            return dataclasses.replace(self, **changes)
+        except (TypeError, ValueError) as exc:
+            raise ConfigError(str(exc)) from exc
+
+    def as_dict(self) -> dict[str, Any]:
+        return {f.name: _plain(getattr(self, f.name)) for f in dataclasses.fields(self)}
+
+    @classmethod
+    def from_dict(cls, values: dict[str, Any]) -> PolicySettings:
+        """Rebuild from ``as_dict`` output (a saved run record); unknown names are an error."""
+        names = {f.name for f in dataclasses.fields(cls)}
+        unknown = sorted(set(values) - names)
+        if unknown:
+            raise ConfigError(f"unknown policy settings {unknown}; known: {sorted(names)}")
+        fixed = dict(values)
+        if "triangle_offset_mm" in fixed:
+            fixed["triangle_offset_mm"] = tuple(float(v) for v in fixed["triangle_offset_mm"])
+        try:
+            return cls(**fixed)
+        except (TypeError, ValueError) as exc:
+            raise ConfigError(str(exc)) from exc
+
+
+def _plain(value: Any) -> Any:
+    return list(value) if isinstance(value, tuple) else value
