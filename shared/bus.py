@@ -138,6 +138,15 @@ class Bus:
 
         self._entities.append(self.session.declare_queryable(key, on_query))
 
+    def serve_keyed(self, key: str, request_type: type[Q], handler: Callable[[str, Q], Message]) -> None:
+        """Like ``serve``, for a wildcard ``key``: the handler also gets the key the query was sent to."""
+
+        def on_query(query: zenoh.Query) -> None:
+            sent_to = str(query.key_expr)
+            self._executor.submit(self._answer, query, request_type, lambda req: handler(sent_to, req))
+
+        self._entities.append(self.session.declare_queryable(key, on_query))
+
     def _answer(self, query: zenoh.Query, request_type: type[Q], handler: Callable[[Q], Message]) -> None:
         with query:
             try:
