@@ -56,7 +56,7 @@ class BlobDetector:
 
     def __init__(self, settings: DetectorSettings | None = None) -> None:
         s = self.settings = settings or DetectorSettings()
-        params = cv2.SimpleBlobDetector_Params()
+        params = cv2.SimpleBlobDetector.Params()
         params.blobColor = 255
         params.filterByColor = True
         params.minThreshold, params.maxThreshold = s.blob_min_threshold, s.blob_max_threshold
@@ -65,7 +65,7 @@ class BlobDetector:
         params.filterByCircularity, params.minCircularity = True, s.blob_min_circularity
         params.filterByConvexity, params.minConvexity = True, s.blob_min_convexity
         params.filterByInertia, params.minInertiaRatio = True, s.blob_min_inertia
-        self._detector = cv2.SimpleBlobDetector_create(params)
+        self._detector = cv2.SimpleBlobDetector.create(params)
 
     def detect(self, image: np.ndarray) -> np.ndarray:
         points = self._detector.detect(image)

@@ -33,11 +33,13 @@ class TapResult:
     positions: np.ndarray
 
 
-def check_frame(image: object, *, shape: tuple[int, ...] | None, track: TrackSettings, where: str) -> np.ndarray:
+def check_frame(image: object, *, shape: tuple[int, ...] | None, track: TrackSettings,
+                where: str) -> np.ndarray:
     """``image`` if it is a usable uint8 H×W frame (of ``shape`` when given), else BadFrame saying why."""
     if not isinstance(image, np.ndarray) or image.dtype != np.uint8 or image.ndim != 2:
-        got = f"{image.dtype} array of shape {list(image.shape)}" if isinstance(image, np.ndarray) else type(image)
-        raise BadFrame(f"{where}: a frame must be a uint8 H×W grayscale array; got {got} instead", field="image")
+        got = f"{image.dtype} {list(image.shape)}" if isinstance(image, np.ndarray) else type(image).__name__
+        raise BadFrame(f"{where}: a frame must be a uint8 H×W grayscale array; got {got} instead",
+                       field="image")
     if shape is not None and image.shape != shape:
         raise BadFrame(f"{where}: frame is {image.shape[1]}×{image.shape[0]} px but the neutral frame is "
                        f"{shape[1]}×{shape[0]} px", field="image")
@@ -136,7 +138,8 @@ def _fill_in_time(positions: np.ndarray, lost: np.ndarray, label: str) -> np.nda
     for pin in np.flatnonzero(lost.any(axis=0)):
         seen = ~lost[:, pin]
         if not seen.any():
-            raise TooFewPins(f"{label}: pin {pin} was found in none of its {len(positions)} frames", field="image")
+            raise TooFewPins(f"{label}: pin {pin} was found in none of its {len(positions)} frames",
+                             field="image")
         for axis in (0, 1):
             out[~seen, pin, axis] = np.interp(frames[~seen], frames[seen], positions[seen, pin, axis])
     return out

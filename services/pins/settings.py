@@ -33,9 +33,11 @@ class DetectorSettings:
 
     def __post_init__(self) -> None:
         if self.detector not in DETECTORS:
-            raise ValueError(f"EDGETRACE_PINS_DETECTOR must be one of {list(DETECTORS)}; got {self.detector!r} instead")
+            raise ValueError(f"EDGETRACE_PINS_DETECTOR must be one of {list(DETECTORS)}; "
+                             f"got {self.detector!r} instead")
         if not 0 <= self.threshold <= 254:
-            raise ValueError(f"EDGETRACE_PINS_THRESHOLD must be 0 (Otsu) or 1-254; got {self.threshold} instead")
+            raise ValueError(f"EDGETRACE_PINS_THRESHOLD must be 0 (Otsu) or 1-254; "
+                             f"got {self.threshold} instead")
         if self.background_px < 0:
             raise ValueError(f"EDGETRACE_PINS_BACKGROUND_PX must be >= 0; got {self.background_px} instead")
         if not 0 < self.min_area < self.max_area:
@@ -59,7 +61,8 @@ class TrackSettings:
         if not 1 <= self.min_pins <= 127:
             raise ValueError(f"EDGETRACE_PINS_MIN_PINS must be in 1..127; got {self.min_pins} instead")
         if not 0.0 < self.saturated_fraction <= 1.0:
-            raise ValueError(f"EDGETRACE_PINS_SATURATED_FRACTION must be in (0, 1]; got {self.saturated_fraction}")
+            raise ValueError("EDGETRACE_PINS_SATURATED_FRACTION must be in (0, 1]; "
+                             f"got {self.saturated_fraction} instead")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -75,7 +78,8 @@ class SourceSettings:
 
     def __post_init__(self) -> None:
         if self.source not in SOURCES:
-            raise ValueError(f"EDGETRACE_PINS_SOURCE must be one of {list(SOURCES)}; got {self.source!r} instead")
+            raise ValueError(f"EDGETRACE_PINS_SOURCE must be one of {list(SOURCES)}; "
+                             f"got {self.source!r} instead")
         if self.width <= 0 or self.height <= 0:
             raise ValueError(f"resolution must be positive; got {self.width}×{self.height} instead")
         if self.discard_frames < 0:

@@ -10,6 +10,7 @@ previous one, so the order survives even a layout this cannot read.
 
 from __future__ import annotations
 
+import itertools
 from collections import deque
 
 import numpy as np
@@ -86,7 +87,7 @@ def _radius_rings(points: np.ndarray, centre: int, sizes: list[int]) -> np.ndarr
     dist = np.linalg.norm(points - points[centre], axis=1)
     rings = np.empty(len(points), dtype=int)
     bounds = np.cumsum([0, *sizes])
-    for k, (lo, hi) in enumerate(zip(bounds[:-1], bounds[1:], strict=True)):
+    for k, (lo, hi) in enumerate(itertools.pairwise(bounds)):
         rings[np.argsort(dist, kind="stable")[lo:hi]] = k
     return rings
 

@@ -8,7 +8,8 @@ import numpy as np
 
 def hex_pins(width: int, height: int, *, rings: int = 6, rotation: float = 0.1) -> np.ndarray:
     """127 pin centres (x, y) px of a hex lattice of ``rings`` rings, compressed radially like a dome."""
-    axial = [(q, r) for q in range(-rings, rings + 1) for r in range(-rings, rings + 1) if abs(q + r) <= rings]
+    span = range(-rings, rings + 1)
+    axial = [(q, r) for q in span for r in span if abs(q + r) <= rings]
     pts = np.array([(q + r / 2.0, r * np.sqrt(3) / 2.0) for q, r in axial])
     c, s = np.cos(rotation), np.sin(rotation)
     pts = pts @ np.array([[c, -s], [s, c]]).T
