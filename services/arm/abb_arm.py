@@ -1,0 +1,215 @@
+"""The ABB IRB120 backend of the arm interface: safety checks, frames and the cri socket client.
+
+Every motion is planned as straight legs and the whole plan is checked against the limits before the
+first byte is sent. A leg that fails (socket lost, timeout, refused) is never resent: the pose becomes
+unknown, the arm reconnects and reads it, and any later motion starts from the pose read (retracting to
+the approach height first, if the failed leg left the sensor pressed in).
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+from dataclasses import dataclass
+
+from services.arm import frames
+from services.arm.abb_client import AbbClient
+from services.arm.abb_protocol import CartesianPose, Zone
+from services.arm.arm import Arm, OnPress
+from services.arm.errors import ConnectionLost, ControllerUnreachable
+from services.arm.settings import ArmSettings
+from shared.errors import HardwareError
+from shared.rig_messages import Pose
+
+log = logging.getLogger(__name__)
+
+Z_TOLERANCE_MM = 0.05  # a pose this close to the approach height needs no retract first
+
+
+@dataclass(frozen=True)
+class Leg:
+    """One straight MoveL of a plan; ``retract`` legs run even while a stop is in force."""
+
+    name: str
+    target: CartesianPose
+    speed_mm_s: float
+    retract: bool = False
+
+
+class AbbArm(Arm):
+    """An IRB120 driven through the cri RAPID server (``abb_server.mod``)."""
+
+    def __init__(self, settings: ArmSettings) -> None:
+        super().__init__()
+        self.settings = settings
+        self.limits = settings.limits()
+        self._client = AbbClient(settings.host, settings.port, connect_timeout_s=settings.connect_timeout_s,
+                                 reply_timeout_s=settings.reply_timeout_s)
+        self._lock = threading.RLock()
+        self._current: CartesianPose | None = None  # None: unknown, read it before moving
+        self._known: Pose | None = None
+        self._speed: tuple[float, float] | None = None
+
+    @property
+    def is_connected(self) -> bool:
+        return self._client.is_connected
+
+    def connect(self) -> None:
+        with self._lock:
+            self._open()
+
+    def disconnect(self) -> None:
+        with self._lock:
+            self._client.disconnect()
+            self._current = None
+
+    def known_pose(self) -> Pose | None:
+        return self._known
+
+    def pose(self) -> Pose:
+        with self._lock:
+            if self._ready_or_reconnect():
+                return self._pose_of(self._current)
+            return self._read_pose()
+
+    def move(self, pose: Pose) -> Pose:
+        with self._lock:
+            self.latch.check()
+            current = self._ready()
+            legs = self._travel(current, pose)
+            self._check_plan(current, legs)
+            self._run(legs, "move")
+            return self._read_pose()
+
+    def tap(self, pose: Pose, depth_mm: float | None = None, *, on_press: OnPress | None = None) -> Pose:
+        depth = self.settings.tap_depth_mm if depth_mm is None else depth_mm
+        with self._lock:
+            self.latch.check()
+            current = self._ready()
+            travel = self._travel(current, pose)
+            above = frames.to_controller(pose, self.settings.approach_z_mm)
+            press = [Leg("tap press", frames.to_controller(pose, self.settings.approach_z_mm + depth),
+                         self.settings.tap_speed_mm_s),
+                     Leg("tap retract", above, self.settings.tap_speed_mm_s, retract=True)]
+            self._check_plan(current, [*travel, *press])
+            self._run(travel, "tap approach")
+            reached = self._read_pose()
+            if on_press is not None:
+                on_press(reached)
+            self._run(press, "tap")
+            return self._read_pose()
+
+    def _travel(self, current: CartesianPose, pose: Pose) -> list[Leg]:
+        """Legs to ``pose`` at the approach height: straight up (or down) to it first if not there."""
+        z = self.settings.approach_z_mm
+        legs = []
+        if abs(current.z - z) > Z_TOLERANCE_MM:
+            up = CartesianPose(current.x, current.y, z, current.qw, current.qx, current.qy, current.qz)
+            legs.append(Leg("retract to the approach height", up, self.settings.tap_speed_mm_s, retract=True))
+        legs.append(Leg("travel", frames.to_controller(pose, z), self.settings.move_speed_mm_s))
+        return legs
+
+    def _check_plan(self, current: CartesianPose, legs: list[Leg]) -> None:
+        """Check every leg (SafetyError names the limit) before anything is sent."""
+        self.limits.check_speed(self.settings.move_speed_mm_s, self.settings.angular_speed_deg_s)
+        self.limits.check_speed(self.settings.tap_speed_mm_s, self.settings.angular_speed_deg_s)
+        start = current
+        for leg in legs:
+            self.limits.check_move(start, leg.target)
+            start = leg.target
+
+    def _run(self, legs: list[Leg], what: str) -> None:
+        for leg in legs:
+            if not leg.retract:
+                self.latch.check()
+            try:
+                self._send(leg)
+            except HardwareError as exc:
+                raise self._recover(exc, f"the {leg.name} leg of the {what}") from exc
+
+    def _send(self, leg: Leg) -> None:
+        assert self._current is not None
+        speed = (leg.speed_mm_s, self.settings.angular_speed_deg_s)
+        if speed != self._speed:
+            self.limits.check_speed(*speed)
+            self._client.set_speed(*speed)
+            self._speed = speed
+        duration = max(frames.distance_mm(self._current, leg.target) / speed[0],
+                       frames.rotation_deg(self._current, leg.target) / speed[1])
+        timeout = self.settings.reply_timeout_s + self.settings.move_timeout_factor * duration
+        self._client.move_linear(leg.target, timeout_s=timeout)
+        self._current = leg.target
+
+    def _recover(self, exc: HardwareError, during: str) -> HardwareError:
+        """After a failed leg: forget the pose, reconnect and read it; the leg itself is not resent."""
+        self._current = None
+        try:
+            self._reconnect()
+        except HardwareError as again:
+            return type(exc)(f"{during} failed: {exc.message}; reconnecting failed too ({again.message});"
+                             " the pose will be read before any further motion")
+        at = ""
+        if self._current is not None:
+            c = self._current
+            at = f" at x={c.x:.2f}, y={c.y:.2f}, z={c.z:.2f} mm"
+        return type(exc)(f"{during} failed: {exc.message}; reconnected and read the pose{at};"
+                         " nothing was resent")
+
+    def _ready(self) -> CartesianPose:
+        """The current pose, reconnecting and reading it first if it is unknown."""
+        self._ready_or_reconnect()
+        assert self._current is not None
+        return self._current
+
+    def _ready_or_reconnect(self) -> bool:
+        """True if the pose was just read by a (re)connect; reconnects when it is unknown."""
+        if self._client.is_connected and self._current is not None:
+            return False
+        self._reconnect()
+        return True
+
+    def _open(self) -> None:
+        """Connect and configure the controller: tool, work object, fine zone; then read the pose."""
+        s = self.settings
+        self._current = None
+        self._client.connect()
+        log.info("ABB controller at %s: %s", self._client.address, self._client.info() or "(no info)")
+        self._client.set_tool(frames.frame_pose(s.tcp))
+        self._client.set_work_object(frames.frame_pose(s.work_frame))
+        self._client.set_zone(Zone(fine=True))
+        self._speed = None
+        self._read_pose()
+
+    def _reconnect(self) -> None:
+        """Open the connection again, retrying for reconnect_timeout_s (the RAPID server restarts its
+        listener only when the move it was running has finished)."""
+        deadline = time.monotonic() + self.settings.reconnect_timeout_s
+        delay = 0.02
+        while True:
+            try:
+                self._open()
+                return
+            except (ControllerUnreachable, ConnectionLost) as exc:
+                if time.monotonic() + delay > deadline:
+                    raise ControllerUnreachable(
+                        f"cannot reconnect to the ABB controller at {self._client.address} within"
+                        f" {self.settings.reconnect_timeout_s:g} s: {exc.message}") from exc
+                log.info("reconnecting to %s: %s", self._client.address, exc.message)
+            time.sleep(delay)  # back off between connection attempts, not between protocol messages
+            delay = min(delay * 2, 0.5)
+
+    def _read_pose(self) -> Pose:
+        try:
+            cp = self._client.get_pose()
+        except HardwareError:
+            self._current = None
+            raise
+        self._current = cp
+        return self._pose_of(cp)
+
+    def _pose_of(self, cp: CartesianPose | None) -> Pose:
+        assert cp is not None
+        pose, _z = frames.from_controller(cp)
+        self._known = pose
+        return pose

@@ -1,0 +1,93 @@
+"""Settings of the ABB bridge (env ``EDGETRACE_ARM_*``, set by compose.yaml's rig profile).
+
+The controller host defaults to loopback (RobotStudio's virtual controller); the real IRC5 service port
+is 192.168.125.1 and must be set explicitly.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any
+
+from services.arm.safety import Limits
+from shared.config import from_env
+
+ENV_PREFIX = "EDGETRACE_ARM_"
+
+
+@dataclass(frozen=True)
+class ArmSettings:
+    """Controller address, frames, speeds, tap geometry and safety limits (mm, deg, s)."""
+
+    host: str = "127.0.0.1"
+    port: int = 5000
+    connect_timeout_s: float = 3.0
+    reply_timeout_s: float = 2.0  # for non-moves, and added to a move's expected duration
+    move_timeout_factor: float = 2.0  # a move may take this many times its expected duration
+    reconnect_timeout_s: float = 10.0
+    tcp: tuple[float, ...] = (0.0, 0.0, 89.1, 0.0, 0.0, 0.0)
+    work_frame: tuple[float, ...] = (400.0, 0.0, 300.0, 180.0, 0.0, 180.0)
+    move_speed_mm_s: float = 25.0
+    tap_speed_mm_s: float = 20.0
+    angular_speed_deg_s: float = 30.0
+    approach_z_mm: float = 0.0  # work-frame z between taps; a tap presses to approach_z_mm + depth
+    tap_depth_mm: float = 5.0
+    x_min_mm: float = -150.0
+    x_max_mm: float = 50.0
+    y_min_mm: float = -100.0
+    y_max_mm: float = 100.0
+    z_min_mm: float = -50.0
+    z_floor_mm: float = 8.0
+    max_rotation_deg: float = 90.0
+    max_tilt_deg: float = 1.0
+    max_linear_speed_mm_s: float = 50.0
+    max_angular_speed_deg_s: float = 90.0
+
+    def __post_init__(self) -> None:
+        if not self.host:
+            raise ValueError(f"{ENV_PREFIX}HOST must name the controller; got an empty string")
+        if not 0 < self.port < 65536:
+            raise ValueError(f"{ENV_PREFIX}PORT must be in 1..65535; got {self.port} instead")
+        for name in ("tcp", "work_frame"):
+            value = getattr(self, name)
+            if len(value) != 6 or not all(math.isfinite(v) for v in value):
+                raise ValueError(f"{ENV_PREFIX}{name.upper()} must be six finite numbers x,y,z,rx,ry,rz;"
+                                 f" got {value} instead")
+        for name in ("connect_timeout_s", "reply_timeout_s", "reconnect_timeout_s", "tap_depth_mm"):
+            if not (math.isfinite(getattr(self, name)) and getattr(self, name) > 0):
+                raise ValueError(f"{ENV_PREFIX}{name.upper()} must be positive;"
+                                 f" got {getattr(self, name)} instead")
+        if not (math.isfinite(self.move_timeout_factor) and self.move_timeout_factor >= 1.0):
+            raise ValueError(f"{ENV_PREFIX}MOVE_TIMEOUT_FACTOR must be ≥ 1;"
+                             f" got {self.move_timeout_factor} instead")
+        limits = self.limits()  # checks the limits themselves
+        for name in ("move_speed_mm_s", "tap_speed_mm_s"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and 0 < value <= limits.max_linear_speed_mm_s):
+                raise ValueError(f"{ENV_PREFIX}{name.upper()} must be in"
+                                 f" (0, {limits.max_linear_speed_mm_s:g}]"
+                                 f" ({ENV_PREFIX}MAX_LINEAR_SPEED_MM_S); got {value} instead")
+        if not (math.isfinite(self.angular_speed_deg_s)
+                and 0 < self.angular_speed_deg_s <= limits.max_angular_speed_deg_s):
+            raise ValueError(f"{ENV_PREFIX}ANGULAR_SPEED_DEG_S must be in"
+                             f" (0, {limits.max_angular_speed_deg_s:g}];"
+                             f" got {self.angular_speed_deg_s} instead")
+        bottom = self.approach_z_mm + self.tap_depth_mm
+        if not limits.z_min_mm <= self.approach_z_mm < bottom <= limits.z_floor_mm:
+            raise ValueError(f"{ENV_PREFIX}APPROACH_Z_MM + TAP_DEPTH_MM must stay within z_min_mm..z_floor_mm"
+                             f" ({limits.z_min_mm:g}..{limits.z_floor_mm:g}); got {self.approach_z_mm:g}"
+                             f" + {self.tap_depth_mm:g}")
+
+    @classmethod
+    def from_env(cls, env: Mapping[str, str] | None = None, **overrides: Any) -> ArmSettings:
+        return from_env(cls, ENV_PREFIX, env, **overrides)
+
+    def limits(self) -> Limits:
+        return Limits(
+            x_min_mm=self.x_min_mm, x_max_mm=self.x_max_mm, y_min_mm=self.y_min_mm, y_max_mm=self.y_max_mm,
+            z_min_mm=self.z_min_mm, z_floor_mm=self.z_floor_mm, max_rotation_deg=self.max_rotation_deg,
+            max_tilt_deg=self.max_tilt_deg, max_linear_speed_mm_s=self.max_linear_speed_mm_s,
+            max_angular_speed_deg_s=self.max_angular_speed_deg_s,
+        )
