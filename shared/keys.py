@@ -11,6 +11,8 @@ Layout (``{prefix}`` is ``edgetrace/@v1``):
     {prefix}/model/{model}/{op}                          queryables of the model server
     {prefix}/models/list                                 queryable: every model the server holds
     {prefix}/bench/{name}                                queryable: benchmark echo (edgetrace bench)
+    {prefix}/rig/{rig}/coordinator/{run|status}          queryables of the coordinator (start a run, state)
+    {prefix}/rig/{rig}/coordinator/progress              publications: one per step of a run
     {prefix}/@alive/{service}/{instance}                 liveliness tokens
 """
 
@@ -93,6 +95,18 @@ def model(name: str, op: ModelOp | str) -> str:
 
 def models_list() -> str:
     return f"{PREFIX}/models/list"
+
+
+class CoordinatorOp(StrEnum):
+    """Coordinator keys: ``run`` and ``status`` are queryables, ``progress`` a publication."""
+
+    RUN = "run"
+    STATUS = "status"
+    PROGRESS = "progress"
+
+
+def coordinator(rig: str, op: CoordinatorOp | str) -> str:
+    return f"{PREFIX}/rig/{check_name(rig, 'rig')}/coordinator/{CoordinatorOp(op).value}"
 
 
 def bench(name: str) -> str:

@@ -1,1 +1,1 @@
-"""The coordinator: the contour-following policy of the paper, its run record, scoring, plots and the experiments."""
+"""The coordinator: the contour-following policy of the paper, run records, scoring, plots, experiments."""

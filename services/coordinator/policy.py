@@ -172,7 +172,7 @@ class ContourFollower:
         offsets = geo.line_positions(self.s.taps_per_line, self.s.line_half_width_mm, centre)
         taps = taken or [self._tap(self._pose(frame.point + s * frame.normal, frame.theta), phase, step)
                          for s in offsets]
-        positions = np.array([float(np.dot(_xy(t.reached) - frame.point, frame.normal)) for t in taps])
+        positions = _positions(taps, frame)
         taxels = np.stack([t.taxels for t in taps])
         try:
             res = self.model.add_line(taxels, positions)
@@ -242,6 +242,15 @@ class ContourFollower:
 
 def _xy(pose: Pose) -> np.ndarray:
     return np.array([pose.x_mm, pose.y_mm], dtype=float)
+
+
+def _positions(taps: list[TapSample], frame: _Frame) -> np.ndarray:
+    """Where each tap of a line was along it: the reached poses projected on the line, or the commanded
+    ones if robot noise made the reached ones out of order."""
+    reached = np.array([float(np.dot(_xy(t.reached) - frame.point, frame.normal)) for t in taps])
+    if np.all(np.diff(reached) > 0):
+        return reached
+    return np.array([float(np.dot(_xy(t.commanded) - frame.point, frame.normal)) for t in taps])
 
 
 def _outward_last(taps: list[TapSample]) -> bool:

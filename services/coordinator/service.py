@@ -1,0 +1,92 @@
+"""The coordinator service: lets any tool on the bus start a run on this rig and watch it.
+
+Queryables ``coordinator/run`` (RunRequest → RunReply, one run at a time; a second is refused with
+Conflict) and ``coordinator/status``; a RunProgress is published on ``coordinator/progress`` after each step.
+The record of every run is written under ``out_root/<run id>`` on the service's host.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+from services.coordinator.policy import Progress
+from services.coordinator.runner import RunSpec, execute, run_id
+from services.coordinator.settings import PolicySettings
+from shared import keys
+from shared.bus import Bus
+from shared.config import from_env, rig_name
+from shared.coordinator_messages import RunProgress, RunReply, RunRequest, RunStatus
+from shared.errors import Conflict
+from shared.rig_messages import Empty
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class CoordinatorSettings:
+    """Service settings (env ``EDGETRACE_COORDINATOR_*``)."""
+
+    out_root: str = "results/runs"
+    model: str = "coordinator"
+
+
+class Coordinator:
+    """State of the service: at most one run at a time."""
+
+    def __init__(self, bus: Bus, rig: str, settings: CoordinatorSettings) -> None:
+        self.bus, self.rig, self.settings = bus, rig, settings
+        self._lock = threading.Lock()
+        self._status = RunStatus(running=False)
+        self._publish = bus.publisher(keys.coordinator(rig, "progress"))
+
+    def run(self, req: RunRequest) -> RunReply:
+        if not self._lock.acquire(blocking=False):
+            raise Conflict(f"a run is already going on rig {self.rig} ({self._status.run_id})")
+        try:
+            ident = run_id()
+            spec = self._spec(req)
+            out = Path(req.out_dir) if req.out_dir else Path(self.settings.out_root) / ident
+            self._status = RunStatus(running=True, run_id=ident)
+            outcome = execute(self.bus, spec, out, on_progress=self._on_progress(ident))
+            m = outcome.metrics
+            self._status = RunStatus(running=False, run_id=ident, step=m.steps, taps=m.taps_total,
+                                     last_reason=m.reason)
+            return RunReply(run_id=ident, completed=m.completed, reason=m.reason, steps=m.steps,
+                            taps_total=m.taps_total, taps_in_model=m.taps_in_model, lines_added=m.lines_added,
+                            wall_s=m.wall_s, mean_error_mm=m.mean_error_mm, sd_error_mm=m.sd_error_mm,
+                            record_dir=str(out.resolve()))
+        finally:
+            if self._status.running:
+                self._status = RunStatus(running=False, run_id=self._status.run_id, last_reason="failed")
+            self._lock.release()
+
+    def status(self, _req: Empty) -> RunStatus:
+        return self._status
+
+    def _spec(self, req: RunRequest) -> RunSpec:
+        base = PolicySettings.improved() if req.preset == "improved" else PolicySettings()
+        settings = PolicySettings.from_dict({**base.as_dict(), **req.settings})
+        return RunSpec(settings=settings, stimulus=req.stimulus, stimulus_json=req.stimulus_json,
+                       seed=req.seed, rig=self.rig, model=req.model or self.settings.model)
+
+    def _on_progress(self, ident: str) -> Callable[[Progress], None]:
+        def publish(p: Progress) -> None:
+            x, y = p.edge if p.edge is not None else (None, None)
+            self._status = RunStatus(running=not p.done, run_id=ident, step=p.step, taps=p.taps)
+            self._publish(RunProgress(run_id=ident, step=p.step, taps=p.taps, lines_added=p.lines_added,
+                                      phase=p.phase, x_mm=x, y_mm=y, done=p.done, reason=p.reason))
+
+        return publish
+
+
+def setup(bus: Bus) -> None:
+    """Declare the coordinator's queryables on this process's rig."""
+    rig = rig_name()
+    coordinator = Coordinator(bus, rig, from_env(CoordinatorSettings, "EDGETRACE_COORDINATOR_"))
+    bus.serve(keys.coordinator(rig, "run"), RunRequest, coordinator.run)
+    bus.serve(keys.coordinator(rig, "status"), Empty, coordinator.status)
+    log.info("coordinator serving %s", keys.coordinator(rig, "run"))
