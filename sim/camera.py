@@ -1,0 +1,120 @@
+"""The TacTip's internal camera: a pinhole looking down the dome, rendering pins as bright blurred dots.
+
+Frames look like the real sensor's: white dots on a dark, unevenly lit background, the bright rim of the
+tip at the edge of the view, sensor noise. Dots are Gaussian splats (sub-pixel, closer pins larger);
+the true centres are returned alongside so the pin extractor can be tested against them.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+
+
+@dataclasses.dataclass(frozen=True)
+class Optics:
+    """Image size and the camera's place: ``height_mm`` above the dome apex, on the dome's axis."""
+
+    width: int = 320
+    height: int = 320
+    height_mm: float = 40.0
+    radius_mm: float = 20.0
+    noise_gray: float = 3.0
+
+    @property
+    def focal_px(self) -> float:
+        """Focal length in px: the rim (radius_mm above the apex) fills 94% of the shorter side."""
+        return 0.47 * min(self.width, self.height) * (self.height_mm - self.radius_mm) / self.radius_mm
+
+    @property
+    def centre_px(self) -> tuple[float, float]:
+        return self.width / 2 - 0.5 + 0.01 * self.width, self.height / 2 - 0.5 - 0.008 * self.height
+
+
+class Camera:
+    """Projects pin tips to pixels and renders frames; its noise comes from ``rng``."""
+
+    NOISE_BANK = 3
+    NOISE_PAD = 48
+
+    def __init__(self, optics: Optics, rng: np.random.Generator) -> None:
+        self.optics = o = optics
+        self.rng = rng
+        self.background = self._background()
+        pad = self.NOISE_PAD
+        self._bank = rng.standard_normal((self.NOISE_BANK, o.height + pad, o.width + pad), dtype=np.float32)
+        self.dot_sigma_px = 0.0085 * min(o.width, o.height)
+        self._half = max(2, math.ceil(2.6 * self.dot_sigma_px * 1.4))
+        k = np.arange(-self._half, self._half + 1)
+        self._ky, self._kx = np.meshgrid(k, k, indexing="ij")
+
+    def _background(self) -> np.ndarray:
+        """Dark, unevenly lit interior with the bright rim of the tip and the black housing outside it."""
+        o = self.optics
+        cx, cy = self.centre_px
+        yy, xx = np.mgrid[0 : o.height, 0 : o.width].astype(np.float32)
+        rim = 0.47 * min(o.width, o.height)
+        rr = np.hypot(xx - cx, yy - cy)
+        lx, ly = cx - 0.18 * rim, cy + 0.12 * rim
+        glow = 22.0 * np.exp(-((xx - lx) ** 2 + (yy - ly) ** 2) / (2 * (0.7 * rim) ** 2))
+        base = 14.0 + glow + 6.0 * (rr / rim) ** 2
+        ring = 70.0 * np.exp(-((rr - rim) ** 2) / (2 * (0.018 * rim + 0.6) ** 2))
+        outside = np.clip((rr - rim) / (0.03 * rim + 1.0), 0.0, 1.0)
+        return (base * (1 - outside) + 5.0 * outside + ring).astype(np.float32)
+
+    @property
+    def centre_px(self) -> tuple[float, float]:
+        return self.optics.centre_px
+
+    def project(self, tips: np.ndarray) -> np.ndarray:
+        """Pixel (x, y) of sensor-frame points (… × 3): image x along sensor x, image y along sensor -y."""
+        o = self.optics
+        cx, cy = self.centre_px
+        depth = o.height_mm - tips[..., 2]
+        return np.stack(
+            [cx + o.focal_px * tips[..., 0] / depth, cy - o.focal_px * tips[..., 1] / depth], axis=-1
+        )
+
+    def render(self, pins_px: np.ndarray, pin_depth_mm: np.ndarray) -> list[np.ndarray]:
+        """One uint8 frame per row of ``pins_px`` (F × 127 × 2); nearer dots are larger."""
+        o = self.optics
+        frames_n, _pins_n, _ = pins_px.shape
+        ref_depth = o.height_mm - 1.0
+        sigma = self.dot_sigma_px * ref_depth / pin_depth_mm  # F × 127
+        cx = np.floor(pins_px[..., 0]).astype(np.int64)
+        cy = np.floor(pins_px[..., 1]).astype(np.int64)
+        px = cx[..., None, None] + self._kx
+        py = cy[..., None, None] + self._ky
+        dx = px - pins_px[..., 0, None, None]
+        dy = py - pins_px[..., 1, None, None]
+        s2 = (2.0 * sigma**2)[..., None, None]
+        lit = self._brightness(pins_px)[..., None, None]
+        val = (lit * np.exp(-(dx * dx + dy * dy) / s2)).astype(np.float32)
+        ok = (px >= 0) & (px < o.width) & (py >= 0) & (py < o.height)
+        frame = np.broadcast_to(np.arange(frames_n)[:, None, None, None], px.shape)
+        flat = (frame * o.height + py) * o.width + px
+        dots = np.bincount(flat[ok], weights=val[ok], minlength=frames_n * o.height * o.width)
+        images = dots.reshape(frames_n, o.height, o.width).astype(np.float32) + self.background
+        out = []
+        for img in images:
+            gain = 1.0 + 0.01 * self.rng.standard_normal()
+            out.append(np.clip(img * gain + self._noise(), 0, 255).astype(np.uint8))
+        return out
+
+    def _brightness(self, pins_px: np.ndarray) -> np.ndarray:
+        """Peak grey level of each dot: lit from the centre, dimmer towards the rim."""
+        cx, cy = self.centre_px
+        rim = 0.47 * min(self.optics.width, self.optics.height)
+        rr = np.hypot(pins_px[..., 0] - cx, pins_px[..., 1] - cy) / rim
+        return 215.0 - 60.0 * rr**2
+
+    def _noise(self) -> np.ndarray:
+        """Camera noise for one frame: a random crop of a pre-drawn bank, scaled to ``noise_gray``."""
+        o = self.optics
+        if o.noise_gray <= 0:
+            return np.zeros((o.height, o.width), dtype=np.float32)
+        k = int(self.rng.integers(self.NOISE_BANK))
+        oy, ox = self.rng.integers(0, self.NOISE_PAD, size=2)
+        return self._bank[k, oy : oy + o.height, ox : ox + o.width] * np.float32(o.noise_gray)

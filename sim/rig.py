@@ -1,0 +1,232 @@
+"""The simulated rig in-process: a kinematic TacTip over a PyBullet stimulus, tapping and rendering frames.
+
+    rig = SimRig("circle", seed=1)
+    tap = rig.tap(Pose(x_mm=0.0, y_mm=0.0, theta_rad=0.0))   # SimTap(frames, pins_px, pose)
+
+A tap starts ``clearance_mm`` above the highest top (frame 0 is out of contact), presses to
+``depth_mm`` below z = 0 (the stimulus top at the start point, fixed in the work frame) and comes back.
+Noise, all drawn from the seed: robot position and angle, tap depth, per-pin jitter, camera noise.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from shared.config import from_env
+from shared.errors import SafetyError
+from shared.messages import Array
+from shared.rig_messages import Pose, Truth
+from sim import stimuli
+from sim.camera import Camera, Optics
+from sim.stimuli import Stimulus
+from sim.tactip import Mechanics, TacTip
+from sim.world import World
+
+ENV_PREFIX = "EDGETRACE_SIM_"
+WORKSPACE_MM = ((-150.0, 150.0), (-150.0, 150.0))
+
+
+@dataclasses.dataclass(frozen=True)
+class SimSettings:
+    """Everything tunable about the sim (env ``EDGETRACE_SIM_<FIELD>``); ``noise_scale`` scales all noise."""
+
+    stimulus: str = "circle"
+    seed: int = 0
+    width: int = 320
+    height: int = 320
+    frames_per_tap: int = 8
+    depth_mm: float = 3.0
+    clearance_mm: float = 1.5
+    noise_scale: float = 1.0
+    pin_noise_px: float = 0.6
+    camera_noise_gray: float = 3.0
+    robot_noise_mm: float = 0.05
+    robot_noise_rad: float = 0.001
+    depth_jitter_mm: float = 0.05
+    grid_mm: float = 0.5
+    heightfield_mm: float = 0.5
+    membrane_sigma_mm: float = 1.2
+    stalk_mm: float = 2.5
+    gel_push_mm: float = 3.0
+
+    def __post_init__(self) -> None:
+        checks = [
+            ("width", 64 <= self.width <= 640, "in [64, 640] px"),
+            ("height", 64 <= self.height <= 480, "in [64, 480] px"),
+            ("frames_per_tap", 5 <= self.frames_per_tap <= 60, "in [5, 60]"),
+            ("depth_mm", 0 < self.depth_mm <= 10, "in (0, 10] mm"),
+            ("clearance_mm", 0.2 <= self.clearance_mm <= 20, "in [0.2, 20] mm"),
+            ("noise_scale", 0 <= self.noise_scale <= 10, "in [0, 10]"),
+            ("pin_noise_px", 0 <= self.pin_noise_px <= 10, "in [0, 10] px"),
+            ("camera_noise_gray", 0 <= self.camera_noise_gray <= 50, "in [0, 50] grey levels"),
+            ("robot_noise_mm", 0 <= self.robot_noise_mm <= 2, "in [0, 2] mm"),
+            ("robot_noise_rad", 0 <= self.robot_noise_rad <= 0.1, "in [0, 0.1] rad"),
+            ("depth_jitter_mm", 0 <= self.depth_jitter_mm <= 1, "in [0, 1] mm"),
+            ("grid_mm", 0.2 <= self.grid_mm <= 1.0, "in [0.2, 1] mm"),
+            ("heightfield_mm", 0.2 <= self.heightfield_mm <= 1.0, "in [0.2, 1] mm"),
+            ("membrane_sigma_mm", 0.3 <= self.membrane_sigma_mm <= 5, "in [0.3, 5] mm"),
+            ("stalk_mm", 0 <= self.stalk_mm <= 6, "in [0, 6] mm"),
+            ("gel_push_mm", 0 <= self.gel_push_mm <= 10, "in [0, 10] mm"),
+        ]
+        for name, ok, want in checks:
+            value = getattr(self, name)
+            if (isinstance(value, float) and not math.isfinite(value)) or not ok:
+                raise ValueError(f"{ENV_PREFIX}{name.upper()} must be {want}; got {value}")
+
+    @classmethod
+    def from_env(cls, env: Mapping[str, str] | None = None, **overrides: Any) -> SimSettings:
+        return from_env(cls, ENV_PREFIX, env, **overrides)
+
+    def mechanics(self) -> Mechanics:
+        return Mechanics(
+            grid_mm=self.grid_mm,
+            membrane_sigma_mm=self.membrane_sigma_mm,
+            stalk_mm=self.stalk_mm,
+            gel_push_mm=self.gel_push_mm,
+        )
+
+    def optics(self) -> Optics:
+        return Optics(
+            width=self.width, height=self.height, noise_gray=self.camera_noise_gray * self.noise_scale
+        )
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class SimTap:
+    """One tap: its frames (uint8 H×W), the true pin centres (F×127×2 px, x then y) and the pose reached."""
+
+    frames: list[np.ndarray]
+    pins_px: np.ndarray
+    pose: Pose
+    depth_mm: float = 0.0
+
+
+def check_pose(pose: Pose) -> None:
+    """Refuse poses outside the sim's workspace box (x, y in [-150, 150] mm) with SafetyError."""
+    for value, (lo, hi), name in ((pose.x_mm, WORKSPACE_MM[0], "x_mm"), (pose.y_mm, WORKSPACE_MM[1], "y_mm")):
+        if not lo <= value <= hi:
+            raise SafetyError(
+                f"{value:.2f} mm is outside the sim workspace [{lo}, {hi}] mm", field=f"pose.{name}"
+            )
+
+
+def resolve(stimulus: str | Path | Stimulus | None) -> Stimulus | None:
+    """A Stimulus from a built-in name, a JSON path, an instance, or None / "none" for an empty world."""
+    if stimulus is None or isinstance(stimulus, Stimulus):
+        return stimulus
+    if str(stimulus) == "none":
+        return None
+    return stimuli.load(stimulus)
+
+
+class SimRig:
+    """The simulated TacTip on a kinematic arm over one stimulus; every random draw comes from ``seed``."""
+
+    def __init__(
+        self, stimulus: str | Path | Stimulus | None, *, seed: int = 0, settings: SimSettings | None = None
+    ) -> None:
+        self.settings = s = settings or SimSettings()
+        self.sensor = TacTip(s.mechanics())
+        robot, pins, camera = (np.random.default_rng(q) for q in np.random.SeedSequence(seed).spawn(3))
+        self._robot_rng, self._pin_rng = robot, pins
+        self.camera = Camera(s.optics(), camera)
+        self.stimulus = resolve(stimulus)
+        self.world = World(self.stimulus, cell_mm=s.heightfield_mm)
+        self.pose = Pose(x_mm=0.0, y_mm=0.0, theta_rad=0.0)
+        self.rest_px = self.camera.project(self.sensor.tips_rest)
+
+    def __enter__(self) -> SimRig:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def close(self) -> None:
+        self.world.close()
+
+    def load(self, stimulus: str | Path | Stimulus | None) -> None:
+        """Replace the stimulus (None or "none" empties the world)."""
+        new = resolve(stimulus)
+        world = World(new, cell_mm=self.settings.heightfield_mm)
+        self.world.close()
+        self.stimulus, self.world = new, world
+
+    def move(self, pose: Pose) -> Pose:
+        """Move (in the air) to ``pose``; return the pose reached, with robot noise."""
+        check_pose(pose)
+        self.pose = self._reached(pose)
+        return self.pose
+
+    def _reached(self, pose: Pose) -> Pose:
+        s = self.settings
+        k = s.noise_scale
+        dx, dy = self._robot_rng.normal(0.0, s.robot_noise_mm * k, size=2) if k > 0 else (0.0, 0.0)
+        dt = self._robot_rng.normal(0.0, s.robot_noise_rad * k) if k > 0 else 0.0
+        return Pose(
+            x_mm=pose.x_mm + float(dx), y_mm=pose.y_mm + float(dy), theta_rad=pose.theta_rad + float(dt)
+        )
+
+    def press_profile(self, depth_mm: float) -> np.ndarray:
+        """Apex height (mm, work frame) at each frame: down from the clearance, a dwell at depth, back up."""
+        n = self.settings.frames_per_tap
+        start = max(0.0, self.world.top_max_mm) + self.settings.clearance_mm
+        phase = np.arange(n) / (n - 1)
+        press = np.clip(1.25 * np.sin(np.pi * phase), 0.0, 1.0)
+        press[0] = press[-1] = 0.0
+        return start - (start + depth_mm) * press
+
+    def tap(self, pose: Pose, depth_mm: float | None = None) -> SimTap:
+        """Tap at ``pose`` to ``depth_mm`` below z = 0 (the settings' depth unless given)."""
+        s = self.settings
+        check_pose(pose)
+        reached = self._reached(pose)
+        depth = s.depth_mm if depth_mm is None else float(depth_mm)
+        if not (math.isfinite(depth) and 0 < depth <= 10):
+            raise SafetyError(f"tap depth must be in (0, 10] mm; got {depth}", field="depth_mm")
+        if s.noise_scale > 0:
+            depth += float(self._robot_rng.normal(0.0, s.depth_jitter_mm * s.noise_scale))
+        apex = self.press_profile(depth)
+        pen = self.sensor.penetration(
+            self.world, np.array([reached.x_mm, reached.y_mm]), reached.theta_rad, apex
+        )
+        compliance = self.stimulus.compliance if self.stimulus is not None else 0.0
+        tips = self.sensor.pin_tips(pen, compliance)
+        self.pose = reached
+        return self._shoot(tips, reached, depth)
+
+    def neutral(self) -> SimTap:
+        """One frame with the sensor out of contact."""
+        tips = self.sensor.tips_rest[None, :, :]
+        return self._shoot(tips, self.pose, 0.0)
+
+    def _shoot(self, tips: np.ndarray, pose: Pose, depth: float) -> SimTap:
+        s = self.settings
+        pins = self.camera.project(tips)
+        sigma = s.pin_noise_px * s.noise_scale
+        if sigma > 0:
+            pins = pins + self._pin_rng.normal(0.0, sigma, size=pins.shape)
+        frames = self.camera.render(pins, self.camera.optics.height_mm - tips[..., 2])
+        return SimTap(frames=frames, pins_px=pins, pose=pose, depth_mm=depth)
+
+    def truth(self) -> Truth:
+        """The ground truth for scoring: the outline in the work frame (empty for an empty world)."""
+        st = self.stimulus
+        if st is None:
+            return Truth(
+                name="none",
+                outline_mm=Array.of(np.zeros((0, 2))),
+                height_mm=0.0,
+                start_mm=Array.of(np.zeros(2)),
+            )
+        return Truth(
+            name=st.name,
+            outline_mm=Array.of(st.outline_mm),
+            height_mm=st.height_mm,
+            start_mm=Array.of(np.zeros(2)),
+        )

@@ -1,0 +1,149 @@
+"""The simulated TacTip's mechanics: where its 127 pin tips go when the dome presses on a stimulus.
+
+Sensor frame: origin at the dome's apex, z up (towards the internal camera), x/y turned by the
+sensor angle θ relative to the work frame. One tap, physically:
+
+1. the stimulus's surface under the dome is probed once by vertical PyBullet ray casts on a grid;
+2. for each frame, the penetration of the surface into the (undeformed) dome at that frame's height;
+3. a compliant stimulus takes part of the indentation itself, spread over a wider area (its own
+   deflection is smooth), so the skin sees less and softer indentation;
+4. the skin (a membrane under tension) spreads the indentation: deflection = Gaussian of penetration;
+5. each pin is a stalk normal to the skin; its tip rises with the skin and tilts with the skin's local
+   slope (lateral motion = stalk length × slope: why TacTip pins amplify edges), and the gel squeezed out
+   of the contact pushes the tips away from it.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+from scipy.ndimage import gaussian_filter
+
+from shared.rig_messages import N_PINS
+from sim.world import World
+
+
+@dataclasses.dataclass(frozen=True)
+class Mechanics:
+    """Dimensions (mm) of the dome, pins and skin model."""
+
+    radius_mm: float = 20.0
+    rings: int = 6
+    max_polar_deg: float = 80.0
+    stalk_mm: float = 2.5
+    membrane_sigma_mm: float = 1.2
+    gel_push_mm: float = 3.0
+    gel_sigma_mm: float = 4.0
+    object_sigma_mm: float = 3.0
+    grid_mm: float = 0.5
+
+
+def hex_rings(rings: int) -> np.ndarray:
+    """Hexagonal lattice points ring by ring: centre, then 6k points of ring k anticlockwise from +x."""
+    pts = [np.zeros(2)]
+    corners = np.array([[math.cos(math.pi / 3 * j), math.sin(math.pi / 3 * j)] for j in range(7)])
+    for k in range(1, rings + 1):
+        for j in range(6):
+            a, b = corners[j] * k, corners[j + 1] * k
+            for s in range(k):
+                pts.append(a + (b - a) * s / k)
+    return np.array(pts)
+
+
+class TacTip:
+    """Pin geometry of the dome and the mechanics that move the pin tips during a press."""
+
+    def __init__(self, mech: Mechanics | None = None) -> None:
+        self.mech = m = mech or Mechanics()
+        lattice = hex_rings(m.rings)
+        if len(lattice) != N_PINS:
+            raise ValueError(f"{m.rings} rings give {len(lattice)} pins, not {N_PINS}")
+        polar = np.hypot(lattice[:, 0], lattice[:, 1]) / m.rings * math.radians(m.max_polar_deg)
+        azimuth = np.arctan2(lattice[:, 1], lattice[:, 0])
+        r = m.radius_mm
+        self.skin = np.c_[
+            r * np.sin(polar) * np.cos(azimuth), r * np.sin(polar) * np.sin(azimuth), r * (1 - np.cos(polar))
+        ]
+        centre = np.array([0.0, 0.0, r])
+        self.tips_rest = self.skin + m.stalk_mm * (centre - self.skin) / r
+        # membrane grid (sensor frame), big enough for every pin plus the spreading kernels
+        half = r * math.sin(math.radians(m.max_polar_deg)) + 3 * m.membrane_sigma_mm
+        self.n_grid = n = 2 * math.ceil(half / m.grid_mm) + 1
+        axis = (np.arange(n) - n // 2) * m.grid_mm
+        gx, gy = np.meshgrid(axis, axis)
+        self.grid_xy = np.c_[gx.ravel(), gy.ravel()]
+        rr = np.hypot(gx, gy).ravel()
+        self.grid_r = rr
+        self.dome_rise = np.where(rr < r, r - np.sqrt(np.clip(r**2 - rr**2, 0, None)), np.inf)
+        self._bilinear(self.tips_rest[:, :2], axis)
+
+    def _bilinear(self, xy: np.ndarray, axis: np.ndarray) -> None:
+        """Precompute bilinear interpolation of grid fields at the pins' rest positions."""
+        g = self.mech.grid_mm
+        fx = (xy[:, 0] - axis[0]) / g
+        fy = (xy[:, 1] - axis[0]) / g
+        ix, iy = np.floor(fx).astype(int), np.floor(fy).astype(int)
+        tx, ty = fx - ix, fy - iy
+        n = self.n_grid
+        self._idx = np.stack([iy * n + ix, iy * n + ix + 1, (iy + 1) * n + ix, (iy + 1) * n + ix + 1])
+        self._w = np.stack([(1 - tx) * (1 - ty), tx * (1 - ty), (1 - tx) * ty, tx * ty])
+
+    def _at_pins(self, field: np.ndarray) -> np.ndarray:
+        """Field (F × n × n) sampled at the pins (F × 127)."""
+        flat = field.reshape(field.shape[0], -1)
+        return np.einsum("fkp,kp->fp", flat[:, self._idx], self._w)
+
+    def penetration(self, world: World, pose_xy: np.ndarray, theta: float, apex_z: np.ndarray) -> np.ndarray:
+        """Depth (mm, F × n × n) by which the stimulus enters the undeformed dome in each frame."""
+        m = self.mech
+        n = self.n_grid
+        out = np.zeros((len(apex_z), n * n))
+        lowest = float(np.min(apex_z))
+        reach = world.top_max_mm - lowest
+        if world.stimulus is None or reach <= 0:
+            return out.reshape(-1, n, n)
+        r = m.radius_mm
+        r_contact = r if reach >= r else math.sqrt(r**2 - (r - reach) ** 2)
+        cells = np.flatnonzero(self.grid_r <= r_contact + m.grid_mm)
+        c, s = math.cos(theta), math.sin(theta)
+        local = self.grid_xy[cells]
+        work = pose_xy + local @ np.array([[c, s], [-s, c]])
+        surface = world.surface_mm(work, lowest - 0.01)
+        dome = apex_z[:, None] + self.dome_rise[cells][None, :]
+        out[:, cells] = np.clip(surface[None, :] - dome, 0.0, None)
+        return out.reshape(-1, n, n)
+
+    def skin_deflection(self, pen: np.ndarray, compliance: float) -> np.ndarray:
+        """Membrane deflection (mm, F × n × n) from the penetration, after the stimulus takes its share."""
+        g = self.mech.grid_mm
+        if compliance > 0:
+            own = gaussian_filter(
+                pen,
+                sigma=(0, self.mech.object_sigma_mm / g, self.mech.object_sigma_mm / g),
+                mode="constant",
+                truncate=3.0,
+            )
+            pen = np.clip(pen - compliance * own, 0.0, None)
+        sig = self.mech.membrane_sigma_mm / g
+        return gaussian_filter(pen, sigma=(0, sig, sig), mode="constant", truncate=3.0)
+
+    def pin_tips(self, pen: np.ndarray, compliance: float) -> np.ndarray:
+        """Pin tip positions (F × 127 × 3, sensor frame) for the given penetration fields."""
+        m = self.mech
+        g = m.grid_mm
+        defl = self.skin_deflection(pen, compliance)
+        dy, dx = np.gradient(defl, g, axis=(1, 2))
+        gel_sig = m.gel_sigma_mm / g
+        squeeze = gaussian_filter(pen, sigma=(0, gel_sig, gel_sig), mode="constant", truncate=3.0)
+        sy, sx = np.gradient(squeeze, g, axis=(1, 2))
+        w = self._at_pins(defl)
+        wx, wy = self._at_pins(dx), self._at_pins(dy)
+        qx, qy = self._at_pins(sx), self._at_pins(sy)
+        tilt = 1.0 / np.sqrt(1.0 + wx**2 + wy**2)
+        tips = np.broadcast_to(self.tips_rest, (pen.shape[0], N_PINS, 3)).copy()
+        tips[..., 0] += -m.stalk_mm * wx * tilt - m.gel_push_mm * qx
+        tips[..., 1] += -m.stalk_mm * wy * tilt - m.gel_push_mm * qy
+        tips[..., 2] += w + m.stalk_mm * (1.0 - tilt)
+        return tips
