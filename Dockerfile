@@ -1,0 +1,32 @@
+# One image for every Python service of compose.yaml (the command picks the service).
+FROM python:3.11-slim
+
+ENV PYTHONDONTWRITEBYTECODE=1 \
+    PYTHONUNBUFFERED=1 \
+    PIP_NO_CACHE_DIR=1 \
+    PIP_DISABLE_PIP_VERSION_CHECK=1 \
+    OMP_NUM_THREADS=1 \
+    OPENBLAS_NUM_THREADS=1 \
+    MKL_NUM_THREADS=1
+
+RUN groupadd --system --gid 10001 edgetrace \
+ && useradd --system --uid 10001 --gid edgetrace --home-dir /app --shell /usr/sbin/nologin edgetrace \
+ && mkdir -p /data/models /data/results \
+ && chown -R edgetrace:edgetrace /data
+
+WORKDIR /app
+
+# dependencies first, so code changes do not reinstall them
+COPY pyproject.toml constraints.txt README.md ./
+RUN python -c "import tomllib; print('\\n'.join(tomllib.load(open('pyproject.toml', 'rb'))['project']['dependencies']))" \
+    > /tmp/requirements.txt
+RUN pip install -c constraints.txt -r /tmp/requirements.txt
+
+COPY shared ./shared
+COPY services ./services
+COPY sim ./sim
+RUN pip install --no-deps -c constraints.txt . && python -c "import shared, services, sim"
+
+USER edgetrace
+VOLUME ["/data/models", "/data/results"]
+CMD ["edgetrace", "--help"]

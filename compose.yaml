@@ -1,0 +1,127 @@
+# The edgetrace stack: a zenoh router and every service, one image for all Python services.
+#   docker compose --profile sim up     simulated rig (CI, laptops)
+#   docker compose --profile rig up     ABB IRB120 + USB camera (set EDGETRACE_ARM_HOST, EDGETRACE_PINS_SOURCE=usb)
+#   edgetrace up --profile sim          the same services as local processes, no Docker needed
+# The router listens on every interface of the compose network only; the host sees it on loopback.
+
+name: edgetrace
+
+x-python-service: &python-service
+  image: edgetrace:0.1.0
+  build: .
+  init: true
+  restart: unless-stopped
+  depends_on:
+    router:
+      condition: service_healthy
+
+x-common-env: &common-env
+  EDGETRACE_ZENOH_CONNECT: tcp/router:7447
+  EDGETRACE_RIG: ${EDGETRACE_RIG:-sim}
+  EDGETRACE_LOG_LEVEL: ${EDGETRACE_LOG_LEVEL:-INFO}
+  OMP_NUM_THREADS: "1"
+  OPENBLAS_NUM_THREADS: "1"
+  MKL_NUM_THREADS: "1"
+
+services:
+  router:
+    image: eclipse/zenoh:1.10.2
+    init: true
+    restart: unless-stopped
+    command: ["--listen", "tcp/0.0.0.0:7447", "--no-multicast-scouting", "--rest-http-port", "127.0.0.1:8000"]
+    ports:
+      - "127.0.0.1:7447:7447"
+    healthcheck:
+      test: ["CMD", "wget", "-q", "-O", "/dev/null", "http://127.0.0.1:8000/@/*/router"]
+      interval: 10s
+      timeout: 5s
+      retries: 3
+      start_period: 5s
+
+  model:
+    <<: *python-service
+    command: ["python", "-m", "services.model"]
+    environment:
+      <<: *common-env
+      EDGETRACE_MODEL_STORE: /data/models
+    volumes:
+      - models:/data/models
+    healthcheck:
+      test: ["CMD", "python", "-m", "services.launcher.health", "model"]
+      interval: 15s
+      timeout: 10s
+      retries: 3
+      start_period: 30s
+
+  pins:
+    <<: *python-service
+    command: ["python", "-m", "services.pins"]
+    environment:
+      <<: *common-env
+      EDGETRACE_PINS_SOURCE: ${EDGETRACE_PINS_SOURCE:-zenoh}
+    healthcheck:
+      test: ["CMD", "python", "-m", "services.launcher.health", "pins"]
+      interval: 15s
+      timeout: 10s
+      retries: 3
+      start_period: 30s
+
+  coordinator:
+    <<: *python-service
+    command: ["python", "-m", "services.coordinator"]
+    depends_on:
+      router:
+        condition: service_healthy
+      model:
+        condition: service_healthy
+      pins:
+        condition: service_healthy
+      sim:
+        condition: service_healthy
+        required: false
+      arm:
+        condition: service_healthy
+        required: false
+    environment:
+      <<: *common-env
+      EDGETRACE_RESULTS_DIR: /data/results
+    volumes:
+      - results:/data/results
+    healthcheck:
+      test: ["CMD", "python", "-m", "services.launcher.health", "coordinator"]
+      interval: 15s
+      timeout: 10s
+      retries: 3
+      start_period: 30s
+
+  sim:
+    <<: *python-service
+    profiles: ["sim"]
+    command: ["python", "-m", "sim"]
+    environment:
+      <<: *common-env
+    healthcheck:
+      test: ["CMD", "python", "-m", "services.launcher.health", "sim"]
+      interval: 15s
+      timeout: 10s
+      retries: 3
+      start_period: 60s
+
+  arm:
+    <<: *python-service
+    profiles: ["rig"]
+    command: ["python", "-m", "services.arm"]
+    environment:
+      <<: *common-env
+      EDGETRACE_ARM_HOST: ${EDGETRACE_ARM_HOST:-127.0.0.1}
+      EDGETRACE_ARM_PORT: ${EDGETRACE_ARM_PORT:-5000}
+    healthcheck:
+      test: ["CMD", "python", "-m", "services.launcher.health", "arm"]
+      interval: 15s
+      timeout: 10s
+      retries: 3
+      start_period: 30s
+
+volumes:
+  models:
+  results:

@@ -1,0 +1,1 @@
+"""Run compose.yaml's services as local processes around a Python zenoh router (no Docker needed)."""

@@ -1,0 +1,83 @@
+"""``edgetrace up [--profile sim]``: compose.yaml's services as local processes until Ctrl-C or ``down``."""
+
+from __future__ import annotations
+
+import argparse
+import os
+import signal
+import sys
+import threading
+from pathlib import Path
+
+from services.launcher.compose import DEFAULT_FILE
+from services.launcher.stack import LocalStack
+from services.launcher.state import DEFAULT_STATE, StackState, record
+from shared.errors import EdgetraceError
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--profile",
+        default=None,
+        help="compose profile to start besides the services without one (sim or rig)",
+    )
+    parser.add_argument("--file", type=Path, default=DEFAULT_FILE, help="compose file (default: %(default)s)")
+    parser.add_argument(
+        "--logs", type=Path, default=None, help="log folder (default: runs/stack-<timestamp>/)"
+    )
+    parser.add_argument(
+        "--data",
+        type=Path,
+        default=None,
+        help="where named volumes live locally (default: .edgetrace/volumes/)",
+    )
+    parser.add_argument("--state", type=Path, default=DEFAULT_STATE, help="state file for 'edgetrace down'")
+    parser.add_argument("--timeout-s", type=float, default=120.0, help="how long to wait for every service")
+
+
+def run(args: argparse.Namespace) -> int:
+    stop = threading.Event()
+    _interrupt_on_term()
+    stack = LocalStack(args.profile, args.file, args.logs, data_dir=args.data, timeout_s=args.timeout_s)
+    try:
+        stack.start()
+    except KeyboardInterrupt:
+        print("interrupted; stopped everything", file=sys.stderr)
+        return 130
+    except EdgetraceError as exc:
+        print(f"edgetrace up failed: {exc}", file=sys.stderr)
+        return 1
+    try:
+        _save_state(stack, args.state)
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(sig, lambda *_: stop.set())
+        print(stack.table(), flush=True)
+        print("ready; Ctrl-C or 'edgetrace down' stops the stack", flush=True)
+        dead = stack.wait(stop)
+        for proc in dead:
+            print(f"service died: {proc.report()}", file=sys.stderr, flush=True)
+        return 1 if dead else 0
+    finally:
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(sig, signal.SIG_IGN)  # stopping must not be cut short by a second Ctrl-C
+        stack.stop()
+        args.state.unlink(missing_ok=True)
+        print("stack stopped", flush=True)
+
+
+def _interrupt_on_term() -> None:
+    """While starting, SIGTERM behaves like Ctrl-C, so the half-started stack is stopped."""
+
+    def handler(*_: object) -> None:
+        raise KeyboardInterrupt
+
+    signal.signal(signal.SIGTERM, handler)
+
+
+def _save_state(stack: LocalStack, path: Path) -> None:
+    StackState(
+        launcher=record("launcher", os.getpid()),
+        endpoint=stack.endpoint,
+        log_dir=str(stack.log_dir),
+        processes=[record(p.name, p.pid) for p in stack.processes],
+    ).save(path)

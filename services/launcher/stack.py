@@ -1,0 +1,320 @@
+"""LocalStack: compose.yaml's services of one profile as local processes around a Python zenoh router.
+
+    with LocalStack(profile="sim") as stack:
+        with Bus(stack.bus_config) as bus:
+            ...
+
+The ``router`` service is replaced by ``python -m shared.router`` on a free loopback port; every other
+service of the profile runs with its compose command and environment (``EDGETRACE_ZENOH_CONNECT`` pointed
+at that router, container paths under its volumes mapped to local folders), started in ``depends_on``
+order once its dependencies' liveliness tokens are up. Each process gets its own session and process
+group, so a terminal's Ctrl-C reaches only the launcher, which stops them in reverse order.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import datetime as dt
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from collections.abc import Iterable, Mapping
+from pathlib import Path
+
+from services.launcher.compose import DEFAULT_FILE, ROOT, ROUTER, Compose, Service, load
+from shared.bus import Bus, BusConfig
+from shared.errors import EdgetraceError
+from shared.keys import AliveKey, alive
+from shared.router import free_port
+
+STOP_TIMEOUT_S = 5.0
+TAIL_LINES = 20
+_PYTHONS = ("python", "python3", "python3.11")
+
+
+class StackError(EdgetraceError):
+    """A service of the local stack failed to start, died, or did not come up in time."""
+
+    code = "stack"
+
+
+@dataclasses.dataclass
+class Process:
+    """One running process of the stack and where it logs."""
+
+    name: str
+    popen: subprocess.Popen[bytes]
+    log: Path
+
+    @property
+    def pid(self) -> int:
+        return self.popen.pid
+
+    def tail(self, lines: int = TAIL_LINES) -> str:
+        """The last ``lines`` lines of this process's log."""
+        try:
+            text = self.log.read_text(errors="replace")
+        except OSError:
+            return ""
+        return "\n".join(text.splitlines()[-lines:])
+
+    def report(self) -> str:
+        """How this process is (exit code, or still running) with its last log lines."""
+        code = self.popen.poll()
+        state = "is still running" if code is None else f"exited with code {code}"
+        body = "\n".join(f"    {line}" for line in self.tail().splitlines()) or "    (empty log)"
+        return f"{self.name} (pid {self.pid}) {state}; last lines of {self.log}:\n{body}"
+
+
+@dataclasses.dataclass(frozen=True)
+class Status:
+    name: str
+    pid: int
+    running: bool
+    key: str | None
+
+
+class _Tokens:
+    """The liveliness tokens on the router, kept current from the bus's liveliness events."""
+
+    def __init__(self) -> None:
+        self.present: dict[str, set[str]] = {}
+        self.changed = threading.Condition()
+
+    def on_token(self, token: AliveKey, present: bool) -> None:
+        with self.changed:
+            instances = self.present.setdefault(token.service, set())
+            if present:
+                instances.add(token.instance)
+            else:
+                instances.discard(token.instance)
+            self.changed.notify_all()
+
+    def up(self, service: str) -> bool:
+        return bool(self.present.get(service))
+
+    def key(self, service: str, pid: int) -> str | None:
+        """The token of ``service`` whose instance is that pid (``host-pid``), else any of its tokens."""
+        instances = sorted(self.present.get(service, ()))
+        mine = [i for i in instances if i.endswith(f"-{pid}")]
+        chosen = mine or instances
+        return alive(service, chosen[0]) if chosen else None
+
+
+class LocalStack:
+    """A profile of compose.yaml as local processes; on exit all stop (reverse order, TERM then KILL)."""
+
+    def __init__(
+        self,
+        profile: str | None = "sim",
+        compose_file: Path | str = DEFAULT_FILE,
+        log_dir: Path | str | None = None,
+        env: Mapping[str, str] | None = None,
+        *,
+        data_dir: Path | str | None = None,
+        timeout_s: float = 120.0,
+        python: str = sys.executable,
+    ) -> None:
+        self.profile = profile
+        self.compose_file = Path(compose_file).resolve()
+        self.log_dir = Path(log_dir) if log_dir else None
+        self.data_dir = Path(data_dir) if data_dir else ROOT / ".edgetrace" / "volumes"
+        self.env = dict(env or {})
+        self.timeout_s = timeout_s
+        self.python = python
+        self.endpoint = ""
+        self.processes: list[Process] = []
+        self._bus: Bus | None = None
+        self._tokens = _Tokens()
+        self._stopped = False
+
+    def __enter__(self) -> LocalStack:
+        self.start()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()
+
+    @property
+    def bus_config(self) -> BusConfig:
+        """How a client joins this stack's router."""
+        if not self.endpoint:
+            raise StackError("the stack is not started")
+        return BusConfig(connect=(self.endpoint,), connect_timeout_s=10.0)
+
+    def start(self) -> None:
+        """Start the router, then each service once its dependencies are up; wait for every token."""
+        compose = load(self.compose_file)
+        services = compose.select(self.profile)
+        if self.log_dir is None:
+            self.log_dir = _new_run_dir(ROOT / "runs")
+        self.log_dir.mkdir(parents=True, exist_ok=True)
+        try:
+            self._start_router()
+            started: set[str] = set()
+            for service in services:
+                self._wait_up([d for d in service.depends_on if d in started or d == ROUTER])
+                self._spawn(service.name, self._command(service), self._service_env(compose, service))
+                started.add(service.name)
+            self._wait_up([s.name for s in services])
+        except BaseException:
+            self.stop()
+            raise
+
+    def statuses(self) -> list[Status]:
+        """Every process of the stack: pid, whether it runs, its liveliness key."""
+        with self._tokens.changed:
+            return [
+                Status(p.name, p.pid, p.popen.poll() is None, self._tokens.key(p.name, p.pid))
+                for p in self.processes
+            ]
+
+    def dead(self) -> list[Process]:
+        """Processes of the stack that have exited."""
+        return [p for p in self.processes if p.popen.poll() is not None]
+
+    def table(self) -> str:
+        """The status table ``edgetrace up`` prints."""
+        rows = [("SERVICE", "PID", "STATE", "LIVELINESS KEY")]
+        rows += [
+            (s.name, str(s.pid), "running" if s.running else "exited", s.key or "-") for s in self.statuses()
+        ]
+        widths = [max(len(r[i]) for r in rows) for i in range(3)]
+        lines = [
+            "  ".join(c.ljust(w) for c, w in zip(r[:3], widths, strict=True)) + "  " + r[3] for r in rows
+        ]
+        head = (
+            f"edgetrace stack (profile {self.profile or 'none'}), router {self.endpoint}, logs {self.log_dir}"
+        )
+        return "\n".join([head, *lines])
+
+    def wait(self, stop: threading.Event, poll_s: float = 0.2) -> list[Process]:
+        """Block until ``stop`` is set or a process exits; return the processes that exited."""
+        while not stop.wait(poll_s):
+            if dead := self.dead():
+                return dead
+        return []
+
+    def stop(self, timeout_s: float = STOP_TIMEOUT_S) -> None:
+        """Stop services in reverse start order, the router last, within ``timeout_s`` (idempotent)."""
+        if self._stopped:
+            return
+        self._stopped = True
+        deadline = time.monotonic() + timeout_s
+        services = [p for p in reversed(self.processes) if p.name != ROUTER]
+        routers = [p for p in self.processes if p.name == ROUTER]
+        for i, proc in enumerate(services):
+            terminate(proc.popen, _share(deadline, len(services) + len(routers) - i))
+        if self._bus is not None:
+            self._bus.close()
+        for proc in routers:
+            terminate(proc.popen, _share(deadline, 1))
+
+    def _start_router(self) -> None:
+        self.endpoint = f"tcp/127.0.0.1:{free_port()}"
+        cmd = [self.python, "-m", "shared.router", "--listen", self.endpoint]
+        env = {**os.environ, **_ONE_THREAD, "PYTHONUNBUFFERED": "1"}
+        self._spawn(ROUTER, cmd, env)
+        self._bus = Bus(self.bus_config, workers=1)
+        self._bus.watch_alive(self._tokens.on_token)
+        self._wait_up([ROUTER])
+
+    def _spawn(self, name: str, cmd: list[str], env: Mapping[str, str]) -> None:
+        assert self.log_dir is not None
+        log = self.log_dir / f"{name}.log"
+        with log.open("ab") as out:
+            popen = subprocess.Popen(
+                cmd,
+                cwd=self.compose_file.parent,
+                env=dict(env),
+                stdin=subprocess.DEVNULL,
+                stdout=out,
+                stderr=subprocess.STDOUT,
+                start_new_session=True,
+            )
+        self.processes.append(Process(name, popen, log))
+
+    def _command(self, service: Service) -> list[str]:
+        cmd = list(service.command)
+        if not cmd:
+            raise StackError(f"service {service.name!r} has no command in {self.compose_file}")
+        if cmd[0] in _PYTHONS:
+            cmd[0] = self.python
+        return cmd
+
+    def _service_env(self, compose: Compose, service: Service) -> dict[str, str]:
+        env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+        mapped = {k: self._local_path(compose, service, v) for k, v in service.environment.items()}
+        env.update(mapped)
+        env["EDGETRACE_ZENOH_CONNECT"] = self.endpoint
+        env.update(self.env)
+        return env
+
+    def _local_path(self, compose: Compose, service: Service, value: str) -> str:
+        """``value`` with a container path under one of the service's mounts replaced by the local folder."""
+        for mount in service.mounts:
+            if value == mount.target or value.startswith(mount.target.rstrip("/") + "/"):
+                local = self.data_dir / mount.source if mount.named else (compose.path.parent / mount.source)
+                local.mkdir(parents=True, exist_ok=True)
+                return str(local.resolve()) + value[len(mount.target.rstrip("/")) :]
+        return value
+
+    def _wait_up(self, services: Iterable[str]) -> None:
+        """Wait for the liveliness tokens of ``services``; raise StackError (with the log tail) if one of
+        the processes exits first or the timeout passes."""
+        wanted = list(services)
+        deadline = time.monotonic() + self.timeout_s
+        with self._tokens.changed:
+            while not all(self._tokens.up(s) for s in wanted):
+                if dead := self.dead():
+                    raise StackError(
+                        "a service died while the stack started:\n" + "\n".join(p.report() for p in dead)
+                    )
+                remaining = deadline - time.monotonic()
+                if remaining <= 0:
+                    late = [s for s in wanted if not self._tokens.up(s)]
+                    tails = "\n".join(p.report() for p in self.processes if p.name in late)
+                    raise StackError(f"not alive after {self.timeout_s:g} s: {late}\n{tails}")
+                # a token wakes us at once; the short timeout only notices processes that exit
+                self._tokens.changed.wait(min(remaining, 0.2))
+
+
+_ONE_THREAD = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+
+
+def terminate(popen: subprocess.Popen[bytes], timeout_s: float) -> None:
+    """SIGTERM the process group of ``popen``, SIGKILL it after ``timeout_s``; reap the leader."""
+    if popen.poll() is None:
+        _signal_group(popen.pid, signal.SIGTERM)
+        try:
+            popen.wait(timeout=max(timeout_s, 0.05))
+        except subprocess.TimeoutExpired:
+            _signal_group(popen.pid, signal.SIGKILL)
+            popen.wait()
+    _signal_group(popen.pid, signal.SIGKILL)  # anything the service itself left behind
+
+
+def _signal_group(pgid: int, sig: signal.Signals) -> None:
+    with contextlib.suppress(ProcessLookupError, PermissionError):
+        os.killpg(pgid, sig)
+
+
+def _share(deadline: float, remaining_processes: int) -> float:
+    """An equal share of the time left to ``deadline`` for each process still to stop."""
+    return max(deadline - time.monotonic(), 0.0) / max(remaining_processes, 1)
+
+
+def _new_run_dir(base: Path) -> Path:
+    stamp = dt.datetime.now().strftime("%Y%m%d-%H%M%S")
+    for n in range(1000):
+        path = base / (f"stack-{stamp}" if n == 0 else f"stack-{stamp}-{n}")
+        try:
+            path.mkdir(parents=True)
+            return path
+        except FileExistsError:
+            continue
+    raise StackError(f"cannot create a run folder under {base}")
