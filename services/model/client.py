@@ -1,0 +1,94 @@
+"""ModelClient: the model server's operations over zenoh, with the shapes of OnlineModel's.
+
+    with Bus(BusConfig.from_env()) as bus:
+        model = ModelClient(bus, "sim-circle")
+        model.set_reference(taxels)
+        line = model.add_line(line_taxels, positions_mm)
+        p = model.predict(taxels)           # Prediction(r_mm, phi, r_sd_mm, revision, log_density)
+
+Errors come back as shared.errors.RemoteError carrying the server's code (not_found, conflict, bad_message…).
+"""
+
+from __future__ import annotations
+
+import builtins
+
+import numpy as np
+
+from services.model.online import LineResult, Prediction
+from shared import keys
+from shared.bus import Bus
+from shared.keys import ModelOp
+from shared.messages import Array
+from shared.model_messages import (
+    AddLineRequest,
+    ExportReply,
+    ImportRequest,
+    LineReply,
+    ModelInfo,
+    ModelList,
+    PredictBatchRequest,
+    PredictionBatchReply,
+    PredictionReply,
+    PredictRequest,
+    ResetReply,
+    SetReferenceRequest,
+)
+from shared.rig_messages import Empty
+
+QUICK_S = 10.0
+FIT_S = 120.0
+
+
+class ModelClient:
+    """One named model on the model server."""
+
+    def __init__(self, bus: Bus, name: str) -> None:
+        self.bus = bus
+        self.name = keys.check_name(name, "model name")
+
+    @staticmethod
+    def list(bus: Bus, timeout_s: float = QUICK_S) -> ModelList:
+        """Every model the server holds, and any store file it could not load."""
+        return bus.request(keys.models_list(), Empty(), ModelList, timeout_s=timeout_s)
+
+    def _key(self, op: ModelOp) -> str:
+        return keys.model(self.name, op)
+
+    def set_reference(self, taxels: np.ndarray, sigma_n: float | None = None) -> ModelInfo:
+        req = SetReferenceRequest(taxels=Array.of(np.asarray(taxels, dtype=np.float64)), sigma_n=sigma_n)
+        return self.bus.request(self._key(ModelOp.SET_REFERENCE), req, ModelInfo, timeout_s=QUICK_S)
+
+    def add_line(self, taxels: np.ndarray, positions_mm: np.ndarray, timeout_s: float = FIT_S) -> LineResult:
+        req = AddLineRequest(taxels=Array.of(np.asarray(taxels, dtype=np.float64)),
+                             positions_mm=Array.of(np.asarray(positions_mm, dtype=np.float64)))
+        r = self.bus.request(self._key(ModelOp.ADD_LINE), req, LineReply, timeout_s=timeout_s)
+        return LineResult(r.edge_mm, r.phi, r.bracketed, r.added, r.revision, r.n_taps,
+                          np.array(r.r_mm.numpy()), np.array(r.dissimilarity.numpy()))
+
+    def predict(self, taxels: np.ndarray) -> Prediction:
+        req = PredictRequest(taxels=Array.of(np.asarray(taxels, dtype=np.float64)))
+        r = self.bus.request(self._key(ModelOp.PREDICT), req, PredictionReply, timeout_s=QUICK_S)
+        return Prediction(r.r_mm, r.phi, r.r_sd_mm, r.revision, r.log_density)
+
+    def predict_batch(self, taxels: np.ndarray, timeout_s: float = FIT_S) -> builtins.list[Prediction]:
+        req = PredictBatchRequest(taxels=Array.of(np.asarray(taxels, dtype=np.float64)))
+        r = self.bus.request(self._key(ModelOp.PREDICT_BATCH), req, PredictionBatchReply, timeout_s=timeout_s)
+        cols = [r.r_mm.numpy(), r.phi.numpy(), r.r_sd_mm.numpy(), r.log_density.numpy()]
+        return [Prediction(float(a), float(b), float(c), r.revision, float(d))
+                for a, b, c, d in zip(*cols, strict=True)]
+
+    def info(self) -> ModelInfo:
+        return self.bus.request(self._key(ModelOp.INFO), Empty(), ModelInfo, timeout_s=QUICK_S)
+
+    def export(self) -> bytes:
+        """The model as one ModelDocument (msgpack bytes)."""
+        return self.bus.request(self._key(ModelOp.EXPORT), Empty(), ExportReply, timeout_s=FIT_S).document
+
+    def import_(self, document: bytes, replace: bool = False) -> ModelInfo:
+        req = ImportRequest(document=document, replace=replace)
+        return self.bus.request(self._key(ModelOp.IMPORT), req, ModelInfo, timeout_s=FIT_S)
+
+    def reset(self) -> ResetReply:
+        """Remove the model and its file."""
+        return self.bus.request(self._key(ModelOp.RESET), Empty(), ResetReply, timeout_s=QUICK_S)

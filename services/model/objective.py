@@ -1,0 +1,107 @@
+"""The GP-LVM objective: the log marginal likelihood of the paper's eq. 1 and its analytic gradients.
+
+    L = −(D/2) log|K| − ½ tr(K⁻¹ Y Yᵀ) − (D n/2) log 2π,   K = K_f(X, X) + σn² I
+
+(the authors' code scaled log|K| by n instead of D; this is the correct form). With α = K⁻¹Y and
+W = ∂L/∂K = ½(ααᵀ − D K⁻¹) every gradient is a weighted sum over W∘K_f. One Cholesky per evaluation;
+if it fails, jitter (1e-6 · mean diagonal, ×10 per retry) is added to the diagonal.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from scipy import linalg
+
+from services.model.dataset import Dataset
+from services.model.kernel import Hyper, cross, scaled_sq_dists
+from shared.errors import EdgetraceError
+
+_JITTER_TRIES = 6
+
+
+class NumericalError(EdgetraceError):
+    """The covariance stayed singular after every jitter retry."""
+
+    code = "numerical"
+
+
+@dataclass(frozen=True)
+class Evaluation:
+    """L and its gradients: θ as (∂/∂log σf, ∂/∂log l_r, ∂/∂log l_φ), σn, and every input (n×2: r, φ)."""
+
+    value: float
+    grad_hyper: np.ndarray
+    grad_log_sigma_n: float
+    grad_x: np.ndarray
+
+
+def cholesky(k: np.ndarray) -> tuple[np.ndarray, float]:
+    """Lower Cholesky factor of ``k`` and the jitter it needed (0.0 when none)."""
+    jitter = 0.0
+    scale = 1e-6 * float(np.mean(np.diag(k)))
+    for _ in range(_JITTER_TRIES):
+        try:
+            kj = k if jitter == 0.0 else k + jitter * np.eye(k.shape[0])
+            return linalg.cholesky(kj, lower=True, check_finite=False), jitter
+        except linalg.LinAlgError:
+            jitter = scale if jitter == 0.0 else jitter * 10.0
+    raise NumericalError(
+        f"covariance is not positive definite even with jitter {jitter:.3g}; "
+        "σn may be too small for these taps, or taps are duplicated"
+    )
+
+
+def inverse_from_cholesky(chol: np.ndarray) -> np.ndarray:
+    """K⁻¹ from its lower Cholesky factor (LAPACK potri, a third of the cost of solving against I)."""
+    inv, info = linalg.lapack.dpotri(chol, lower=True)
+    if info != 0:
+        raise NumericalError(f"inverting the covariance failed (LAPACK potri info={info})")
+    return np.tril(inv) + np.tril(inv, -1).T
+
+
+def covariance(hyper: Hyper, sigma_n: float, x: np.ndarray) -> np.ndarray:
+    """K = K_f(x, x) + σn² I."""
+    k = cross(hyper, x, x)
+    k[np.diag_indices_from(k)] += sigma_n**2
+    return k
+
+
+def log_marginal_likelihood(hyper: Hyper, sigma_n: float, data: Dataset) -> Evaluation:
+    """L(θ, σn, X; Y) of eq. 1 with every analytic gradient."""
+    r2, phi2 = scaled_sq_dists(hyper, data.x, data.x)
+    kf = hyper.sigma_f**2 * np.exp(-0.5 * (r2 + phi2))
+    k = kf.copy()
+    k[np.diag_indices_from(k)] += sigma_n**2
+    chol, _ = cholesky(k)
+    n, d = data.n, data.d
+    k_inv = inverse_from_cholesky(chol)
+    if data.s is not None:
+        m = k_inv @ data.s
+        quad = float(np.trace(m))
+        aat = m @ k_inv
+    else:
+        alpha = k_inv @ data.y
+        quad = float(np.sum(data.y * alpha))
+        aat = alpha @ alpha.T
+    logdet = 2.0 * float(np.sum(np.log(np.diag(chol))))
+    value = -0.5 * d * logdet - 0.5 * quad - 0.5 * d * n * math.log(2.0 * math.pi)
+    aat = 0.5 * (aat + aat.T)  # symmetric in exact arithmetic; rounding is not
+    w = 0.5 * (aat - d * k_inv)
+    return Evaluation(value, *_gradients(hyper, sigma_n, data.x, w, kf, r2, phi2))
+
+
+def _gradients(
+    hyper: Hyper, sigma_n: float, x: np.ndarray, w: np.ndarray, kf: np.ndarray,
+    r2: np.ndarray, phi2: np.ndarray,
+) -> tuple[np.ndarray, float, np.ndarray]:
+    """Chain rule from W = ∂L/∂K to θ, σn and the inputs (r2, phi2: the scaled squared distances)."""
+    wk = w * kf
+    grad_hyper = np.array([2.0 * wk.sum(), float(np.sum(wk * r2)), float(np.sum(wk * phi2))])
+    grad_sn = 2.0 * sigma_n**2 * float(np.trace(w))
+    row = wk.sum(axis=1)
+    scales = np.array([hyper.l_r, hyper.l_phi]) ** 2
+    grad_x = -2.0 * (x * row[:, None] - wk @ x) / scales
+    return grad_hyper, grad_sn, grad_x
