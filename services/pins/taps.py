@@ -25,6 +25,8 @@ from shared.rig_messages import TapEvent
 
 log = logging.getLogger(__name__)
 
+START_GRACE_S = 0.2
+
 ExtractorFactory = Callable[[np.ndarray, "TapExtractor | None"], TapExtractor]
 
 
@@ -129,6 +131,9 @@ class TapCollector:
                 self._changed.notify_all()
 
     def _running(self, tap_id: int, index: int | None) -> _Tap:
+        if tap_id not in self._taps and tap_id > max(self._taps, default=self._forgotten_below):
+            # a frame may overtake its start event when the two arrive on different threads
+            self._changed.wait_for(lambda: tap_id in self._taps, timeout=START_GRACE_S)
         tap = self._taps.get(tap_id)
         if tap is None:
             raise NotFound(f"frame {index} is for unknown tap {tap_id} (no start event seen)", field="tap_id")

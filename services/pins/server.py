@@ -1,0 +1,118 @@
+"""The pins service: frames from the configured source and tap events from the arm in, per-tap taxels out.
+
+    keys.tap_taxels(rig, "*")  TaxelsRequest → TapTaxels   waits (bounded) for that tap to complete
+    keys.neutral(rig)          Empty → NeutralReply         recaptures the neutral frame
+
+Bad frames never stop the service: the tap they belong to fails with the error naming the problem, and
+a request for that tap gets it as an error reply; frames for no known tap are logged and dropped.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+from collections.abc import Callable
+
+import numpy as np
+
+from services.pins.extract import TapExtractor
+from services.pins.settings import PinsSettings
+from services.pins.source import FrameSource
+from services.pins.source_replay import ReplaySource
+from services.pins.source_usb import UsbSource
+from services.pins.source_zenoh import ZenohSource
+from services.pins.taps import TapCollector
+from shared import keys
+from shared.bus import Bus
+from shared.config import rig_name
+from shared.errors import EdgetraceError, HardwareError
+from shared.messages import Array
+from shared.rig_messages import Empty, NeutralReply, TapEvent, TapTaxels, TaxelsRequest
+
+log = logging.getLogger(__name__)
+
+RETRY_S = 1.0
+
+
+def make_source(settings: PinsSettings, bus: Bus, rig: str) -> FrameSource:
+    """The frame source ``settings.source.source`` names."""
+    kind = settings.source.source
+    if kind == "zenoh":
+        return ZenohSource(bus, rig)
+    if kind == "usb":
+        return UsbSource(settings.source)
+    return ReplaySource(settings.source.device)
+
+
+class PinsService:
+    """Wires a source, the tap events and the two queryables around one TapCollector."""
+
+    def __init__(self, bus: Bus, settings: PinsSettings, rig: str) -> None:
+        self.bus, self.settings, self.rig = bus, settings, rig
+        self.collector = TapCollector(self._extractor, keep=settings.keep_taps)
+        self.source = make_source(settings, bus, rig)
+        self.rejected = 0
+        self._stop = threading.Event()
+        self._pump = threading.Thread(target=self._run, name="pins-frames", daemon=True)
+
+    def _extractor(self, image: np.ndarray, previous: TapExtractor | None) -> TapExtractor:
+        return TapExtractor(image, detect=self.settings.detect, track=self.settings.track,
+                            previous=previous.neutral_pins if previous else None)
+
+    def start(self) -> None:
+        self.bus.subscribe(keys.tap_events(self.rig), TapEvent, self._on_event)
+        self.bus.serve_keyed(keys.tap_taxels(self.rig, "*"), TaxelsRequest, self._taxels)
+        self.bus.serve(keys.neutral(self.rig), Empty, self._neutral)
+        self.source.connect()
+        self._pump.start()
+        log.info("pins serving %s from %s", keys.tap_taxels(self.rig, "*"), self.source.name)
+
+    def close(self) -> None:
+        self._stop.set()
+        if self._pump.is_alive():
+            self._pump.join(timeout=2.0)
+        self.source.disconnect()
+
+    def _on_event(self, _key: str, event: TapEvent) -> None:
+        try:
+            self.collector.on_event(event)
+        except EdgetraceError as exc:
+            log.warning("tap event refused: %s", exc)
+
+    def _run(self) -> None:
+        """Feed every frame of the source to the collector until stopped or the recording ends."""
+        while not self._stop.is_set():
+            try:
+                item = self.source.read(timeout_s=0.2)
+            except HardwareError as exc:
+                log.error("%s; retrying in %.0f s", exc, RETRY_S)
+                self._stop.wait(RETRY_S)
+                continue
+            if item is None:
+                if self.source.exhausted:
+                    log.info("%s has no more frames", self.source.name)
+                    return
+                continue
+            try:
+                self.collector.add_frame(item.image, tap_id=item.tap_id, index=item.index,
+                                         stamp_s=item.stamp_s)
+            except EdgetraceError as exc:
+                self.rejected += 1
+                log.warning("frame rejected: %s", exc)
+
+    def _taxels(self, key: str, request: TaxelsRequest) -> TapTaxels:
+        _rig, tap_id = keys.parse_tap_taxels(key)
+        result = self.collector.wait(tap_id, request.timeout_s)
+        return TapTaxels(tap_id=tap_id, taxels=Array.of(result.taxels), pins_found=result.pins_found,
+                         frames_used=result.frames_used, peak_frame=result.peak_frame)
+
+    def _neutral(self, _request: Empty) -> NeutralReply:
+        neutral = self.collector.recapture()
+        return NeutralReply(pins_found=len(neutral.extractor.neutral_pins), stamp_s=neutral.stamp_s)
+
+
+def setup(bus: Bus) -> Callable[[], None]:
+    """run_service's setup: settings from the environment, then serve; returns the closer."""
+    service = PinsService(bus, PinsSettings.from_env(), rig_name())
+    service.start()
+    return service.close

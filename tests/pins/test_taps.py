@@ -1,0 +1,128 @@
+"""TapCollector: frames between start and end events, completion, waiting, bounded memory, bad input."""
+
+from __future__ import annotations
+
+import threading
+
+import numpy as np
+import pytest
+
+from services.pins.errors import BadFrame, NoFrames
+from services.pins.extract import TapExtractor
+from services.pins.taps import TapCollector
+from shared.errors import Conflict, HardwareError, NotFound, RequestTimeout
+from shared.rig_messages import Pose, TapEvent
+
+from .synth import tap_frames
+
+W, H = 320, 320
+POSE = Pose(x_mm=0.0, y_mm=0.0)
+
+
+def event(tap_id: int, phase: str, frames: int = 0) -> TapEvent:
+    return TapEvent(tap_id=tap_id, phase=phase, stamp_s=0.0, pose=POSE, frames=frames)  # type: ignore[arg-type]
+
+
+def make(image: np.ndarray, previous: TapExtractor | None) -> TapExtractor:
+    return TapExtractor(image, previous=previous.neutral_pins if previous else None)
+
+
+@pytest.fixture(scope="module")
+def tap() -> list[np.ndarray]:
+    return tap_frames(W, H, frames=6, seed=1)[0]
+
+
+def run_tap(c: TapCollector, tap_id: int, frames: list[np.ndarray], *, announce: bool = True) -> None:
+    c.on_event(event(tap_id, "start"))
+    for i, f in enumerate(frames):
+        c.add_frame(f, tap_id=tap_id, index=i)
+    c.on_event(event(tap_id, "end", len(frames) if announce else 0))
+
+
+def test_a_tap_completes_at_its_end_once_its_frames_arrived(tap):
+    c = TapCollector(make)
+    c.on_event(event(0, "start"))
+    for i, f in enumerate(tap[:3]):
+        c.add_frame(f, tap_id=0, index=i)
+    c.on_event(event(0, "end", len(tap)))
+    with pytest.raises(RequestTimeout, match=r"not complete after 0\.05 s: it has 3 frames of 6, ended"):
+        c.wait(0, 0.05)
+    got: list[object] = []
+    waiter = threading.Thread(target=lambda: got.append(c.wait(0, 5.0)))
+    waiter.start()
+    for i, f in enumerate(tap[3:], start=3):
+        c.add_frame(f, tap_id=0, index=i)
+    waiter.join(5.0)
+    result = got[0]
+    assert result.frames_used == 6 and result.pins_found == 127  # type: ignore[attr-defined]
+    assert c.neutral is not None
+
+
+def test_frames_for_unknown_or_finished_taps_are_refused(tap):
+    c = TapCollector(make)
+    with pytest.raises(NotFound, match="frame 0 is for unknown tap 4"):
+        c.add_frame(tap[0], tap_id=4, index=0)
+    run_tap(c, 1, tap)
+    with pytest.raises(Conflict, match="frame 6 is for tap 1, which has finished"):
+        c.add_frame(tap[0], tap_id=1, index=6)
+    with pytest.raises(Conflict, match="frame 3 arrived where frame 0 was due"):
+        c.on_event(event(2, "start"))
+        c.add_frame(tap[0], tap_id=2, index=3)
+    assert c.wait(1, 1.0).frames_used == 6
+
+
+def test_a_bad_frame_fails_its_tap_and_the_next_tap_works(tap):
+    c = TapCollector(make)
+    run_tap(c, 0, tap)
+    c.on_event(event(1, "start"))
+    c.add_frame(tap[0], tap_id=1, index=0)
+    with pytest.raises(BadFrame, match="tap 1 frame 1: frame is 320×200"):
+        c.add_frame(np.zeros((200, 320), np.uint8), tap_id=1, index=1)
+    for i, f in enumerate(tap[2:], start=2):
+        c.add_frame(f, tap_id=1, index=i)
+    c.on_event(event(1, "end", len(tap)))
+    with pytest.raises(BadFrame, match="tap 1 frame 1"):
+        c.wait(1, 1.0)
+    run_tap(c, 2, tap)
+    assert c.wait(2, 1.0).pins_found == 127
+
+
+def test_a_tap_with_no_frames_and_a_failed_tap_are_errors(tap):
+    c = TapCollector(make)
+    c.on_event(event(0, "start"))
+    c.on_event(event(0, "end", 0))
+    with pytest.raises(NoFrames, match="tap 0 has no frames"):
+        c.wait(0, 1.0)
+    c.on_event(event(1, "start"))
+    c.on_event(event(1, "failed"))
+    with pytest.raises(HardwareError, match="tap 1 failed"):
+        c.wait(1, 1.0)
+
+
+def test_only_the_last_taps_are_kept(tap):
+    c = TapCollector(make, keep=3)
+    for tap_id in range(5):
+        run_tap(c, tap_id, tap[:2])
+    with pytest.raises(NotFound, match="tap 1 is no longer kept"):
+        c.wait(1, 1.0)
+    assert c.wait(4, 1.0).frames_used == 2
+    with pytest.raises(Conflict, match="started twice"):
+        c.on_event(event(0, "start"))
+
+
+def test_camera_frames_join_the_open_tap_and_idle_frames_feed_the_neutral(tap):
+    c = TapCollector(make)
+    with pytest.raises(NotFound, match="no frame seen yet"):
+        c.recapture()
+    c.add_frame(tap[0])
+    first = c.neutral
+    assert first is not None
+    c.on_event(event(0, "start"))
+    for f in tap:
+        c.add_frame(f)
+    c.on_event(event(0, "end", 0))
+    assert c.wait(0, 1.0).frames_used == len(tap)
+    c.add_frame(tap[0])
+    again = c.recapture()
+    assert again is not first
+    np.testing.assert_allclose(again.extractor.neutral_pins, first.extractor.neutral_pins, atol=0.5)
