@@ -206,7 +206,7 @@ def encode_reply(command: Command | None, ok: bool, values: Sequence[float] = ()
         raw = text.encode("ascii")[:INFO_MAX_CHARS]
         return ack + raw
     fmt = REPLY_FORMATS[command]
-    count = len(fmt) - 2
+    count = (struct.calcsize(fmt) - ACK_SIZE) // 4
     return struct.pack(fmt, ACK_OK, *_floats(values, count, f"{command.name} reply"))
 
 
