@@ -5,6 +5,7 @@ from __future__ import annotations
 
 from abc import ABC, abstractmethod
 from collections.abc import Callable
+from typing import Self
 
 from services.arm.safety import StopLatch
 from shared.rig_messages import Pose
@@ -18,7 +19,7 @@ class Arm(ABC):
     def __init__(self) -> None:
         self.latch = StopLatch()
 
-    def __enter__(self) -> Arm:
+    def __enter__(self) -> Self:
         self.connect()
         return self
 

@@ -108,19 +108,22 @@ def test_a_stop_before_the_press_cancels_the_press(fake, arm):
     assert zs(fake) == [0.0]
 
 
-def test_a_press_under_way_when_stop_arrives_still_retracts(fake, settings):
+def test_a_press_under_way_when_stop_arrives_still_retracts():
+    arms: list[AbbArm] = []
+
     class StopOnPress(FakeController):
         def _perform(self, client, command, fields):
             if command is Command.MOVE_LINEAR and fields[2] > 0:
-                arm.stop("during the press")
+                arms[0].stop("during the press")
             return super()._perform(client, command, fields)
 
-    with StopOnPress() as stopper, AbbArm(fast_settings(stopper.port)) as arm:
-        arm.tap(Pose(x_mm=0.0, y_mm=5.0))
+    with StopOnPress() as stopper, AbbArm(fast_settings(stopper.port)) as stopping:
+        arms.append(stopping)
+        stopping.tap(Pose(x_mm=0.0, y_mm=5.0))
         assert zs(stopper) == [0.0, 5.0, 0.0]
-        assert arm.stopped
+        assert stopping.stopped
         with pytest.raises(Conflict):
-            arm.move(Pose(x_mm=0.0, y_mm=0.0))
+            stopping.move(Pose(x_mm=0.0, y_mm=0.0))
         assert len(stopper.moves) == 3
 
 
@@ -132,7 +135,8 @@ def test_socket_dropped_mid_tap_fails_clearly_then_the_arm_recovers(fake, arm):
         arm.tap(Pose(x_mm=-12.0, y_mm=1.0))
     text = str(info.value)
     assert "the tap press leg of the tap failed" in text
-    assert "reconnected and read the pose at x=-12.00, y=1.00, z=5.00 mm" in text and "nothing was resent" in text
+    assert "reconnected and read the pose at x=-12.00, y=1.00, z=5.00 mm" in text
+    assert "nothing was resent" in text
     assert fake.connections == connections + 1
     after_drop = fake.received[[r.connection for r in fake.received].index(fake.connections):]
     assert [r.command for r in after_drop[:5]] == [Command.INFO, Command.SET_TOOL, Command.SET_WORK_OBJECT,

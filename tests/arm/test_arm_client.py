@@ -103,7 +103,7 @@ def test_an_unreachable_pose_is_refused_and_the_connection_survives(fake):
 def test_a_reply_that_never_comes_times_out_and_closes_the_socket(fake):
     with AbbClient("127.0.0.1", fake.port, reply_timeout_s=0.2) as client:
         fake.stall.set()
-        with pytest.raises(ReplyTimeout, match="no reply to GET_POSE .* within 0.2 s") as info:
+        with pytest.raises(ReplyTimeout, match=r"no reply to GET_POSE .* within 0\.2 s") as info:
             client.get_pose()
         assert isinstance(info.value, HardwareError) and isinstance(info.value.__cause__, TimeoutError)
         assert not client.is_connected
@@ -116,7 +116,7 @@ def test_a_socket_dropped_mid_move_is_reported_and_not_resent(fake):
     with AbbClient("127.0.0.1", fake.port) as client:
         client.set_speed(100.0, 100.0)
         fake.drop_during_move(1)
-        with pytest.raises(ConnectionLost, match="during MOVE_LINEAR .* not resent"):
+        with pytest.raises(ConnectionLost, match=r"during MOVE_LINEAR .* not resent"):
             client.move_linear(TARGET)
         assert not client.is_connected
     assert len(fake.moves) == 1

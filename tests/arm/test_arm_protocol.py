@@ -23,7 +23,8 @@ REQUESTS = [
     (proto.set_tool(POSE), Command.SET_TOOL, 30, POSE.values()),
     (proto.set_work_object(POSE), Command.SET_WORK_OBJECT, 30, POSE.values()),
     (proto.set_speed(25.0, 30.0), Command.SET_SPEED, 10, (25.0, 30.0)),
-    (proto.set_zone(Zone(fine=False, tcp_mm=1.0, ori_mm=2.0, ori_deg=0.5)), Command.SET_ZONE, 16, (0, 1, 2, 0.5)),
+    (proto.set_zone(Zone(fine=False, tcp_mm=1.0, ori_mm=2.0, ori_deg=0.5)), Command.SET_ZONE, 16,
+     (0, 1, 2, 0.5)),
     (proto.get_joints(), Command.GET_JOINTS, 2, ()),
     (proto.get_pose(), Command.GET_POSE, 2, ()),
     (proto.close(), Command.CLOSE, 2, ()),
@@ -63,7 +64,8 @@ def test_a_truncated_or_padded_request_is_refused(frame, command, size, fields):
 REPLIES = [
     (Command.MOVE_JOINTS, (), 2), (Command.MOVE_LINEAR, (), 2), (Command.MOVE_CIRCULAR, (), 2),
     (Command.SET_TOOL, (), 2), (Command.SET_WORK_OBJECT, (), 2), (Command.SET_SPEED, (), 2),
-    (Command.SET_ZONE, (), 2), (Command.GET_JOINTS, (1, 2, 3, 4, 5, 6), 26), (Command.GET_POSE, POSE.values(), 30),
+    (Command.SET_ZONE, (), 2), (Command.GET_JOINTS, (1, 2, 3, 4, 5, 6), 26),
+    (Command.GET_POSE, POSE.values(), 30),
 ]
 
 

@@ -48,7 +48,7 @@ def test_the_edges_of_the_box_are_allowed():
 
 def test_rotation_is_measured_from_the_current_orientation():
     LIMITS.check_move(at(0, 0, 0, 80), at(0, 0, 0, 160))
-    with pytest.raises(SafetyError, match="turns the sensor by 100.0°"):
+    with pytest.raises(SafetyError, match=r"turns the sensor by 100\.0°"):
         LIMITS.check_move(at(0, 0, 0, -50), at(0, 0, 0, 50))
 
 
@@ -59,14 +59,14 @@ def test_a_current_pose_outside_the_box_refuses_motion():
 
 def test_a_tilted_sensor_refuses_motion():
     w, x, y, z = frames.quaternion_from_euler_deg(10.0, 0.0, 0.0)
-    with pytest.raises(SafetyError, match="tilts the sensor by 10.0°"):
+    with pytest.raises(SafetyError, match=r"tilts the sensor by 10\.0°"):
         LIMITS.check_move(HOME, CartesianPose(0, 0, 0, w, x, y, z))
 
 
 @pytest.mark.parametrize("bad", [math.nan, math.inf, "3", None])
 def test_non_finite_or_non_numeric_positions_are_refused(bad):
     with pytest.raises(SafetyError, match="must be a finite number"):
-        LIMITS.check_position(0.0, bad, 0.0)  # type: ignore[arg-type]
+        LIMITS.check_position(0.0, bad, 0.0)
 
 
 def test_speed_limits():
@@ -97,7 +97,8 @@ def test_settings_default_to_loopback_and_the_labs_rig():
 def test_settings_read_the_environment():
     s = ArmSettings.from_env({"EDGETRACE_ARM_HOST": "192.168.125.1", "EDGETRACE_ARM_TCP": "0,0,100,0,0,0",
                               "EDGETRACE_ARM_TAP_DEPTH_MM": "4", "EDGETRACE_ARM_X_MAX_MM": "60"})
-    assert s.host == "192.168.125.1" and s.tcp[2] == 100.0 and s.tap_depth_mm == 4.0 and s.limits().x_max_mm == 60
+    assert s.host == "192.168.125.1" and s.tcp[2] == 100.0
+    assert s.tap_depth_mm == 4.0 and s.limits().x_max_mm == 60
 
 
 @pytest.mark.parametrize(("env", "message"), [
