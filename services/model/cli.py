@@ -1,0 +1,86 @@
+"""``edgetrace model list|info|predict|export|import|reset``: query a model server from the shell.
+
+The router is ``--connect`` or EDGETRACE_ZENOH_CONNECT. ``predict`` reads taxels from a .npy or .json file
+(one tap of 254 values, or k×254 for a batch) and prints one JSON line per tap.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+import msgspec
+import numpy as np
+
+from services.model.client import ModelClient
+from shared.bus import Bus, BusConfig
+from shared.errors import EdgetraceError, MessageError
+
+ACTIONS = ("list", "info", "predict", "export", "import", "reset")
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("action", choices=ACTIONS, help="what to do")
+    p.add_argument("name", nargs="?", help="model name (every action but list)")
+    p.add_argument("file", nargs="?", type=Path,
+                   help="predict: taxels (.npy/.json); export: output file; import: document file")
+    p.add_argument("--replace", action="store_true", help="import: overwrite an existing model")
+    p.add_argument("--connect", metavar="ENDPOINT", help="router endpoint, e.g. tcp/127.0.0.1:7447")
+    p.add_argument("--timeout", type=float, default=5.0, metavar="S", help="how long to wait for the router")
+
+
+def run(args: argparse.Namespace) -> int:
+    try:
+        _check(args)
+        overrides: dict[str, object] = {"connect_timeout_s": args.timeout}
+        if args.connect:
+            overrides["connect"] = (args.connect,)
+        with Bus(BusConfig.from_env(**overrides)) as bus:
+            print(_do(bus, args))
+    except (EdgetraceError, OSError) as exc:
+        print(f"edgetrace model {args.action}: {exc}", file=sys.stderr)
+        return 2
+    return 0
+
+
+def _check(args: argparse.Namespace) -> None:
+    if args.action != "list" and not args.name:
+        raise MessageError(f"'{args.action}' needs a model name")
+    if args.action in ("predict", "export", "import") and args.file is None:
+        raise MessageError(f"'{args.action}' needs a file")
+
+
+def _do(bus: Bus, args: argparse.Namespace) -> str:
+    if args.action == "list":
+        return _json(ModelClient.list(bus))
+    client = ModelClient(bus, args.name)
+    if args.action == "info":
+        return _json(client.info())
+    if args.action == "predict":
+        taxels = read_taxels(args.file)
+        preds = client.predict_batch(taxels) if taxels.ndim == 2 else [client.predict(taxels)]
+        return "\n".join(json.dumps(p.__dict__) for p in preds)
+    if args.action == "export":
+        document = client.export()
+        args.file.write_bytes(document)
+        return f"wrote {args.file} ({len(document)} bytes)"
+    if args.action == "import":
+        return _json(client.import_(args.file.read_bytes(), replace=args.replace))
+    return _json(client.reset())
+
+
+def read_taxels(path: Path) -> np.ndarray:
+    """Taxels from a .npy file or a JSON array (254, or k×254)."""
+    if path.suffix == ".npy":
+        values = np.load(path, allow_pickle=False)
+    elif path.suffix == ".json":
+        values = np.asarray(json.loads(path.read_text()), dtype=np.float64)
+    else:
+        raise MessageError(f"taxels file must be .npy or .json; got {path.name!r} instead")
+    return np.asarray(values, dtype=np.float64)
+
+
+def _json(msg: object) -> str:
+    return msgspec.json.encode(msg).decode()
