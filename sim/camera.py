@@ -1,7 +1,7 @@
 """The TacTip's internal camera: a pinhole looking down the dome, rendering pins as bright blurred dots.
 
 Frames look like the real sensor's: white dots on a dark, unevenly lit background, the bright rim of the
-tip at the edge of the view, sensor noise. Dots are Gaussian splats (sub-pixel, closer pins larger);
+tip at the edge of the view, sensor noise. Dots are sub-pixel discs, optically blurred;
 the true centres are returned alongside so the pin extractor can be tested against them.
 """
 
@@ -10,6 +10,7 @@ from __future__ import annotations
 import dataclasses
 import math
 
+import cv2
 import numpy as np
 
 
@@ -45,10 +46,13 @@ class Camera:
         self.background = self._background()
         pad = self.NOISE_PAD
         self._bank = rng.standard_normal((self.NOISE_BANK, o.height + pad, o.width + pad), dtype=np.float32)
-        self.dot_sigma_px = 0.0085 * min(o.width, o.height)
-        self._half = max(2, math.ceil(2.6 * self.dot_sigma_px * 1.4))
-        k = np.arange(-self._half, self._half + 1)
-        self._ky, self._kx = np.meshgrid(k, k, indexing="ij")
+        self.dot_radius_px = 0.009 * min(o.width, o.height)
+        self.blur_px = max(0.6, 0.0035 * min(o.width, o.height))
+        half = math.ceil(self.dot_radius_px)
+        k = np.arange(-half, half + 1)
+        ky, kx = np.meshgrid(k, k, indexing="ij")
+        # anti-aliased disc: coverage falls off over the last pixel of the radius
+        self._disc = np.clip(self.dot_radius_px + 0.5 - np.hypot(kx, ky), 0.0, 1.0).astype(np.float32)
 
     def _background(self) -> np.ndarray:
         """Dark, unevenly lit interior with the bright rim of the tip and the black housing outside it."""
@@ -77,30 +81,32 @@ class Camera:
             [cx + o.focal_px * tips[..., 0] / depth, cy - o.focal_px * tips[..., 1] / depth], axis=-1
         )
 
-    def render(self, pins_px: np.ndarray, pin_depth_mm: np.ndarray) -> list[np.ndarray]:
-        """One uint8 frame per row of ``pins_px`` (F × 127 × 2); nearer dots are larger."""
+    def render(self, pins_px: np.ndarray) -> list[np.ndarray]:
+        """One uint8 frame per row of ``pins_px`` (F × 127 × 2): each pin a lit disc, optically blurred.
+
+        Each dot is a sub-pixel (bilinear) impulse spread by a disc kernel and a Gaussian blur, so its
+        intensity centroid is exactly the true pin centre."""
         o = self.optics
-        frames_n, _pins_n, _ = pins_px.shape
-        ref_depth = o.height_mm - 1.0
-        sigma = self.dot_sigma_px * ref_depth / pin_depth_mm  # F × 127
-        cx = np.floor(pins_px[..., 0]).astype(np.int64)
-        cy = np.floor(pins_px[..., 1]).astype(np.int64)
-        px = cx[..., None, None] + self._kx
-        py = cy[..., None, None] + self._ky
-        dx = px - pins_px[..., 0, None, None]
-        dy = py - pins_px[..., 1, None, None]
-        s2 = (2.0 * sigma**2)[..., None, None]
-        lit = self._brightness(pins_px)[..., None, None]
-        val = (lit * np.exp(-(dx * dx + dy * dy) / s2)).astype(np.float32)
-        ok = (px >= 0) & (px < o.width) & (py >= 0) & (py < o.height)
-        frame = np.broadcast_to(np.arange(frames_n)[:, None, None, None], px.shape)
-        flat = (frame * o.height + py) * o.width + px
-        dots = np.bincount(flat[ok], weights=val[ok], minlength=frames_n * o.height * o.width)
-        images = dots.reshape(frames_n, o.height, o.width).astype(np.float32) + self.background
+        frames_n = pins_px.shape[0]
+        x0 = np.floor(pins_px[..., 0]).astype(np.int64)
+        y0 = np.floor(pins_px[..., 1]).astype(np.int64)
+        fx = pins_px[..., 0] - x0
+        fy = pins_px[..., 1] - y0
+        lit = self._brightness(pins_px)
+        rows = np.arange(frames_n)[:, None] * o.height + y0
+        idx = np.concatenate([(rows + dy) * o.width + x0 + dx for dy in (0, 1) for dx in (0, 1)], axis=None)
+        wts = np.concatenate([lit * (fx if dx else 1 - fx) * (fy if dy else 1 - fy)
+                              for dy in (0, 1) for dx in (0, 1)], axis=None)
+        ok = (idx >= 0) & (idx < frames_n * o.height * o.width)
+        impulses = np.bincount(idx[ok], weights=wts[ok], minlength=frames_n * o.height * o.width)
+        stack = impulses.reshape(frames_n * o.height, o.width).astype(np.float32)
+        stack = cv2.filter2D(stack, -1, self._disc, borderType=cv2.BORDER_CONSTANT)
+        stack = cv2.GaussianBlur(stack, (0, 0), self.blur_px, borderType=cv2.BORDER_CONSTANT)
+        images = stack.reshape(frames_n, o.height, o.width)
         out = []
         for img in images:
-            gain = 1.0 + 0.01 * self.rng.standard_normal()
-            out.append(np.clip(img * gain + self._noise(), 0, 255).astype(np.uint8))
+            gain = np.float32(1.0 + 0.01 * self.rng.standard_normal())
+            out.append(np.clip((img + self.background) * gain + self._noise(), 0, 255).astype(np.uint8))
         return out
 
     def _brightness(self, pins_px: np.ndarray) -> np.ndarray:

@@ -41,10 +41,10 @@ class SimSettings:
     width: int = 320
     height: int = 320
     frames_per_tap: int = 8
-    depth_mm: float = 3.0
-    clearance_mm: float = 1.5
+    depth_mm: float = 4.0
+    clearance_mm: float = 1.0
     noise_scale: float = 1.0
-    pin_noise_px: float = 0.6
+    pin_noise_px: float = 0.72
     camera_noise_gray: float = 3.0
     robot_noise_mm: float = 0.05
     robot_noise_rad: float = 0.001
@@ -52,8 +52,8 @@ class SimSettings:
     grid_mm: float = 0.5
     heightfield_mm: float = 0.5
     membrane_sigma_mm: float = 1.2
-    stalk_mm: float = 2.5
-    gel_push_mm: float = 3.0
+    stalk_mm: float = 3.0
+    gel_push_mm: float = 5.0
 
     def __post_init__(self) -> None:
         checks = [
@@ -211,7 +211,7 @@ class SimRig:
         sigma = s.pin_noise_px * s.noise_scale
         if sigma > 0:
             pins = pins + self._pin_rng.normal(0.0, sigma, size=pins.shape)
-        frames = self.camera.render(pins, self.camera.optics.height_mm - tips[..., 2])
+        frames = self.camera.render(pins)
         return SimTap(frames=frames, pins_px=pins, pose=pose, depth_mm=depth)
 
     def truth(self) -> Truth:

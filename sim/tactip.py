@@ -18,8 +18,8 @@ from __future__ import annotations
 import dataclasses
 import math
 
+import cv2
 import numpy as np
-from scipy.ndimage import gaussian_filter
 
 from shared.rig_messages import N_PINS
 from sim.world import World
@@ -32,9 +32,9 @@ class Mechanics:
     radius_mm: float = 20.0
     rings: int = 6
     max_polar_deg: float = 80.0
-    stalk_mm: float = 2.5
+    stalk_mm: float = 3.0
     membrane_sigma_mm: float = 1.2
-    gel_push_mm: float = 3.0
+    gel_push_mm: float = 5.0
     gel_sigma_mm: float = 4.0
     object_sigma_mm: float = 3.0
     grid_mm: float = 0.5
@@ -50,6 +50,14 @@ def hex_rings(rings: int) -> np.ndarray:
             for s in range(k):
                 pts.append(a + (b - a) * s / k)
     return np.array(pts)
+
+
+def blur(fields: np.ndarray, sigma_cells: float) -> np.ndarray:
+    """Gaussian blur of each F × n × n field (zero outside the grid)."""
+    out = np.empty_like(fields)
+    for i, field in enumerate(fields):
+        out[i] = cv2.GaussianBlur(field, (0, 0), sigma_cells, borderType=cv2.BORDER_CONSTANT)
+    return out
 
 
 class TacTip:
@@ -119,15 +127,10 @@ class TacTip:
         """Membrane deflection (mm, F × n × n) from the penetration, after the stimulus takes its share."""
         g = self.mech.grid_mm
         if compliance > 0:
-            own = gaussian_filter(
-                pen,
-                sigma=(0, self.mech.object_sigma_mm / g, self.mech.object_sigma_mm / g),
-                mode="constant",
-                truncate=3.0,
-            )
+            own = blur(pen, self.mech.object_sigma_mm / g)
             pen = np.clip(pen - compliance * own, 0.0, None)
         sig = self.mech.membrane_sigma_mm / g
-        return gaussian_filter(pen, sigma=(0, sig, sig), mode="constant", truncate=3.0)
+        return blur(pen, sig)
 
     def pin_tips(self, pen: np.ndarray, compliance: float) -> np.ndarray:
         """Pin tip positions (F × 127 × 3, sensor frame) for the given penetration fields."""
@@ -136,7 +139,7 @@ class TacTip:
         defl = self.skin_deflection(pen, compliance)
         dy, dx = np.gradient(defl, g, axis=(1, 2))
         gel_sig = m.gel_sigma_mm / g
-        squeeze = gaussian_filter(pen, sigma=(0, gel_sig, gel_sig), mode="constant", truncate=3.0)
+        squeeze = blur(pen, gel_sig)
         sy, sx = np.gradient(squeeze, g, axis=(1, 2))
         w = self._at_pins(defl)
         wx, wy = self._at_pins(dx), self._at_pins(dy)
