@@ -8,6 +8,7 @@ Layout (``{prefix}`` is ``edgetrace/@v1``):
     {prefix}/rig/{rig}/tactip/taps/{tap_id}              queryable: the 254 taxels of one tap
     {prefix}/rig/{rig}/tactip/neutral                    queryable: recapture the neutral frame
     {prefix}/rig/{rig}/sim/truth                         queryable: ground truth (scoring only)
+    {prefix}/rig/{rig}/sim/stimulus                      queryable: load a stimulus into the sim
     {prefix}/model/{model}/{op}                          queryables of the model server
     {prefix}/models/list                                 queryable: every model the server holds
     {prefix}/bench/{name}                                queryable: benchmark echo (edgetrace bench)
@@ -85,6 +86,11 @@ def neutral(rig: str) -> str:
 
 def sim_truth(rig: str) -> str:
     return f"{PREFIX}/rig/{check_name(rig, 'rig')}/sim/truth"
+
+
+def sim_stimulus(rig: str) -> str:
+    """Queryable of the sim: load a stimulus (SetStimulus → Truth)."""
+    return f"{PREFIX}/rig/{check_name(rig, 'rig')}/sim/stimulus"
 
 
 def model(name: str, op: ModelOp | str) -> str:

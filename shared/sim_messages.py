@@ -1,0 +1,24 @@
+"""Messages of the sim only (the real rig has no equivalent): loading a stimulus into the world."""
+
+from __future__ import annotations
+
+from shared.messages import Message
+
+MAX_SPEC_CHARS = 1_000_000
+
+
+class SetStimulus(Message):
+    """Load a stimulus: a built-in name (circle, flower, foam_brick, banana), a user stimulus's JSON text,
+    or "none" for an empty world; ``seed`` restarts every random draw of the sim. Replied with Truth."""
+
+    stimulus: str
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if not self.stimulus.strip():
+            raise ValueError("stimulus must name a built-in, hold a JSON stimulus, or be 'none'")
+        if len(self.stimulus) > MAX_SPEC_CHARS:
+            raise ValueError(f"stimulus must be at most {MAX_SPEC_CHARS} characters; got {len(self.stimulus)}")
+        if not 0 <= self.seed < 2**63:
+            raise ValueError(f"seed must be in [0, 2**63); got {self.seed}")
