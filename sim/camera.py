@@ -1,7 +1,7 @@
 """The TacTip's internal camera: a pinhole looking down the dome, rendering pins as bright blurred dots.
 
 Frames look like the real sensor's: white dots on a dark, unevenly lit background, the bright rim of the
-tip at the edge of the view, sensor noise. Dots are sub-pixel discs, optically blurred;
+tip at the edge of the view, sensor noise. Dots are sub-pixel blurred spots whose cores saturate;
 the true centres are returned alongside so the pin extractor can be tested against them.
 """
 
@@ -46,13 +46,7 @@ class Camera:
         self.background = self._background()
         pad = self.NOISE_PAD
         self._bank = rng.standard_normal((self.NOISE_BANK, o.height + pad, o.width + pad), dtype=np.float32)
-        self.dot_radius_px = 0.009 * min(o.width, o.height)
-        self.blur_px = max(0.6, 0.0035 * min(o.width, o.height))
-        half = math.ceil(self.dot_radius_px)
-        k = np.arange(-half, half + 1)
-        ky, kx = np.meshgrid(k, k, indexing="ij")
-        # anti-aliased disc: coverage falls off over the last pixel of the radius
-        self._disc = np.clip(self.dot_radius_px + 0.5 - np.hypot(kx, ky), 0.0, 1.0).astype(np.float32)
+        self.dot_sigma_px = max(0.8, 0.0055 * min(o.width, o.height))
 
     def _background(self) -> np.ndarray:
         """Dark, unevenly lit interior with the bright rim of the tip and the black housing outside it."""
@@ -82,10 +76,10 @@ class Camera:
         )
 
     def render(self, pins_px: np.ndarray) -> list[np.ndarray]:
-        """One uint8 frame per row of ``pins_px`` (F × 127 × 2): each pin a lit disc, optically blurred.
+        """One uint8 frame per row of ``pins_px`` (F × 127 × 2): each pin a bright blurred dot.
 
-        Each dot is a sub-pixel (bilinear) impulse spread by a disc kernel and a Gaussian blur, so its
-        intensity centroid is exactly the true pin centre."""
+        Each dot is a sub-pixel (bilinear) impulse spread by a Gaussian blur, bright enough that its core
+        saturates the sensor (as the real pins' white tips do); its centroid is the true pin centre."""
         o = self.optics
         frames_n = pins_px.shape[0]
         x0 = np.floor(pins_px[..., 0]).astype(np.int64)
@@ -100,9 +94,9 @@ class Camera:
         ok = (idx >= 0) & (idx < frames_n * o.height * o.width)
         impulses = np.bincount(idx[ok], weights=wts[ok], minlength=frames_n * o.height * o.width)
         stack = impulses.reshape(frames_n * o.height, o.width).astype(np.float32)
-        stack = cv2.filter2D(stack, -1, self._disc, borderType=cv2.BORDER_CONSTANT)
-        stack = cv2.GaussianBlur(stack, (0, 0), self.blur_px, borderType=cv2.BORDER_CONSTANT)
-        images = stack.reshape(frames_n, o.height, o.width)
+        sigma = self.dot_sigma_px
+        spread: np.ndarray = cv2.GaussianBlur(stack, (0, 0), sigma, borderType=cv2.BORDER_CONSTANT)
+        images = spread.reshape(frames_n, o.height, o.width)
         out = []
         for img in images:
             gain = np.float32(1.0 + 0.01 * self.rng.standard_normal())
@@ -110,11 +104,11 @@ class Camera:
         return out
 
     def _brightness(self, pins_px: np.ndarray) -> np.ndarray:
-        """Peak grey level of each dot: lit from the centre, dimmer towards the rim."""
+        """Integrated brightness of each dot: lit from the centre, dimmer towards the rim."""
         cx, cy = self.centre_px
         rim = 0.47 * min(self.optics.width, self.optics.height)
         rr = np.hypot(pins_px[..., 0] - cx, pins_px[..., 1] - cy) / rim
-        return 215.0 - 60.0 * rr**2
+        return (330.0 - 110.0 * rr**2) * 2.0 * math.pi * self.dot_sigma_px**2
 
     def _noise(self) -> np.ndarray:
         """Camera noise for one frame: a random crop of a pre-drawn bank, scaled to ``noise_gray``."""

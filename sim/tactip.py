@@ -53,10 +53,11 @@ def hex_rings(rings: int) -> np.ndarray:
 
 
 def blur(fields: np.ndarray, sigma_cells: float) -> np.ndarray:
-    """Gaussian blur of each F × n × n field (zero outside the grid)."""
-    out = np.empty_like(fields)
+    """Gaussian blur of each F × n × n field (zero outside the grid; all-zero fields are skipped)."""
+    out = np.zeros_like(fields)
     for i, field in enumerate(fields):
-        out[i] = cv2.GaussianBlur(field, (0, 0), sigma_cells, borderType=cv2.BORDER_CONSTANT)
+        if field.any():
+            out[i] = cv2.GaussianBlur(field, (0, 0), sigma_cells, borderType=cv2.BORDER_CONSTANT)
     return out
 
 
