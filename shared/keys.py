@@ -171,7 +171,7 @@ def _check_tap_id(tap_id: int | str) -> int:
         value = int(tap_id)
     except (TypeError, ValueError):
         raise InvalidName(f"tap_id must be a non-negative integer; got {tap_id!r} instead") from None
-    if value < 0 or str(tap_id).strip() != str(value):
+    if value < 0 or str(tap_id) != str(value):
         raise InvalidName(f"tap_id must be a non-negative integer; got {tap_id!r} instead")
     return value
 

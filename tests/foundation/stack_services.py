@@ -1,8 +1,8 @@
 """Small services the foundation tests control, run as real processes (``python -m`` or by path).
 
-    stack_services.py echo NAME       serves test/NAME/{echo,fail,boom,slow} through run_service
-    stack_services.py crash NAME      logs a line and exits 3 before announcing itself
-    stack_services.py stubborn NAME   announces itself and ignores SIGTERM (only SIGKILL stops it)
+stack_services.py echo NAME       serves test/NAME/{echo,fail,boom,slow} through run_service
+stack_services.py crash NAME      logs a line and exits 3 before announcing itself
+stack_services.py stubborn NAME   announces itself and ignores SIGTERM (only SIGKILL stops it)
 """
 
 from __future__ import annotations

@@ -1,0 +1,75 @@
+"""Key expressions: every builder round-trips through its parser; names that would break a key are refused."""
+
+from __future__ import annotations
+
+import pytest
+
+from shared import keys
+from shared.errors import InvalidName
+
+
+@pytest.mark.parametrize("op", list(keys.ModelOp))
+def test_model_key_round_trip(op: keys.ModelOp) -> None:
+    key = keys.model("circle-1.v2", op)
+    assert key.startswith(keys.PREFIX + "/")
+    assert keys.parse_model(key) == keys.ModelKey("circle-1.v2", op)
+
+
+def test_alive_key_round_trip() -> None:
+    assert keys.parse_alive(keys.alive("model", "host-42")) == keys.AliveKey("model", "host-42")
+
+
+@pytest.mark.parametrize("tap_id", [0, 7, 123456])
+def test_tap_taxels_key_round_trip(tap_id: int) -> None:
+    assert keys.parse_tap_taxels(keys.tap_taxels("rig_a", tap_id)) == ("rig_a", tap_id)
+
+
+def test_wildcards_only_where_declared() -> None:
+    assert keys.tap_taxels("sim").endswith("/tactip/taps/*")
+    assert keys.model("*", "predict") == f"{keys.PREFIX}/model/*/predict"
+    assert keys.alive("*") == f"{keys.PREFIX}/@alive/*/*"
+
+
+def test_every_rig_key_is_under_its_rig() -> None:
+    built = [keys.arm("sim", op) for op in keys.ArmOp] + [
+        keys.tap_events("sim"),
+        keys.frames("sim"),
+        keys.neutral("sim"),
+        keys.sim_truth("sim"),
+    ]
+    assert all(k.startswith(f"{keys.PREFIX}/rig/sim/") for k in built)
+    assert len(set(built)) == len(built)
+
+
+@pytest.mark.parametrize("bad", ["", "a/b", "a*", "$x", "@alive", "has space", "x" * 65, "-lead", "a\nb"])
+def test_bad_names_are_refused_and_named(bad: str) -> None:
+    with pytest.raises(InvalidName, match="rig must be"):
+        keys.arm(bad, "move")
+    with pytest.raises(InvalidName, match="model name must be"):
+        keys.model(bad, "predict")
+
+
+@pytest.mark.parametrize("bad_op", ["jump", "", "MOVE"])
+def test_unknown_operations_are_refused(bad_op: str) -> None:
+    with pytest.raises(ValueError):
+        keys.arm("sim", bad_op)
+
+
+@pytest.mark.parametrize(
+    "key",
+    [
+        f"{keys.PREFIX}/model/m/fly",
+        f"{keys.PREFIX}/model/m/predict/extra",
+        "other/@v1/model/m/predict",
+        f"{keys.PREFIX}/model/a*b/predict",
+    ],
+)
+def test_parse_refuses_foreign_keys(key: str) -> None:
+    with pytest.raises(InvalidName):
+        keys.parse_model(key)
+
+
+@pytest.mark.parametrize("tap_id", ["-1", "x", "01", " 3"])
+def test_tap_ids_must_be_plain_non_negative_integers(tap_id: str) -> None:
+    with pytest.raises(InvalidName, match="tap_id"):
+        keys.parse_tap_taxels(f"{keys.PREFIX}/rig/sim/tactip/taps/{tap_id}")

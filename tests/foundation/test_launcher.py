@@ -1,0 +1,212 @@
+"""The local launcher run for real: compose files written by the tests, with small services they control."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+from stack_services import EchoReply, EchoRequest, key
+
+from services.launcher.stack import LocalStack, StackError
+from services.launcher.state import Recorded, StackState
+from shared.bus import Bus
+from shared.keys import alive
+from shared.messages import Array
+
+pytestmark = pytest.mark.integration
+HELPER = str(Path(__file__).resolve().parent / "stack_services.py")
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def _service(mode: str, name: str, **extra: object) -> dict[str, object]:
+    env = {"EDGETRACE_ZENOH_CONNECT": "tcp/router:7447", "EDGETRACE_LOG_LEVEL": "INFO"}
+    return {"command": ["python", HELPER, mode, name], "environment": env, "depends_on": ["router"], **extra}
+
+
+def _compose(tmp_path: Path, services: dict[str, dict[str, object]], **top: object) -> Path:
+    doc = {
+        "services": {
+            "router": {"image": "eclipse/zenoh:1.10.2", "healthcheck": {"test": ["CMD", "true"]}},
+            **services,
+        },
+        **top,
+    }
+    path = tmp_path / "compose.yaml"
+    path.write_text(yaml.safe_dump(doc, sort_keys=False))
+    return path
+
+
+def _gone(pid: int) -> bool:
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except OSError:
+        return True
+    return state == "Z"
+
+
+@pytest.fixture
+def two_services(tmp_path: Path) -> Path:
+    alpha = _service("echo", "alpha", volumes=["store:/data/store"])
+    alpha["environment"]["STORE_DIR"] = "/data/store/models"  # type: ignore[index]
+    beta = _service("echo", "beta", depends_on=["router", "alpha"], profiles=["extra"])
+    return _compose(tmp_path, {"alpha": alpha, "beta": beta}, volumes={"store": None})
+
+
+def test_stack_starts_in_order_serves_and_stops_everything(tmp_path: Path, two_services: Path) -> None:
+    stack = LocalStack("extra", two_services, tmp_path / "logs", data_dir=tmp_path / "data", timeout_s=60)
+    with stack:
+        assert [p.name for p in stack.processes] == ["router", "alpha", "beta"]
+        statuses = stack.statuses()
+        assert all(s.running for s in statuses)
+        assert all(s.key == alive(s.name, s.key.rsplit("/", 1)[1]) for s in statuses if s.key)
+        assert all(s.key is not None and s.key.endswith(f"-{s.pid}") for s in statuses)
+        table = stack.table()
+        assert all(str(s.pid) in table and s.key in table for s in statuses if s.key)
+        with Bus(stack.bus_config) as bus:
+            reply = bus.request(key("beta", "echo"), EchoRequest(values=Array.of(np.ones(3))), EchoReply)
+            assert reply.pid == stack.processes[2].pid
+        pids = [p.pid for p in stack.processes]
+    assert all(_gone(pid) for pid in pids)
+    assert (tmp_path / "data" / "store").is_dir()
+    for name in ("router", "alpha", "beta"):
+        assert (tmp_path / "logs" / f"{name}.log").stat().st_size > 0
+    # reverse order: beta logged its stop before alpha, and both before the router went
+    stopped = {n: (tmp_path / "logs" / f"{n}.log").stat().st_mtime_ns for n in ("alpha", "beta")}
+    assert stopped["beta"] <= stopped["alpha"]
+
+
+def test_profile_selects_services_and_env_paths_map_to_local_folders(
+    tmp_path: Path, two_services: Path
+) -> None:
+    with LocalStack(None, two_services, tmp_path / "logs", data_dir=tmp_path / "data") as stack:
+        assert [p.name for p in stack.processes] == ["router", "alpha"]
+        environ = Path(f"/proc/{stack.processes[1].pid}/environ").read_bytes().split(b"\0")
+        env = dict(e.decode().split("=", 1) for e in environ if b"=" in e)
+    assert env["STORE_DIR"] == str((tmp_path / "data" / "store").resolve()) + "/models"
+    assert env["EDGETRACE_ZENOH_CONNECT"] == stack.endpoint
+    assert stack.endpoint.startswith("tcp/127.0.0.1:")
+
+
+def test_unknown_profile_is_refused(tmp_path: Path, two_services: Path) -> None:
+    with pytest.raises(Exception, match="profile must be one of"):
+        LocalStack("nope", two_services, tmp_path / "logs").start()
+
+
+def test_a_service_that_dies_at_start_is_reported_with_its_log_and_nothing_is_left(tmp_path: Path) -> None:
+    path = _compose(tmp_path, {"alpha": _service("echo", "alpha"), "broken": _service("crash", "broken")})
+    stack = LocalStack(None, path, tmp_path / "logs", timeout_s=60)
+    with pytest.raises(StackError) as info:
+        stack.start()
+    assert "broken" in str(info.value) and "exited with code 3" in str(info.value)
+    assert "the flux capacitor is missing" in str(info.value)
+    assert all(_gone(p.pid) for p in stack.processes)
+
+
+def test_a_service_that_dies_later_is_reported(tmp_path: Path) -> None:
+    path = _compose(tmp_path, {"alpha": _service("echo", "alpha")})
+    with LocalStack(None, path, tmp_path / "logs") as stack:
+        alpha = stack.processes[1]
+        os.kill(alpha.pid, signal.SIGKILL)
+        alpha.popen.wait(timeout=10)
+        dead = stack.dead()
+        assert [p.name for p in dead] == ["alpha"]
+        assert "exited with code -9" in dead[0].report() and "alpha ready" in dead[0].report()
+
+
+def test_a_service_ignoring_sigterm_is_killed_within_the_stop_budget(tmp_path: Path) -> None:
+    path = _compose(tmp_path, {"stubborn": _service("stubborn", "stubborn")})
+    stack = LocalStack(None, path, tmp_path / "logs")
+    with stack:
+        pids = [p.pid for p in stack.processes]
+    assert stack.processes[1].popen.returncode == -signal.SIGKILL
+    assert all(_gone(pid) for pid in pids)
+
+
+def _up(tmp_path: Path, compose: Path) -> tuple[subprocess.Popen[str], StackState]:
+    state = tmp_path / "state.json"
+    cmd = [
+        sys.executable,
+        "-m",
+        "services.cli",
+        "up",
+        "--file",
+        str(compose),
+        "--state",
+        str(state),
+        "--logs",
+        str(tmp_path / "logs"),
+        "--data",
+        str(tmp_path / "data"),
+    ]
+    proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, text=True)
+    assert proc.stdout is not None
+    lines = []
+    for line in proc.stdout:
+        lines.append(line)
+        if line.startswith("ready"):
+            break
+    else:
+        pytest.fail(f"edgetrace up never became ready: {''.join(lines)}")
+    out = "".join(lines)
+    loaded = StackState.load(state)
+    assert all(str(p.pid) in out for p in loaded.processes)
+    return proc, loaded
+
+
+def _down(state: Path) -> subprocess.CompletedProcess[str]:
+    cmd = [sys.executable, "-m", "services.cli", "down", "--state", str(state)]
+    return subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=30)
+
+
+def _all_gone(state: StackState) -> bool:
+    return all(_gone(p.pid) for p in [state.launcher, *state.processes])
+
+
+def test_edgetrace_up_then_down_stops_everything(tmp_path: Path) -> None:
+    compose = _compose(tmp_path, {"alpha": _service("echo", "alpha"), "beta": _service("echo", "beta")})
+    proc, state = _up(tmp_path, compose)
+    assert [p.name for p in state.processes] == ["router", "alpha", "beta"]
+    assert all(p.running() for p in state.processes)
+    down = _down(tmp_path / "state.json")
+    assert down.returncode == 0, down.stderr
+    assert proc.wait(timeout=10) == 0
+    assert _all_gone(state)
+    assert not (tmp_path / "state.json").exists()
+
+
+def test_ctrl_c_stops_the_stack(tmp_path: Path) -> None:
+    proc, state = _up(tmp_path, _compose(tmp_path, {"alpha": _service("echo", "alpha")}))
+    proc.send_signal(signal.SIGINT)
+    assert proc.wait(timeout=10) == 0
+    assert _all_gone(state)
+
+
+def test_down_cleans_up_after_a_killed_launcher(tmp_path: Path) -> None:
+    proc, state = _up(tmp_path, _compose(tmp_path, {"alpha": _service("echo", "alpha")}))
+    proc.kill()
+    proc.wait(timeout=10)
+    assert all(p.running() for p in state.processes), "its services outlive a SIGKILLed launcher"
+    down = _down(tmp_path / "state.json")
+    assert down.returncode == 0, down.stderr
+    assert all(_gone(p.pid) for p in state.processes)
+
+
+def test_down_without_a_stack_is_a_no_op(tmp_path: Path) -> None:
+    down = _down(tmp_path / "none.json")
+    assert down.returncode == 0 and "no stack is running" in down.stdout
+
+
+def test_state_never_signals_a_reused_pid(tmp_path: Path) -> None:
+    me = Recorded("me", os.getpid(), 0)
+    assert not me.running(), "a different start time means a different process"
+    path = tmp_path / "s.json"
+    path.write_text(json.dumps({"launcher": {"name": "x"}}))
+    with pytest.raises(Exception, match="not a stack state file"):
+        StackState.load(path)
