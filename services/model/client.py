@@ -12,14 +12,16 @@ Errors come back as shared.errors.RemoteError carrying the server's code (not_fo
 from __future__ import annotations
 
 import builtins
+from typing import Any, TypeVar
 
 import numpy as np
 
 from services.model.online import LineResult, Prediction
 from shared import keys
 from shared.bus import Bus
+from shared.errors import MessageError
 from shared.keys import ModelOp
-from shared.messages import Array
+from shared.messages import Array, Message
 from shared.model_messages import (
     AddLineRequest,
     ExportReply,
@@ -36,6 +38,7 @@ from shared.model_messages import (
 )
 from shared.rig_messages import Empty
 
+M = TypeVar("M", bound=Message)
 QUICK_S = 10.0
 FIT_S = 120.0
 
@@ -56,23 +59,24 @@ class ModelClient:
         return keys.model(self.name, op)
 
     def set_reference(self, taxels: np.ndarray, sigma_n: float | None = None) -> ModelInfo:
-        req = SetReferenceRequest(taxels=Array.of(np.asarray(taxels, dtype=np.float64)), sigma_n=sigma_n)
+        req = _checked(SetReferenceRequest, taxels=Array.of(np.asarray(taxels, dtype=np.float64)),
+                       sigma_n=sigma_n)
         return self.bus.request(self._key(ModelOp.SET_REFERENCE), req, ModelInfo, timeout_s=QUICK_S)
 
     def add_line(self, taxels: np.ndarray, positions_mm: np.ndarray, timeout_s: float = FIT_S) -> LineResult:
-        req = AddLineRequest(taxels=Array.of(np.asarray(taxels, dtype=np.float64)),
+        req = _checked(AddLineRequest, taxels=Array.of(np.asarray(taxels, dtype=np.float64)),
                              positions_mm=Array.of(np.asarray(positions_mm, dtype=np.float64)))
         r = self.bus.request(self._key(ModelOp.ADD_LINE), req, LineReply, timeout_s=timeout_s)
         return LineResult(r.edge_mm, r.phi, r.bracketed, r.added, r.revision, r.n_taps,
                           np.array(r.r_mm.numpy()), np.array(r.dissimilarity.numpy()))
 
     def predict(self, taxels: np.ndarray) -> Prediction:
-        req = PredictRequest(taxels=Array.of(np.asarray(taxels, dtype=np.float64)))
+        req = _checked(PredictRequest, taxels=Array.of(np.asarray(taxels, dtype=np.float64)))
         r = self.bus.request(self._key(ModelOp.PREDICT), req, PredictionReply, timeout_s=QUICK_S)
         return Prediction(r.r_mm, r.phi, r.r_sd_mm, r.revision, r.log_density)
 
     def predict_batch(self, taxels: np.ndarray, timeout_s: float = FIT_S) -> builtins.list[Prediction]:
-        req = PredictBatchRequest(taxels=Array.of(np.asarray(taxels, dtype=np.float64)))
+        req = _checked(PredictBatchRequest, taxels=Array.of(np.asarray(taxels, dtype=np.float64)))
         r = self.bus.request(self._key(ModelOp.PREDICT_BATCH), req, PredictionBatchReply, timeout_s=timeout_s)
         cols = [r.r_mm.numpy(), r.phi.numpy(), r.r_sd_mm.numpy(), r.log_density.numpy()]
         return [Prediction(float(a), float(b), float(c), r.revision, float(d))
@@ -92,3 +96,11 @@ class ModelClient:
     def reset(self) -> ResetReply:
         """Remove the model and its file."""
         return self.bus.request(self._key(ModelOp.RESET), Empty(), ResetReply, timeout_s=QUICK_S)
+
+
+def _checked(kind: type[M], **fields: Any) -> M:
+    """Build a request, turning its validation error into the MessageError the server would reply."""
+    try:
+        return kind(**fields)
+    except ValueError as exc:
+        raise MessageError(str(exc), field=str(exc).split(" ", 1)[0]) from exc

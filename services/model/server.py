@@ -127,9 +127,9 @@ class ModelServer:
     def import_(self, name: str, req: ImportRequest) -> ModelInfo:
         with self.lock(name):
             self._check_loadable(name)
+            model = OnlineModel.from_document(req.document, self.settings, name=name, persist=self.store.save)
             if name in self._models and not req.replace:
                 raise Conflict(f"model {name!r} exists; import with replace to overwrite it", field="name")
-            model = OnlineModel.from_document(req.document, self.settings, name=name, persist=self.store.save)
             self.store.save(name, model.to_document())
             self._models[name] = model
             return model.info()

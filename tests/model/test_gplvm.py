@@ -1,4 +1,4 @@
-"""Fitting on data drawn from the GP itself: θ and φ recovered; held-out taps located well below the spacing."""
+"""Fitting data drawn from the GP itself: θ and φ recovered; held-out taps located well below the spacing."""
 
 from __future__ import annotations
 

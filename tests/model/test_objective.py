@@ -40,7 +40,8 @@ def test_every_gradient_matches_central_differences(n: int, d: int) -> None:
         down[i] -= eps
         fd = (_value(Hyper(*up), SIGMA_N, data) - _value(Hyper(*down), SIGMA_N, data)) / (2 * eps)
         assert ev.grad_hyper[i] == pytest.approx(fd, rel=1e-6)
-    fd = (_value(HYPER, SIGMA_N * math.exp(eps), data) - _value(HYPER, SIGMA_N * math.exp(-eps), data)) / (2 * eps)
+    up_n, down_n = SIGMA_N * math.exp(eps), SIGMA_N * math.exp(-eps)
+    fd = (_value(HYPER, up_n, data) - _value(HYPER, down_n, data)) / (2 * eps)
     assert ev.grad_log_sigma_n == pytest.approx(fd, rel=1e-6)
     for i in range(n):
         for j in range(2):
@@ -76,7 +77,7 @@ def test_matches_sklearn_value_and_gradients() -> None:
     np.testing.assert_allclose(ev.grad_hyper, [2 * grad[0], grad[1], grad[2]], rtol=REL)
 
 
-def _gpy_kernel():  # type: ignore[no-untyped-def]
+def _gpy_kernel() -> object:
     import GPy
 
     return GPy.kern.RBF(2, variance=HYPER.sigma_f**2, lengthscale=[HYPER.l_r, HYPER.l_phi], ARD=True)

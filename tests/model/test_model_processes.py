@@ -1,0 +1,87 @@
+"""The model server as a real process behind a real router: reference, lines, predictions, errors,
+restart with identical answers, and the CLI."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import msgspec
+import numpy as np
+import pytest
+
+from services.model.client import ModelClient
+from shared import keys
+from shared.bus import Bus
+from shared.errors import MessageError, RemoteError
+from shared.keys import ModelOp
+from shared.messages import Array, ErrorReply, decode
+
+from .helpers import POSITIONS, lines, probes, sensor
+
+pytestmark = pytest.mark.integration
+
+
+def _raw_error(bus: Bus, key: str, fields: Mapping[str, object]) -> ErrorReply:
+    """Send an unchecked request (as a careless client could) and return the error reply."""
+    replies = list(bus.session.get(key, payload=msgspec.msgpack.encode({"v": 1, **fields}), timeout=10.0))
+    assert replies and replies[0].err is not None
+    return decode(replies[0].err.payload.to_bytes(), ErrorReply)
+
+
+def _answers(bus: Bus, taxels: np.ndarray) -> tuple[object, ...]:
+    client = ModelClient(bus, "proc")
+    return (client.info().revision, client.predict_batch(taxels), client.predict(taxels[0]), client.export())
+
+
+def test_a_model_served_across_a_restart_answers_identically(router: Any, tmp_path: Path) -> None:
+    env = {"EDGETRACE_MODEL_STORE_DIR": str(tmp_path)}
+    proc = router.spawn("services.model", wait_for="model", **env)
+    s = sensor()
+    taxels, r = probes(s)
+    with Bus(router.config) as bus:
+        client = ModelClient(bus, "proc")
+        assert client.set_reference(s.tap(0.0)).revision == 1
+        for line in lines(s):
+            assert client.add_line(line, POSITIONS).added
+        before = _answers(bus, taxels)
+        assert before[0] == 3
+        assert np.mean(np.abs([p.r_mm for p in before[1]] - r)) < 1.0  # type: ignore[attr-defined]
+        with pytest.raises(MessageError):
+            client.predict(np.zeros(200))
+        for op, fields, field in (
+            (ModelOp.PREDICT, {"taxels": Array.of(np.zeros(200))}, "taxels"),
+            (ModelOp.PREDICT, {"taxels": Array.of(np.full(254, np.nan))}, "taxels"),
+            (ModelOp.ADD_LINE, {"taxels": Array.of(np.zeros((3, 254))),
+                                "positions_mm": Array.of(np.array([0.0, 0.0, 1.0]))}, "positions_mm"),
+            (ModelOp.ADD_LINE, {"taxels": Array.of(np.zeros((1, 254))),
+                                "positions_mm": Array.of(np.zeros(1))}, "taxels"),
+        ):
+            err = _raw_error(bus, keys.model("proc", op), fields)
+            assert (err.code, err.field) == ("bad_message", field) and "must" in err.message
+        with pytest.raises(RemoteError) as remote:
+            ModelClient(bus, "nobody").predict(taxels[0])
+        assert remote.value.code == "not_found"
+        truncated = {"document": b"\x8e\xa6form", "replace": True}
+        assert _raw_error(bus, keys.model("proc", ModelOp.IMPORT), truncated).code == "bad_message"
+        assert _answers(bus, taxels) == before
+    file_bytes = (tmp_path / "proc.gplvm").read_bytes()
+    proc.terminate()
+    assert proc.wait(timeout=10) == 0
+    router.spawn("services.model", wait_for="model", **env)
+    with Bus(router.config) as bus:
+        assert _answers(bus, taxels) == before
+        assert [m.name for m in ModelClient.list(bus).models] == ["proc"]
+    assert (tmp_path / "proc.gplvm").read_bytes() == file_bytes
+    out = subprocess.run([sys.executable, "-m", "services.cli", "model", "info", "proc", "--connect",
+                          router.endpoint], capture_output=True, text=True, timeout=60, check=True)
+    assert json.loads(out.stdout)["revision"] == 3
+    np.save(tmp_path / "tap.npy", taxels[0])
+    out = subprocess.run([sys.executable, "-m", "services.cli", "model", "predict", "proc",
+                          str(tmp_path / "tap.npy"), "--connect", router.endpoint],
+                         capture_output=True, text=True, timeout=60, check=True)
+    assert json.loads(out.stdout)["r_mm"] == before[2].r_mm  # type: ignore[attr-defined]
