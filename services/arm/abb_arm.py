@@ -142,19 +142,22 @@ class AbbArm(Arm):
         self._current = leg.target
 
     def _recover(self, exc: HardwareError, during: str) -> HardwareError:
-        """After a failed leg: forget the pose, reconnect and read it; the leg itself is not resent."""
+        """After a failed leg: forget the pose and read it again (reconnecting if the socket is gone);
+        the leg itself is not resent. Returns the error to raise, saying what happened."""
         self._current = None
+        still_connected = self._client.is_connected
         try:
-            self._reconnect()
+            if still_connected:
+                self._read_pose()
+            else:
+                self._reconnect()
         except HardwareError as again:
-            return type(exc)(f"{during} failed: {exc.message}; reconnecting failed too ({again.message});"
-                             " the pose will be read before any further motion")
-        at = ""
-        if self._current is not None:
-            c = self._current
-            at = f" at x={c.x:.2f}, y={c.y:.2f}, z={c.z:.2f} mm"
-        return type(exc)(f"{during} failed: {exc.message}; reconnected and read the pose{at};"
-                         " nothing was resent")
+            return type(exc)(f"{during} failed: {exc.message}; reading the pose failed too ({again.message});"
+                             " it will be read before any further motion")
+        c = self._current
+        at = f" at x={c.x:.2f}, y={c.y:.2f}, z={c.z:.2f} mm" if c is not None else ""
+        how = "read the pose" if still_connected else "reconnected and read the pose"
+        return type(exc)(f"{during} failed: {exc.message}; {how}{at}; nothing was resent")
 
     def _ready(self) -> CartesianPose:
         """The current pose, reconnecting and reading it first if it is unknown."""

@@ -3,7 +3,7 @@ events exactly as the sim service does, with an Arm backend (the ABB IRB120) beh
 
 A tap publishes ``start`` (tap_id, the pose reached above the target) before the press and ``end``
 after the retract, or ``failed`` if anything goes wrong; ``frames`` is 0 (the USB camera is read by the
-pins service, not here). Tap ids increase from 0 per process, failed taps included.
+pins service, not here). Tap ids increase from 1 per process, as in the sim service.
 """
 
 from __future__ import annotations
@@ -44,7 +44,7 @@ class ArmBridge:
         self.arm = arm
         self.publish = publish
         self.clock = clock
-        self._ids = itertools.count()
+        self._ids = itertools.count(1)
         self._ids_lock = threading.Lock()
 
     def declare(self, bus: Bus, rig: str) -> None:
@@ -77,24 +77,28 @@ class ArmBridge:
         return PoseReply(pose=self.arm.pose(), stopped=False)
 
     def tap(self, request: TapRequest) -> TapReply:
-        with self._ids_lock:
-            tap_id = next(self._ids)
-        started: list[float] = []
+        """A tap gets its id when it starts (above the pose, before the press), as in the sim service: a
+        tap refused before any motion publishes nothing and uses no id."""
+        started: list[tuple[int, float]] = []
 
         def on_press(above: Pose) -> None:
-            started.append(self.clock())
-            self.publish(TapEvent(tap_id=tap_id, phase="start", stamp_s=started[0], pose=above))
+            with self._ids_lock:
+                tap_id = next(self._ids)
+            started.append((tap_id, self.clock()))
+            self.publish(TapEvent(tap_id=tap_id, phase="start", stamp_s=started[0][1], pose=above))
 
         try:
             reached = self.arm.tap(request.pose, request.depth_mm, on_press=on_press)
         except EdgetraceError as exc:
-            log.warning("tap %d failed: %s", tap_id, exc)
-            where = self.arm.known_pose() or request.pose
-            self.publish(TapEvent(tap_id=tap_id, phase="failed", stamp_s=self.clock(), pose=where))
+            if started:
+                log.warning("tap %d failed: %s", started[0][0], exc)
+                where = self.arm.known_pose() or request.pose
+                self.publish(TapEvent(tap_id=started[0][0], phase="failed", stamp_s=self.clock(), pose=where))
             raise
+        tap_id, started_s = started[0]
         ended = self.clock()
         self.publish(TapEvent(tap_id=tap_id, phase="end", stamp_s=ended, pose=reached))
-        return TapReply(tap_id=tap_id, pose=reached, started_s=started[0], ended_s=ended, frames=0)
+        return TapReply(tap_id=tap_id, pose=reached, started_s=started_s, ended_s=ended, frames=0)
 
 
 def setup(bus: Bus) -> Callable[[], None]:

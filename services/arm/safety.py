@@ -12,7 +12,7 @@ from dataclasses import dataclass
 
 from services.arm import frames
 from services.arm.abb_protocol import CartesianPose
-from shared.errors import Conflict, SafetyError
+from shared.errors import SafetyError
 
 
 @dataclass(frozen=True)
@@ -41,35 +41,40 @@ class Limits:
         if self.max_rotation_deg > 180.0:
             raise ValueError(f"max_rotation_deg must be at most 180; got {self.max_rotation_deg} instead")
 
-    def check_position(self, x: float, y: float, z: float, what: str = "target") -> None:
-        """Raise SafetyError if (x, y, z) is not finite or outside the box or below the floor."""
+    def check_position(self, x: float, y: float, z: float, what: str = "target",
+                       prefix: str = "pose.") -> None:
+        """Raise SafetyError if (x, y, z) is not finite, outside the box or below the floor. Fields name
+        the request's (``pose.x_mm``, as the sim does); a target below the floor is its tap depth's fault
+        (the approach height is checked with the settings)."""
         for axis, value in (("x", x), ("y", y), ("z", z)):
             if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
-                raise SafetyError(f"{what} {axis} must be a finite number; got {value!r}", field=f"{axis}_mm")
-        self._within("x", x, self.x_min_mm, self.x_max_mm, what)
-        self._within("y", y, self.y_min_mm, self.y_max_mm, what)
+                raise SafetyError(f"{what} {axis} must be a finite number; got {value!r}",
+                                  field=f"{prefix}{axis}_mm")
+        self._within("x", x, self.x_min_mm, self.x_max_mm, what, prefix)
+        self._within("y", y, self.y_min_mm, self.y_max_mm, what, prefix)
         if z > self.z_floor_mm:
             raise SafetyError(f"{what} z = {z:g} mm is below the z floor (z_floor_mm = {self.z_floor_mm:g};"
-                              " work-frame z points down)", field="z_mm")
+                              " work-frame z points down)",
+                              field="depth_mm" if prefix == "pose." else f"{prefix}z_mm")
         if z < self.z_min_mm:
             raise SafetyError(f"{what} z = {z:g} mm is above the workspace (z_min_mm = {self.z_min_mm:g})",
-                              field="z_mm")
+                              field=f"{prefix}z_mm")
 
     def check_move(self, current: CartesianPose, target: CartesianPose) -> None:
         """Raise SafetyError unless a straight move current → target stays in the box (it is convex, so
         both ends suffice), keeps the sensor upright, and turns at most max_rotation_deg."""
-        self.check_position(current.x, current.y, current.z, "current pose")
+        self.check_position(current.x, current.y, current.z, "current pose", "current.")
         self.check_position(target.x, target.y, target.z)
-        for name, cp in (("current pose", current), ("target", target)):
+        for name, cp, field in (("current pose", current, "current.tilt"), ("target", target, "pose")):
             tilt = frames.tilt_deg(cp)
             if tilt > self.max_tilt_deg:
                 raise SafetyError(f"{name} tilts the sensor by {tilt:.1f}°"
                                   f" (max_tilt_deg = {self.max_tilt_deg:g}); jog the arm upright",
-                                  field="pose")
+                                  field=field)
         turn = frames.rotation_deg(current, target)
         if turn > self.max_rotation_deg:
             raise SafetyError(f"the move turns the sensor by {turn:.1f}°, more than max_rotation_deg ="
-                              f" {self.max_rotation_deg:g}", field="theta_rad")
+                              f" {self.max_rotation_deg:g}", field="pose.theta_rad")
 
     def check_speed(self, linear_mm_s: float, angular_deg_s: float) -> None:
         if not (math.isfinite(linear_mm_s) and 0 < linear_mm_s <= self.max_linear_speed_mm_s):
@@ -79,10 +84,11 @@ class Limits:
             raise SafetyError(f"angular speed must be in (0, {self.max_angular_speed_deg_s:g}] deg/s"
                               f" (max_angular_speed_deg_s); got {angular_deg_s}", field="speed")
 
-    def _within(self, axis: str, value: float, lo: float, hi: float, what: str) -> None:
+    def _within(self, axis: str, value: float, lo: float, hi: float, what: str, prefix: str) -> None:
         if not lo <= value <= hi:
             raise SafetyError(f"{what} {axis} = {value:g} mm is outside the workspace box"
-                              f" ({axis}_min_mm = {lo:g}, {axis}_max_mm = {hi:g})", field=f"{axis}_mm")
+                              f" ({axis}_min_mm = {lo:g}, {axis}_max_mm = {hi:g})",
+                              field=f"{prefix}{axis}_mm")
 
 
 class StopLatch:
@@ -105,7 +111,7 @@ class StopLatch:
         self._reason = ""
 
     def check(self) -> None:
-        """Raise Conflict while a stop is in force."""
+        """Raise SafetyError (field "stopped", as the sim service does) while a stop is in force."""
         if self._stopped.is_set():
             why = f" ({self._reason})" if self._reason else ""
-            raise Conflict(f"the arm is stopped{why}; send clear before moving it again")
+            raise SafetyError(f"a stop is in force{why}; send arm/clear before moving again", field="stopped")

@@ -11,8 +11,8 @@ import pytest
 from services.arm import frames
 from services.arm.abb_arm import AbbArm
 from services.arm.abb_protocol import CartesianPose, Command
-from services.arm.errors import ConnectionLost
-from shared.errors import Conflict, SafetyError
+from services.arm.errors import ConnectionLost, ControllerRefused
+from shared.errors import SafetyError
 from shared.rig_messages import Pose
 
 from .conftest import fast_settings
@@ -91,9 +91,9 @@ def test_rotations_add_up_only_one_limit_at_a_time(fake, arm):
 
 def test_stop_refuses_motion_until_clear(fake, arm):
     arm.stop("operator")
-    with pytest.raises(Conflict, match="stopped"):
+    with pytest.raises(SafetyError, match="a stop is in force"):
         arm.move(Pose(x_mm=1.0, y_mm=0.0))
-    with pytest.raises(Conflict, match="stopped"):
+    with pytest.raises(SafetyError, match="a stop is in force"):
         arm.tap(Pose(x_mm=1.0, y_mm=0.0))
     assert fake.moves == []
     assert arm.pose() == Pose(x_mm=0.0, y_mm=0.0)  # reading is still allowed
@@ -103,7 +103,7 @@ def test_stop_refuses_motion_until_clear(fake, arm):
 
 
 def test_a_stop_before_the_press_cancels_the_press(fake, arm):
-    with pytest.raises(Conflict, match="stopped"):
+    with pytest.raises(SafetyError, match="a stop is in force"):
         arm.tap(Pose(x_mm=-3.0, y_mm=0.0), on_press=lambda _above: arm.stop("edge lost"))
     assert zs(fake) == [0.0]
 
@@ -122,7 +122,7 @@ def test_a_press_under_way_when_stop_arrives_still_retracts():
         stopping.tap(Pose(x_mm=0.0, y_mm=5.0))
         assert zs(stopper) == [0.0, 5.0, 0.0]
         assert stopping.stopped
-        with pytest.raises(Conflict):
+        with pytest.raises(SafetyError, match="stop"):
             stopping.move(Pose(x_mm=0.0, y_mm=0.0))
         assert len(stopper.moves) == 3
 
@@ -169,3 +169,13 @@ def test_frames_given_in_the_settings_reach_the_controller():
     with FakeController() as fake, AbbArm(fast_settings(fake.port, tcp=(1.0, 2.0, 100.0, 0.0, 0.0, 90.0))):
         expected = frames.frame_pose((1.0, 2.0, 100.0, 0.0, 0.0, 90.0))
         assert fake.state.tool.values() == pytest.approx(expected.values(), abs=1e-6)
+
+
+def test_a_move_the_controller_refuses_keeps_the_connection_and_rereads_the_pose():
+    with FakeController(reach_mm=60.0) as fake, AbbArm(fast_settings(fake.port)) as arm:
+        with pytest.raises(ControllerRefused) as info:
+            arm.move(Pose(x_mm=-100.0, y_mm=0.0))  # inside the box, beyond this fake's reach
+        assert "the travel leg of the move failed" in str(info.value)
+        assert "read the pose at x=0.00, y=0.00, z=0.00 mm; nothing was resent" in str(info.value)
+        assert fake.connections == 1 and len(fake.moves) == 1
+        assert arm.move(Pose(x_mm=-40.0, y_mm=0.0)).x_mm == pytest.approx(-40.0)

@@ -8,6 +8,7 @@ import math
 import threading
 import time
 from pathlib import Path
+from typing import Any
 
 import msgspec
 import pytest
@@ -98,7 +99,7 @@ def test_a_tap_through_the_router_gives_the_contracts_events_and_reply(router, b
     assert (moved.pose.x_mm, moved.pose.y_mm, moved.stopped) == pytest.approx((-1.0, -1.0, False), abs=1e-4)
 
 
-BAD_REQUESTS = [
+BAD_REQUESTS: list[tuple[str, dict[str, Any], str, str]] = [
     ("tap", {"pose": {"x_mm": math.nan, "y_mm": 0.0}}, "bad_message", "x_mm must be finite"),
     ("move", {"pose": {"x_mm": 0.0, "y_mm": math.inf}}, "bad_message", "y_mm must be finite"),
     ("tap", {"pose": {"x_mm": "far", "y_mm": 0.0}}, "bad_message", "Expected `float`, got `str`"),
@@ -149,36 +150,53 @@ def test_the_socket_dropped_mid_tap_fails_the_tap_then_the_bridge_serves_again(r
 
 def test_stop_holds_every_motion_until_clear(router, bus, bridge):
     fake = bridge
+    events = Events(bus, RIG)
     stopped = bus.request(keys.arm(RIG, "stop"), StopRequest(reason="operator"), PoseReply)
     assert stopped.stopped is True
-    with pytest.raises(RemoteError, match="stopped \\(operator\\)") as info:
+    with pytest.raises(RemoteError, match="a stop is in force \\(operator\\)") as info:
         bus.request(keys.arm(RIG, "tap"), TapRequest(pose=Pose(x_mm=-2.0, y_mm=0.0)), TapReply)
-    assert info.value.code == "conflict"
-    with pytest.raises(RemoteError, match="send clear"):
+    assert (info.value.code, info.value.field) == ("unsafe", "stopped")
+    with pytest.raises(RemoteError, match="send arm/clear"):
         bus.request(keys.arm(RIG, "move"), MoveRequest(pose=Pose(x_mm=-2.0, y_mm=0.0)), PoseReply)
     assert bus.request(keys.arm(RIG, "pose"), Empty(), PoseReply).stopped is True
     assert fake.moves == []
     assert bus.request(keys.arm(RIG, "clear"), Empty(), PoseReply).stopped is False
-    bus.request(keys.arm(RIG, "tap"), TapRequest(pose=Pose(x_mm=-2.0, y_mm=0.0)), TapReply)
+    reply = bus.request(keys.arm(RIG, "tap"), TapRequest(pose=Pose(x_mm=-2.0, y_mm=0.0)), TapReply)
     assert len(fake.moves) == 3
+    # the refused tap published nothing and used no id, as in the sim service
+    assert [(e.tap_id, e.phase) for e in events.wait(2)] == [(1, "start"), (1, "end")] and reply.tap_id == 1
 
 
 def _shape(msg: msgspec.Struct) -> dict[str, str]:
     return {f: type(getattr(msg, f)).__name__ for f in msg.__struct_fields__}
 
 
+def _refusal(bus, key: str, request, reply_type) -> tuple[str, str | None]:
+    with pytest.raises(RemoteError) as info:
+        bus.request(key, request, reply_type, timeout_s=30.0)
+    return info.value.code, info.value.field
+
+
 @pytest.mark.skipif(not (ROOT / "sim" / "__main__.py").exists(), reason="the sim service does not exist yet")
-def test_the_bridge_and_the_sim_service_answer_a_tap_alike(router, bus, bridge):
+def test_the_bridge_and_the_sim_service_answer_alike(router, bus, bridge):
+    """Same keys, reply and event shapes, tap ids and refusals: the sim and the ABB bridge side by side."""
     router.spawn("sim", wait_for="sim", EDGETRACE_RIG=SIM_RIG)
-    replies, events = {}, {}
+    replies, events, refusals = {}, {}, {}
     for rig in (RIG, SIM_RIG):
         collected = Events(bus, rig)
         time.sleep(0.1)  # let the subscription reach the router before the first event
-        replies[rig] = bus.request(keys.arm(rig, "tap"), TapRequest(pose=Pose(x_mm=-1.0, y_mm=0.0)), TapReply,
-                                   timeout_s=60.0)
+        tap = keys.arm(rig, "tap")
+        unsafe = _refusal(bus, tap, TapRequest(pose=Pose(x_mm=400.0, y_mm=0.0)), TapReply)
+        bus.request(keys.arm(rig, "stop"), StopRequest(reason="parity"), PoseReply)
+        stopped = _refusal(bus, tap, TapRequest(pose=Pose(x_mm=-1.0, y_mm=0.0)), TapReply)
+        assert bus.request(keys.arm(rig, "clear"), Empty(), PoseReply).stopped is False
+        refusals[rig] = (unsafe, stopped)
+        replies[rig] = bus.request(tap, TapRequest(pose=Pose(x_mm=-1.0, y_mm=0.0)), TapReply, timeout_s=60.0)
         events[rig] = collected.wait(2, timeout_s=60.0)
     abb, sim = replies[RIG], replies[SIM_RIG]
+    assert refusals[RIG] == refusals[SIM_RIG] == (("unsafe", "pose.x_mm"), ("unsafe", "stopped"))
     assert _shape(abb) == _shape(sim)
+    assert abb.tap_id == sim.tap_id == 1  # refused taps used no id on either
     assert [e.phase for e in events[RIG]] == [e.phase for e in events[SIM_RIG]] == ["start", "end"]
     for rig, reply in replies.items():
         assert {e.tap_id for e in events[rig]} == {reply.tap_id}

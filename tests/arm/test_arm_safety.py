@@ -10,7 +10,7 @@ from services.arm import frames
 from services.arm.abb_protocol import CartesianPose
 from services.arm.safety import Limits, StopLatch
 from services.arm.settings import ArmSettings
-from shared.errors import ConfigError, Conflict, SafetyError
+from shared.errors import ConfigError, SafetyError
 from shared.rig_messages import Pose
 
 LIMITS = Limits()
@@ -27,13 +27,13 @@ def test_the_defaults_are_the_labs_box():
 
 
 @pytest.mark.parametrize(("target", "limit", "field"), [
-    (at(50.1, 0), "x_max_mm = 50", "x_mm"),
-    (at(-150.5, 0), "x_min_mm = -150", "x_mm"),
-    (at(0, 100.01), "y_max_mm = 100", "y_mm"),
-    (at(0, -101), "y_min_mm = -100", "y_mm"),
-    (at(0, 0, 8.5), "z_floor_mm = 8", "z_mm"),
-    (at(0, 0, -51), "z_min_mm = -50", "z_mm"),
-    (at(0, 0, 0, 91), "max_rotation_deg = 90", "theta_rad"),
+    (at(50.1, 0), "x_max_mm = 50", "pose.x_mm"),
+    (at(-150.5, 0), "x_min_mm = -150", "pose.x_mm"),
+    (at(0, 100.01), "y_max_mm = 100", "pose.y_mm"),
+    (at(0, -101), "y_min_mm = -100", "pose.y_mm"),
+    (at(0, 0, 8.5), "z_floor_mm = 8", "depth_mm"),
+    (at(0, 0, -51), "z_min_mm = -50", "pose.z_mm"),
+    (at(0, 0, 0, 91), "max_rotation_deg = 90", "pose.theta_rad"),
 ])
 def test_each_limit_refuses_and_says_which(target, limit, field):
     with pytest.raises(SafetyError, match=limit) as info:
@@ -81,8 +81,9 @@ def test_stop_latch_holds_until_cleared():
     latch = StopLatch()
     latch.check()
     latch.stop("operator")
-    with pytest.raises(Conflict, match=r"stopped \(operator\); send clear"):
+    with pytest.raises(SafetyError, match=r"stop is in force \(operator\); send arm/clear") as info:
         latch.check()
+    assert info.value.field == "stopped" and info.value.code == "unsafe"
     latch.clear()
     latch.check()
 
