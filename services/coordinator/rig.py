@@ -39,18 +39,27 @@ class Rig(Protocol):
 
 
 class Prediction(Protocol):
-    r_mm: float
-    phi: float
-    r_sd_mm: float
-    revision: int
+    @property
+    def r_mm(self) -> float: ...
+    @property
+    def phi(self) -> float: ...
+    @property
+    def r_sd_mm(self) -> float: ...
+    @property
+    def revision(self) -> int: ...
 
 
 class LineResult(Protocol):
-    edge_mm: float
-    phi: float
-    bracketed: bool
-    added: bool
-    revision: int
+    @property
+    def edge_mm(self) -> float: ...
+    @property
+    def phi(self) -> float: ...
+    @property
+    def bracketed(self) -> bool: ...
+    @property
+    def added(self) -> bool: ...
+    @property
+    def revision(self) -> int: ...
 
 
 class Model(Protocol):

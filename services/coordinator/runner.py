@@ -9,6 +9,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -38,7 +39,7 @@ class RunSpec:
     stimulus_json: str | None = None
     seed: int = 0
     rig: str = "sim"
-    model: str = "coordinator"
+    model: str = "contour"
 
 
 @dataclass(frozen=True)
@@ -109,7 +110,7 @@ def _recapture_neutral(bus: Bus, rig: str) -> None:
         log.warning("no pins service answers %s; taps will fail", keys.neutral(rig))
 
 
-def _model_client(bus: Bus, name: str):  # type: ignore[no-untyped-def]
+def _model_client(bus: Bus, name: str) -> Any:
     from services.model.client import ModelClient
 
     return ModelClient(bus, name)
@@ -117,3 +118,21 @@ def _model_client(bus: Bus, name: str):  # type: ignore[no-untyped-def]
 
 def run_id() -> str:
     return time.strftime("run-%Y%m%d-%H%M%S")
+
+
+def run_local(stimulus: str, settings: PolicySettings, seed: int, out_dir: str | Path, *,
+              extractor_factory: object = None, on_progress: Callable[[Progress], None] | None = None,
+              ) -> RunOutcome:
+    """The same run in this process (SimRig + TapExtractor + OnlineModel, no bus): for batch experiments."""
+    from services.coordinator.rig import LocalRig
+    from services.model.online import OnlineModel
+    from sim.rig import SimRig
+    from sim.stimuli import load
+
+    stim = load(stimulus)
+    with SimRig(stim, seed=seed) as sim_rig:
+        rig = LocalRig(sim_rig, extractor_factory)
+        record = RunRecord(settings=settings.as_dict(), seed=seed, stimulus=stim.name, rig="local",
+                           model="local")
+        ContourFollower(rig, OnlineModel(), settings, record=record, on_progress=on_progress).run()
+    return write_outputs(record, np.asarray(stim.outline_mm, dtype=float), out_dir)

@@ -8,6 +8,7 @@ The record of every run is written under ``out_root/<run id>`` on the service's 
 from __future__ import annotations
 
 import logging
+import os
 import threading
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -28,10 +29,11 @@ log = logging.getLogger(__name__)
 
 @dataclass(frozen=True)
 class CoordinatorSettings:
-    """Service settings (env ``EDGETRACE_COORDINATOR_*``)."""
+    """Service settings (env ``EDGETRACE_COORDINATOR_*``; ``out_root`` defaults to EDGETRACE_RESULTS_DIR,
+    which compose.yaml sets to the results volume)."""
 
     out_root: str = "results/runs"
-    model: str = "coordinator"
+    model: str = "contour"
 
 
 class Coordinator:
@@ -86,7 +88,11 @@ class Coordinator:
 def setup(bus: Bus) -> None:
     """Declare the coordinator's queryables on this process's rig."""
     rig = rig_name()
-    coordinator = Coordinator(bus, rig, from_env(CoordinatorSettings, "EDGETRACE_COORDINATOR_"))
+    results = os.environ.get("EDGETRACE_RESULTS_DIR")
+    explicit = "EDGETRACE_COORDINATOR_OUT_ROOT" in os.environ
+    defaults = {"out_root": results} if results and not explicit else {}
+    settings = from_env(CoordinatorSettings, "EDGETRACE_COORDINATOR_", **defaults)
+    coordinator = Coordinator(bus, rig, settings)
     bus.serve(keys.coordinator(rig, "run"), RunRequest, coordinator.run)
     bus.serve(keys.coordinator(rig, "status"), Empty, coordinator.status)
     log.info("coordinator serving %s", keys.coordinator(rig, "run"))

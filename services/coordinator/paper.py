@@ -1,0 +1,256 @@
+"""Every experiment of the paper on the simulated rig, repeated over seeds, and a report that puts our
+figures beside the paper's. Runs in process (the same policy, sim, extractor and model as the stack),
+optionally in parallel worker processes."""
+
+from __future__ import annotations
+
+import json
+import math
+import multiprocessing
+from collections.abc import Callable, Iterable
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from services.coordinator.offline import OfflineRow, OfflineSettings, evaluate
+from services.coordinator.paper_targets import (
+    PAPER_CIRCLE_STEPS,
+    PAPER_CIRCLE_TAPS,
+    PAPER_MAX_MODEL_TAPS,
+    PAPER_OTHER,
+    PAPER_TABLE_I,
+)
+from services.coordinator.settings import PolicySettings
+
+
+@dataclass(frozen=True)
+class Config:
+    """One online experiment: a stimulus, a step length and taps per line."""
+
+    group: str
+    stimulus: str
+    step_mm: float
+    taps_per_line: int
+
+    @property
+    def label(self) -> str:
+        return f"{self.stimulus}_step{self.step_mm:g}_taps{self.taps_per_line}"
+
+
+CONFIGS: tuple[Config, ...] = (
+    *(Config("circle_steps", "circle", s, 21) for s in (5.0, 10.0, 15.0, 20.0)),
+    *(Config("circle_taps", "circle", 5.0, n) for n in (11, 6)),
+    Config("flower", "flower", 5.0, 21),
+    Config("flower", "flower", 10.0, 21),
+    Config("objects", "brick", 10.0, 21),
+    Config("objects", "banana", 10.0, 21),
+)
+
+
+@dataclass
+class RunResult:
+    label: str
+    stimulus: str
+    step_mm: float
+    taps_per_line: int
+    seed: int
+    metrics: dict[str, Any]
+    plot: str
+
+
+def run_one(config: Config, seed: int, preset: str, out_root: str) -> RunResult:
+    """One online run (top level so worker processes can call it)."""
+    from services.coordinator.runner import run_local
+
+    base = PolicySettings.improved() if preset == "improved" else PolicySettings()
+    settings = base.replace(step_mm=config.step_mm, taps_per_line=config.taps_per_line)
+    out = Path(out_root) / "runs" / f"{config.label}_seed{seed}"
+    outcome = run_local(config.stimulus, settings, seed, out)
+    return RunResult(config.label, config.stimulus, config.step_mm, config.taps_per_line, seed,
+                     outcome.metrics.as_dict(), str(outcome.plot))
+
+
+def run_online(seeds: int, preset: str, out_root: Path, jobs: int,
+               configs: Iterable[Config] = CONFIGS, done: Callable[[RunResult], None] | None = None,
+               ) -> list[RunResult]:
+    """Every configuration × seed; results in a stable order."""
+    work = [(c, s) for c in configs for s in range(seeds)]
+    results: list[RunResult] = []
+    if jobs <= 1:
+        for c, s in work:
+            results.append(run_one(c, s, preset, str(out_root)))
+            if done:
+                done(results[-1])
+    else:
+        ctx = multiprocessing.get_context("spawn")
+        with ProcessPoolExecutor(max_workers=jobs, mp_context=ctx) as pool:
+            futures = [pool.submit(run_one, c, s, preset, str(out_root)) for c, s in work]
+            for fut in as_completed(futures):
+                results.append(fut.result())
+                if done:
+                    done(results[-1])
+    order = {(c.label, s): i for i, (c, s) in enumerate(work)}
+    return sorted(results, key=lambda r: order[(r.label, r.seed)])
+
+
+def run_offline(seeds: int) -> dict[int, list[OfflineRow]]:
+    """Table I for each seed."""
+    return {seed: evaluate(OfflineSettings(seed=seed)) for seed in range(seeds)}
+
+
+# ------------------------------------------------------------------------------------------ summaries
+@dataclass
+class Summary:
+    """One configuration over its seeds."""
+
+    label: str
+    runs: int
+    completed: int
+    mean_error_mm: float
+    sd_error_mm: float
+    lines_added_mean: float
+    taps_in_model_mean: float
+    taps_in_model_max: int
+    taps_total_mean: float
+    wall_s_mean: float
+
+
+def summarise(results: list[RunResult]) -> dict[str, Summary]:
+    """Per configuration: success count, and the means over seeds of each run's figures."""
+    by: dict[str, list[RunResult]] = {}
+    for r in results:
+        by.setdefault(r.label, []).append(r)
+    return {label: _summary(label, runs) for label, runs in by.items()}
+
+
+def _summary(label: str, runs: list[RunResult]) -> Summary:
+    m = [r.metrics for r in runs]
+    done = [x for x in m if x["completed"]]
+
+    def avg(key: str, rows: list[dict[str, Any]]) -> float:
+        vals = [float(x[key]) for x in rows if x.get(key) is not None]
+        return float(np.mean(vals)) if vals else math.nan
+
+    return Summary(label=label, runs=len(m), completed=len(done), mean_error_mm=avg("mean_error_mm", done),
+                   sd_error_mm=avg("sd_error_mm", done), lines_added_mean=avg("lines_added", m),
+                   taps_in_model_mean=avg("taps_in_model", m),
+                   taps_in_model_max=max(int(x["taps_in_model"]) for x in m),
+                   taps_total_mean=avg("taps_total", m), wall_s_mean=avg("wall_s", m))
+
+
+def offline_mean(offline: dict[int, list[OfflineRow]]) -> list[dict[str, float]]:
+    """Table I averaged over seeds (anomaly counts summed per seed, then averaged)."""
+    rows = []
+    for i, first in enumerate(next(iter(offline.values()))):
+        per = [rows_[i] for rows_ in offline.values()]
+        keys = ("r_error_mean_mm", "r_error_sd_mm", "phi_error_mean", "phi_error_sd", "anomalies_r",
+                "anomalies_phi")
+        rows.append({"lines": first.lines, "seeds": len(per), "test_taps": first.test_taps,
+                     **{k: float(np.mean([getattr(p, k) for p in per])) for k in keys},
+                     "r_error_mean_mm_worst": float(max(p.r_error_mean_mm for p in per))})
+    return rows
+
+
+# ------------------------------------------------------------------------------------------ report
+def write_report(out: Path, seeds: int, preset: str, offline: dict[int, list[OfflineRow]],
+                 results: list[RunResult], command: str) -> Path:
+    """DIR/REPORT.md and DIR/results.json."""
+    summaries = summarise(results)
+    table_i = offline_mean(offline) if offline else []
+    doc = {"seeds": seeds, "preset": preset, "command": command,
+           "offline": {str(k): [r.as_dict() for r in v] for k, v in offline.items()},
+           "offline_mean": table_i, "summaries": {k: asdict(v) for k, v in summaries.items()},
+           "runs": [asdict(r) for r in results]}
+    (out / "results.json").write_text(json.dumps(doc, indent=1, default=_plain) + "\n")
+    text = _report_text(seeds, preset, table_i, summaries, results, command)
+    path = out / "REPORT.md"
+    path.write_text(text)
+    return path
+
+
+def _report_text(seeds: int, preset: str, table_i: list[dict[str, float]], s: dict[str, Summary],
+                 results: list[RunResult], command: str) -> str:
+    out = [f"# edgetrace against the paper ({seeds} seeds per configuration, policy preset '{preset}')", "",
+           f"Produced by `{command}`. Figures in brackets are **the paper's** (Stone, Lepora, Barton), "
+           "copied from notes/paper-targets.md; everything else was measured by this run on the simulated "
+           "rig.", ""]
+    if table_i:
+        out += ["## Table I — offline: model from N lines, tested over r −10…10 mm, angle −45…45°", "",
+                "| lines | r error mean (mm) | r SD | φ error mean | φ SD | anomalies r | anomalies φ |",
+                "|---|---|---|---|---|---|---|"]
+        for row in table_i:
+            p = PAPER_TABLE_I.get(int(row["lines"]))
+            vals = [row["r_error_mean_mm"], row["r_error_sd_mm"], row["phi_error_mean"], row["phi_error_sd"],
+                    row["anomalies_r"], row["anomalies_phi"]]
+            fmt = ["{:.2f}", "{:.2f}", "{:.2f}", "{:.2f}", "{:.1f}", "{:.1f}"]
+            cells = [f.format(v) + (f" ({p[i]})" if p else "") for i, (f, v) in enumerate(zip(fmt, vals,
+                                                                                                strict=True))]
+            out.append(f"| {int(row['lines'])} | " + " | ".join(cells) + " |")
+        out += ["", f"Means over {seeds} seeds of {int(table_i[0]['test_taps'])} test taps each. φ is read "
+                "through the least-squares affine map from predicted φ to angle/45°×2 (φ's sign, offset and "
+                "scale are arbitrary); errors are mean and SD of |error| excluding anomalies "
+                "(|r̂| > 12 mm, |φ| > 3).", ""]
+    out += _online_table("## Table II — circle, 21 taps per line, by step length", s,
+                         [(f"circle_step{k:g}_taps21", f"{k:g} mm", v[:2], v[2]) for k, v in
+                          PAPER_CIRCLE_STEPS.items()], "step")
+    out += _online_table("## Table III — circle, 5 mm step, by taps per line", s,
+                         [(f"circle_step5_taps{k}", str(k), v, None) for k, v in PAPER_CIRCLE_TAPS.items()],
+                         "taps per line")
+    other = [(c, PAPER_OTHER.get(c.split("_")[0], "")) for c in s if not c.startswith("circle")]
+    out += ["## Flower, foam brick, banana", "",
+            "| configuration | completed | mean error (mm) | SD (mm) | lines added | model taps (mean / max) "
+            "| paper |",
+            "|---|---|---|---|---|---|---|"]
+    for label, paper in other:
+        x = s[label]
+        out.append(f"| {label} | {x.completed}/{x.runs} | {_f(x.mean_error_mm)} | {_f(x.sd_error_mm)} | "
+                   f"{x.lines_added_mean:.1f} | {x.taps_in_model_mean:.0f} / {x.taps_in_model_max} | "
+                   f"{paper} |")
+    worst = max((int(r.metrics["taps_in_model"]) for r in results), default=0)
+    ok = sum(x.completed for x in s.values())
+    total = sum(x.runs for x in s.values())
+    out += ["", "## Overall", "",
+            f"- Runs completed: {ok}/{total}.",
+            f"- Most taps in any model: {worst} (paper's worst case: {PAPER_MAX_MODEL_TAPS}).",
+            f"- Mean wall time per run: {np.mean([r.metrics['wall_s'] for r in results]):.1f} s "
+            "(in process).",
+            "", "## Runs that did not complete", ""]
+    failed = [r for r in results if not r.metrics["completed"]]
+    out += [f"- {r.label} seed {r.seed}: {r.metrics['reason']}" for r in failed] or ["- none"]
+    out += ["", "Plots: `runs/<configuration>_seed<k>/run.png`; records beside them "
+            "(run.json + taps.npz).", ""]
+    return "\n".join(out)
+
+
+Row = tuple[str, str, tuple[float, float], int | None]
+
+
+def _online_table(title: str, s: dict[str, Summary], rows: list[Row], what: str) -> list[str]:
+    out = [title, "",
+           f"| {what} | completed | mean error (mm) | SD (mm) | lines added | model taps (mean / max) |",
+           "|---|---|---|---|---|---|"]
+    for label, name, (pm, psd), plines in rows:
+        if label not in s:
+            continue
+        x = s[label]
+        lines = f"{x.lines_added_mean:.1f}" + (f" ({plines})" if plines is not None else "")
+        out.append(f"| {name} | {x.completed}/{x.runs} | {_f(x.mean_error_mm)} ({pm}) | "
+                   f"{_f(x.sd_error_mm)} ({psd}) | {lines} | "
+                   f"{x.taps_in_model_mean:.0f} / {x.taps_in_model_max} |")
+    return [*out, "", "Errors: mean over completed runs of each run's mean (and SD) shortest distance from "
+            "its edge estimates to the true outline.", ""]
+
+
+def _f(v: float) -> str:
+    return "—" if not math.isfinite(v) else f"{v:.2f}"
+
+
+def _plain(v: Any) -> Any:
+    if isinstance(v, np.generic):
+        return v.item()
+    if isinstance(v, tuple):
+        return list(v)
+    raise TypeError(type(v).__name__)

@@ -1,0 +1,67 @@
+"""The policy in process on the real simulator, pin extractor and model (no bus): it traces the circle,
+and a run whose stimulus disappears ends at the step limit with its record saved."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from services.coordinator.policy import ContourFollower, Progress
+from services.coordinator.record import RunRecord
+from services.coordinator.rig import LocalRig, TapSample
+from services.coordinator.runner import write_outputs
+from services.coordinator.settings import PolicySettings
+from shared.rig_messages import Pose
+
+sim_rig = pytest.importorskip("sim.rig")
+stimuli = pytest.importorskip("sim.stimuli")
+online = pytest.importorskip("services.model.online")
+
+
+class RemovingRig:
+    """The local rig, with the stimulus taken out of the world after ``after`` taps (as SetStimulus "none")."""
+
+    def __init__(self, sim: object, after: int) -> None:
+        self.sim = sim
+        self.local = LocalRig(sim)
+        self.after = after
+        self.taps = 0
+
+    def tap(self, pose: Pose, depth_mm: float | None = None) -> TapSample:
+        self.taps += 1
+        if self.taps == self.after:
+            self.sim.load(None)  # type: ignore[attr-defined]
+        return self.local.tap(pose, depth_mm)
+
+
+def test_traces_the_circle_anticlockwise_and_closes_the_loop(tmp_path) -> None:
+    stim = stimuli.load("circle")
+    settings = PolicySettings(step_mm=15.0, taps_per_line=11)
+    seen: list[Progress] = []
+    with sim_rig.SimRig(stim, seed=1) as sim:
+        record = ContourFollower(LocalRig(sim), online.OnlineModel(), settings, on_progress=seen.append).run()
+    outline = np.asarray(stim.outline_mm, dtype=float)
+    outcome = write_outputs(record, outline, tmp_path)
+    assert record.completed, record.reason
+    edges = record.edge_points()
+    assert np.hypot(*edges[-1]) <= settings.step_mm
+    # anticlockwise: the signed area of the traced polygon is positive
+    x, y = edges[:, 0], edges[:, 1]
+    assert 0.5 * float(np.sum(x * np.roll(y, -1) - np.roll(x, -1) * y)) > 0
+    assert outcome.metrics.mean_error_mm is not None and outcome.metrics.mean_error_mm < 1.5
+    assert record.taps_in_model >= 1 + settings.taps_per_line
+    assert seen[-1].done and seen[-1].step == record.steps
+    back = RunRecord.load(tmp_path)
+    assert len(back.taps) == len(record.taps) and back.completed
+    assert (tmp_path / "run.png").stat().st_size > 10_000
+
+
+def test_a_run_that_loses_the_stimulus_stops_at_the_step_limit(tmp_path) -> None:
+    settings = PolicySettings(step_mm=10.0, taps_per_line=6, max_steps=5)
+    with sim_rig.SimRig("circle", seed=2) as sim:
+        rig = RemovingRig(sim, after=12)
+        record = ContourFollower(rig, online.OnlineModel(), settings).run()
+    write_outputs(record, None, tmp_path)
+    assert not record.completed
+    assert "step limit" in record.reason and record.steps == settings.max_steps
+    assert RunRecord.load(tmp_path).reason == record.reason
