@@ -6,8 +6,8 @@ labs' convention the work frame's z axis points down into the object (work frame
 and z of the base), so pressing is +z. The sensor stays upright: its orientation in the work frame is a
 rotation θ about the tool z axis, quaternion (cos θ/2, 0, 0, sin θ/2).
 
-Frames given as six numbers are (x, y, z mm, rx, ry, rz deg), extrinsic rotations about the fixed x,
-then y, then z axes (R = Rz·Ry·Rx), as cri's ``euler2quat(..., 'sxyz')`` does.
+Frames given as six numbers are (x, y, z mm, rx, ry, rz deg) with intrinsic x-y-z Euler angles
+(R = Rx·Ry·Rz), cri's default axes ``'rxyz'``, so work frames and TCPs from TacTip lab configs carry over.
 """
 
 from __future__ import annotations
@@ -22,18 +22,23 @@ Quaternion = tuple[float, float, float, float]
 
 
 def quaternion_from_euler_deg(rx: float, ry: float, rz: float) -> Quaternion:
-    """Unit quaternion (w, x, y, z) of extrinsic x-y-z rotations in degrees, w ≥ 0."""
-    hx, hy, hz = (math.radians(a) / 2.0 for a in (rx, ry, rz))
-    cx, sx = math.cos(hx), math.sin(hx)
-    cy, sy = math.cos(hy), math.sin(hy)
-    cz, sz = math.cos(hz), math.sin(hz)
-    q = (
-        cz * cy * cx + sz * sy * sx,
-        cz * cy * sx - sz * sy * cx,
-        cz * sy * cx + sz * cy * sx,
-        sz * cy * cx - cz * sy * sx,
-    )
+    """Unit quaternion (w, x, y, z) of intrinsic x-y-z rotations in degrees (R = Rx·Ry·Rz), w ≥ 0."""
+    q: Quaternion = (1.0, 0.0, 0.0, 0.0)
+    for angle, axis in ((rx, 0), (ry, 1), (rz, 2)):
+        half = math.radians(angle) / 2.0
+        v = [0.0, 0.0, 0.0]
+        v[axis] = math.sin(half)
+        q = _multiply(q, (math.cos(half), v[0], v[1], v[2]))
     return _canonical(q)
+
+
+def _multiply(a: Quaternion, b: Quaternion) -> Quaternion:
+    aw, ax, ay, az = a
+    bw, bx, by, bz = b
+    return (aw * bw - ax * bx - ay * by - az * bz,
+            aw * bx + ax * bw + ay * bz - az * by,
+            aw * by - ax * bz + ay * bw + az * bx,
+            aw * bz + ax * by - ay * bx + az * bw)
 
 
 def frame_pose(frame: Sequence[float]) -> CartesianPose:
@@ -81,10 +86,11 @@ def wrap_angle(angle_rad: float) -> float:
 
 
 def _canonical(q: Sequence[float]) -> Quaternion:
-    """Normalised, with w ≥ 0 (q and −q are the same rotation)."""
+    """Normalised, first non-zero component positive (q and −q are the same rotation)."""
     norm = math.sqrt(sum(v * v for v in q))
     if not math.isfinite(norm) or norm < 1e-9:
         raise ValueError(f"quaternion must be finite and non-zero; got {tuple(q)}")
-    sign = -1.0 if q[0] < 0 else 1.0
+    lead = next((v for v in q if abs(v) > 1e-12 * norm), 1.0)
+    sign = -1.0 if lead < 0 else 1.0
     w, x, y, z = (sign * v / norm for v in q)
     return (w, x, y, z)

@@ -14,11 +14,11 @@ from shared.rig_messages import Pose
 
 
 @pytest.mark.parametrize("angles", [(180, 0, 180), (0, 0, 0), (30, -20, 75), (-90, 45, 10), (170, 80, -120)])
-def test_euler_frames_are_extrinsic_xyz(angles):
+def test_euler_frames_are_intrinsic_xyz_as_cri_rxyz(angles):
     w, x, y, z = frames.quaternion_from_euler_deg(*angles)
-    expected = Rotation.from_euler("xyz", angles, degrees=True).as_matrix()  # lowercase: extrinsic
+    expected = Rotation.from_euler("XYZ", angles, degrees=True).as_matrix()  # uppercase: intrinsic
     assert Rotation.from_quat([x, y, z, w]).as_matrix() == pytest.approx(expected, abs=1e-12)
-    assert w >= 0
+    assert next(v for v in (w, x, y, z) if abs(v) > 1e-9) > 0  # one sign of q and −q, always the same
 
 
 def test_the_labs_work_frame_points_z_down():
