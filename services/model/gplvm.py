@@ -24,6 +24,8 @@ PHI_BOUND = 10.0
 LOG_SIGMA_F_BOUNDS = (math.log(1e-3), math.log(1e4))
 LOG_L_R_BOUNDS = (math.log(0.2), math.log(200.0))
 MAX_ITER = 60
+# stop when L changes by < 1e-8 relative: far below any difference that matters (L ~ 1e4-1e6 nats)
+FTOL = 1e-8
 
 
 @dataclass(frozen=True)
@@ -69,6 +71,6 @@ def fit(
     bounds = [LOG_SIGMA_F_BOUNDS, LOG_L_R_BOUNDS] + [(-PHI_BOUND, PHI_BOUND)] * m
     start[:2] = np.clip(start[:2], [b[0] for b in bounds[:2]], [b[1] for b in bounds[:2]])
     res = optimize.minimize(negative, start, jac=True, method="L-BFGS-B", bounds=bounds,
-                            options={"maxiter": max_iter})
+                            options={"maxiter": max_iter, "ftol": FTOL})
     hyper = Hyper(float(res.x[0]), float(res.x[1]), FIXED_LOG_L_PHI)
     return Fit(hyper, np.array(res.x[2:], dtype=np.float64), -float(res.fun), int(res.nfev))
