@@ -14,6 +14,9 @@ import numpy as np
 
 from services.pins.settings import DetectorSettings
 
+SPLIT_STEPS = 12
+MIN_PIECE_PX = 2
+
 
 class Detector(Protocol):
     def detect(self, image: np.ndarray) -> np.ndarray:
@@ -23,7 +26,10 @@ class Detector(Protocol):
 
 class ComponentsDetector:
     """Threshold (Otsu unless fixed), label the bright regions, keep those of plausible area, and take
-    each one's centroid weighted by intensity above the threshold (sub-pixel, unbiased for round dots)."""
+    each one's centroid weighted by intensity above the threshold (sub-pixel, unbiased for round dots).
+
+    Pins pressed together merge at a global threshold: a region larger than ``split_area`` × the median
+    region is thresholded again, higher, until it falls apart into separate pins (or stays one)."""
 
     def __init__(self, settings: DetectorSettings | None = None) -> None:
         self.settings = settings or DetectorSettings()
@@ -48,7 +54,39 @@ class ComponentsDetector:
         area = stats[:, cv2.CC_STAT_AREA]
         keep = (area >= self.settings.min_area) & (area <= self.settings.max_area) & (total > 0)
         keep[0] = False
-        return np.column_stack([cx[keep] / total[keep], cy[keep] / total[keep]])
+        if not keep.any():
+            return np.empty((0, 2))
+        merged = keep & (area > self.settings.split_area * np.median(area[keep]))
+        keep &= ~merged
+        centres = [np.column_stack([cx[keep] / total[keep], cy[keep] / total[keep]])]
+        for label in np.flatnonzero(merged):
+            centres.append(self._split(img, labels, stats[label], int(label), float(thr)))
+        return np.concatenate(centres)
+
+    def _split(self, img: np.ndarray, labels: np.ndarray, stat: np.ndarray, label: int,
+               thr: float) -> np.ndarray:
+        """Centres of the pins in one merged region: the lowest higher threshold that separates them."""
+        x, y, w, h = (int(v) for v in stat[:4])
+        roi = np.where(labels[y:y + h, x:x + w] == label, img[y:y + h, x:x + w], 0).astype(np.float64)
+        top = float(roi.max())
+        best = None
+        for level in np.linspace(thr, top, SPLIT_STEPS + 2)[1:-1]:
+            count, lab = cv2.connectedComponents((roi > level).astype(np.uint8), connectivity=8)
+            if np.count_nonzero(np.bincount(lab.ravel())[1:] >= MIN_PIECE_PX) > 1:
+                best = (level, count, lab)
+                break
+        if best is None:
+            best = (thr, 2, (roi > thr).astype(np.int32))
+        level, count, lab = best
+        weight = np.clip(roi - level, 0.0, None)
+        ys, xs = np.mgrid[0:h, 0:w]
+        out = []
+        for k in range(1, count):
+            wk = np.where(lab == k, weight, 0.0)
+            s = wk.sum()
+            if s > 0 and np.count_nonzero(lab == k) >= self.settings.min_area:
+                out.append(((wk * xs).sum() / s + x, (wk * ys).sum() / s + y))
+        return np.array(out, dtype=np.float64).reshape(-1, 2)
 
 
 class BlobDetector:

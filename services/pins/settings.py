@@ -15,13 +15,15 @@ DETECTORS = ("components", "blob")
 @dataclasses.dataclass(frozen=True)
 class DetectorSettings:
     """Pin detection. ``threshold`` 0 = Otsu; ``background_px`` > 0 removes an uneven background with a
-    top-hat of that size first. ``blob_*`` are cv2.SimpleBlobDetector parameters (bright blobs)."""
+    top-hat of that size first; a region over ``split_area`` × the median is split (merged pins).
+    ``blob_*`` are cv2.SimpleBlobDetector parameters (bright blobs)."""
 
     detector: str = "components"
     threshold: int = 0
     background_px: int = 0
     min_area: float = 3.0
     max_area: float = 2000.0
+    split_area: float = 1.6
     blob_min_threshold: float = 30.0
     blob_max_threshold: float = 200.0
     blob_threshold_step: float = 10.0

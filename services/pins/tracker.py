@@ -114,6 +114,15 @@ def assign(reference: np.ndarray, points: np.ndarray, gate_px: float) -> np.ndar
     return match
 
 
+def _innermost(points: np.ndarray) -> np.ndarray:
+    """The 127 detections nearest the pattern's median centre: extra ones (glints on the dome's rim)
+    lie outside the pin array."""
+    if len(points) <= N_PINS:
+        return points
+    dist = np.linalg.norm(points - np.median(points, axis=0), axis=1)
+    return points[np.sort(np.argsort(dist, kind="stable")[:N_PINS])]
+
+
 class PinTracker:
     """Pins locked to a neutral frame's canonical order; ``sequence()`` follows them frame by frame.
 
@@ -123,7 +132,7 @@ class PinTracker:
 
     def __init__(self, neutral_points: np.ndarray, *, gate_px: float = 0.0,
                  previous: np.ndarray | None = None) -> None:
-        points = np.asarray(neutral_points, dtype=np.float64)
+        points = _innermost(np.asarray(neutral_points, dtype=np.float64))
         if len(points) != N_PINS:
             raise TooFewPins(f"the neutral frame must show all {N_PINS} pins; found {len(points)}",
                              field="neutral")

@@ -1,0 +1,69 @@
+"""The pins service as a process, through a real zenoh router, with the sim service publishing frames."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from shared import keys
+from shared.errors import RemoteError
+from shared.messages import Array
+from shared.rig_messages import (
+    Empty,
+    Frame,
+    NeutralReply,
+    Pose,
+    TapReply,
+    TapRequest,
+    TapTaxels,
+    TaxelsRequest,
+    Truth,
+)
+from shared.sim_messages import SetStimulus
+
+pytestmark = pytest.mark.integration
+RIG = "sim"
+# the sim at its defaults crowds pins until some merge (see test_on_sim); this test is about the
+# processes and determinism, so it lets a tap through with a few pins filled
+PINS_ENV = {"EDGETRACE_PINS_MIN_PINS": "100"}
+
+
+def tap_taxels(bus, pose: Pose) -> tuple[TapReply, TapTaxels]:
+    reply = bus.request(keys.arm(RIG, "tap"), TapRequest(pose=pose), TapReply, timeout_s=20.0)
+    taxels = bus.request(keys.tap_taxels(RIG, reply.tap_id), TaxelsRequest(timeout_s=10.0), TapTaxels,
+                         timeout_s=15.0)
+    return reply, taxels
+
+
+def test_taxels_arrive_and_repeat_for_the_same_seed(router, bus):
+    router.spawn("sim", wait_for="sim")
+    router.spawn("services.pins", wait_for="pins", **PINS_ENV)
+    runs = []
+    for _ in range(2):
+        bus.request(keys.sim_stimulus(RIG), SetStimulus(stimulus="circle", seed=5), Truth, timeout_s=20.0)
+        taps = [tap_taxels(bus, Pose(x_mm=x, y_mm=0.0)) for x in (-6.0, -1.0)]
+        runs.append(taps)
+    for (reply, got), (_, again) in zip(runs[0], runs[1], strict=True):
+        assert got.tap_id == reply.tap_id
+        assert got.frames_used == reply.frames and got.taxels.shape == [254]
+        assert 0 <= got.peak_frame < got.frames_used
+        values = got.taxels.numpy()
+        assert np.all(np.isfinite(values)) and np.abs(values).max() > 0.5
+        np.testing.assert_array_equal(values, again.taxels.numpy())
+    neutral = bus.request(keys.neutral(RIG), Empty(), NeutralReply, timeout_s=10.0)
+    assert neutral.pins_found == 127
+
+
+def test_bad_input_is_refused_and_the_service_keeps_serving(router, bus):
+    router.spawn("sim", wait_for="sim")
+    router.spawn("services.pins", wait_for="pins", **PINS_ENV)
+    reply, _ = tap_taxels(bus, Pose(x_mm=-3.0, y_mm=0.0))
+    with pytest.raises(RemoteError, match="tap 999 not complete") as info:
+        bus.request(keys.tap_taxels(RIG, 999), TaxelsRequest(timeout_s=0.3), TapTaxels, timeout_s=5.0)
+    assert info.value.code == "timeout"
+    publish = bus.publisher(keys.frames(RIG))
+    blank = Frame(tap_id=reply.tap_id, index=99, stamp_s=0.0, image=Array.of(np.zeros((320, 320), np.uint8)))
+    publish(blank)
+    publish(Frame(tap_id=12345, index=0, stamp_s=0.0, image=Array.of(np.zeros((8, 8), np.float32))))
+    _, after = tap_taxels(bus, Pose(x_mm=-3.0, y_mm=1.0))
+    assert after.pins_found > 0 and after.tap_id == reply.tap_id + 1
