@@ -197,4 +197,8 @@ def _zenoh_rows(n: int, repeat: int) -> list[Measurement]:
 if __name__ == "__main__":
     from services.bench import table
 
-    print(table(run(quick="--quick" in sys.argv)))
+    rows = run(quick="--quick" in sys.argv)
+    print(table(rows))
+    for m in rows:
+        if m.note:
+            print(f"{m.name}: {m.note}")
