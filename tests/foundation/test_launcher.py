@@ -210,3 +210,30 @@ def test_state_never_signals_a_reused_pid(tmp_path: Path) -> None:
     path.write_text(json.dumps({"launcher": {"name": "x"}}))
     with pytest.raises(Exception, match="not a stack state file"):
         StackState.load(path)
+
+
+def test_edgetrace_up_reports_a_service_that_dies_and_stops_the_rest(tmp_path: Path) -> None:
+    compose = _compose(tmp_path, {"alpha": _service("echo", "alpha"), "beta": _service("echo", "beta")})
+    state = tmp_path / "state.json"
+    cmd = [
+        sys.executable,
+        "-m",
+        "services.cli",
+        "up",
+        "--file",
+        str(compose),
+        "--state",
+        str(state),
+        "--logs",
+        str(tmp_path / "logs"),
+    ]
+    proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    assert proc.stdout is not None
+    assert any(line.startswith("ready") for line in proc.stdout)  # reads up to "ready" (or EOF)
+    recorded = StackState.load(state)
+    alpha = next(p for p in recorded.processes if p.name == "alpha")
+    os.kill(alpha.pid, signal.SIGKILL)
+    _, err = proc.communicate(timeout=20)
+    assert proc.returncode == 1
+    assert "service died: alpha" in err and "exited with code -9" in err and "alpha ready" in err
+    assert _all_gone(recorded)
