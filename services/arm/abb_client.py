@@ -27,7 +27,7 @@ from services.arm.errors import (
 log = logging.getLogger(__name__)
 
 # the info text has no length on the wire; it arrives in one send, so a short quiet gap ends it
-INFO_QUIET_S = 0.05
+INFO_QUIET_S = 0.1
 
 
 class AbbClient:
