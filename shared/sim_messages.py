@@ -19,6 +19,7 @@ class SetStimulus(Message):
         if not self.stimulus.strip():
             raise ValueError("stimulus must name a built-in, hold a JSON stimulus, or be 'none'")
         if len(self.stimulus) > MAX_SPEC_CHARS:
-            raise ValueError(f"stimulus must be at most {MAX_SPEC_CHARS} characters; got {len(self.stimulus)}")
+            size = len(self.stimulus)
+            raise ValueError(f"stimulus must be at most {MAX_SPEC_CHARS} characters; got {size}")
         if not 0 <= self.seed < 2**63:
             raise ValueError(f"seed must be in [0, 2**63); got {self.seed}")

@@ -46,7 +46,7 @@ class Camera:
         self.background = self._background()
         pad = self.NOISE_PAD
         self._bank = rng.standard_normal((self.NOISE_BANK, o.height + pad, o.width + pad), dtype=np.float32)
-        self.dot_sigma_px = max(0.8, 0.0055 * min(o.width, o.height))
+        self.dot_sigma_px = max(1.0, 0.0085 * min(o.width, o.height))
 
     def _background(self) -> np.ndarray:
         """Dark, unevenly lit interior with the bright rim of the tip and the black housing outside it."""

@@ -5,8 +5,8 @@ sensor angle θ relative to the work frame. One tap, physically:
 
 1. the stimulus's surface under the dome is probed once by vertical PyBullet ray casts on a grid;
 2. for each frame, the penetration of the surface into the (undeformed) dome at that frame's height;
-3. a compliant stimulus takes part of the indentation itself, spread over a wider area (its own
-   deflection is smooth), so the skin sees less and softer indentation;
+3. a compliant stimulus takes its share of the indentation (springs in series) and its dragged-down
+   surface softens the contact's outline, so the skin sees less and softer indentation;
 4. the skin (a membrane under tension) spreads the indentation: deflection = Gaussian of penetration;
 5. each pin is a stalk normal to the skin; its tip rises with the skin and tilts with the skin's local
    slope (lateral motion = stalk length × slope: why TacTip pins amplify edges), and the gel squeezed out
@@ -125,13 +125,14 @@ class TacTip:
         return out.reshape(-1, n, n)
 
     def skin_deflection(self, pen: np.ndarray, compliance: float) -> np.ndarray:
-        """Membrane deflection (mm, F × n × n) from the penetration, after the stimulus takes its share."""
+        """Membrane deflection (mm, F × n × n) from the penetration, after the stimulus takes its share.
+
+        A compliant stimulus and the skin are springs in series: the skin takes ``1 - compliance`` of the
+        indentation, and the soft surface, dragged down around the contact, softens its outline."""
         g = self.mech.grid_mm
         if compliance > 0:
-            own = blur(pen, self.mech.object_sigma_mm / g)
-            pen = np.clip(pen - compliance * own, 0.0, None)
-        sig = self.mech.membrane_sigma_mm / g
-        return blur(pen, sig)
+            pen = (1.0 - compliance) * blur(pen, compliance * self.mech.object_sigma_mm / g)
+        return blur(pen, self.mech.membrane_sigma_mm / g)
 
     def pin_tips(self, pen: np.ndarray, compliance: float) -> np.ndarray:
         """Pin tip positions (F × 127 × 3, sensor frame) for the given penetration fields."""
