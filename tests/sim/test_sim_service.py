@@ -104,7 +104,7 @@ def test_sim_service_over_a_router(router: Any, bus: Bus) -> None:
         frames = [m for k, m in mine if k == "frame"]
         assert [f.index for f in frames] == list(range(7))
         assert all(f.image.numpy().shape == (320, 320) and f.image.dtype == "uint8" for f in frames)
-        assert mine[-1][1].frames == 7
+        assert [m.frames for k, m in mine if k == "event" and m.phase == "end"] == [7]
     first = [m for k, m in seq if k == "frame" and m.tap_id == taps[0].tap_id]
     assert np.abs(first[3].image.numpy().astype(int) - first[0].image.numpy()).mean() > 1.0
 
