@@ -63,6 +63,8 @@ class OfflineRow:
 
 @dataclass
 class TestSet:
+    __test__ = False  # not a pytest class
+
     """Taps on a grid of (r, angle) and their taxels, shared by every model size."""
 
     r_mm: np.ndarray

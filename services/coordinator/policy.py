@@ -77,6 +77,8 @@ class ContourFollower:
         self._tangent0 = np.array([0.0, 1.0])
         self._theta = self.start.theta_rad
         self._edges: list[np.ndarray] = []
+        self._direction = self._tangent0
+        self._contact_mid = 0.0
 
     # Algorithm 1 ---------------------------------------------------------------------------------------
     def run(self) -> RunRecord:
@@ -92,7 +94,7 @@ class ContourFollower:
                 if rec.steps >= self.s.max_steps:
                     raise RunStopped(f"step limit reached: {rec.steps} steps without returning to the start")
                 rec.steps += 1
-                self._localise(self._explore(), rec.steps)
+                self._step(rec.steps)
         except RunStopped as stop:
             rec.completed, rec.reason = stop.completed, stop.reason
         except RemoteError as exc:
@@ -117,27 +119,52 @@ class ContourFollower:
         offsets = geo.line_positions(self.s.taps_per_line, self.s.line_half_width_mm)
         line_taps = [self._tap(self._pose(self._origin + s * descent, self._theta), "bootstrap_line", 0)
                      for s in offsets]
-        normal = descent if _outward_last(line_taps) else -descent
+        inner, outer = _end_contact(line_taps)
+        self._contact_mid = 0.5 * (inner + outer)
+        normal = descent if outer < inner else -descent
         if normal is not descent:
             line_taps.reverse()
-        edge = self._collect_line(_Frame(self._origin, normal, self._theta), 0, "bootstrap_line", line_taps)
+        frame = _Frame(self._origin, normal, self._theta)
+        edge, _ = self._collect_line(frame, 0, "bootstrap_line", line_taps)
         self._add_edge(edge, 0, "line")
-        self._tangent0 = geo.left_normal(normal)
+        self._tangent0 = self._direction = geo.left_normal(normal)
         self._report("bootstrap")
-        self._localise(_Frame(edge + self.s.step_mm * self._tangent0, normal, self._theta), 0)
+        self._localise(_Frame(edge + self.s.step_mm * self._tangent0, normal, self._theta), 0, final=True)
+
+    def _step(self, step: int) -> None:
+        """One Exploration and Localisation; a line with no contact is retried turned toward the object."""
+        frame = self._explore()
+        for attempt in range(self.s.recover_turns + 1):
+            if self._localise(frame, step, final=attempt == self.s.recover_turns):
+                return
+            log.info("step %d: no contact along the line; turning %d° toward the object", step,
+                     round((attempt + 1) * self.s.recover_turn_deg))
+            frame = self._turned(math.radians((attempt + 1) * self.s.recover_turn_deg))
+
+    def _turned(self, turn_rad: float) -> _Frame:
+        """Half a step from the last edge point, along the exploration direction turned left ``turn_rad``."""
+        c, s = math.cos(turn_rad), math.sin(turn_rad)
+        d = self._direction
+        direction = np.array([c * d[0] - s * d[1], s * d[0] + c * d[1]])
+        return self._frame_along(self._edges[-1] + 0.5 * self.s.step_mm * direction, direction)
 
     # Algorithm 2 ---------------------------------------------------------------------------------------
     def _explore(self) -> _Frame:
         """Extrapolate through the last two edge points; turn the sensor with it; one step along."""
         point, direction = geo.extrapolate(self._edges[-2], self._edges[-1], self.s.step_mm)
+        self._direction = direction
+        return self._frame_along(point, direction)
+
+    def _frame_along(self, point: np.ndarray, direction: np.ndarray) -> _Frame:
         if self.s.turn_sensor:
             turn = geo.heading(direction) - geo.heading(self._tangent0)
             self._theta = geo.unwrap_to(self.start.theta_rad + turn, self._theta)
         return _Frame(point, geo.right_normal(direction), self._theta)
 
     # Algorithm 3 ---------------------------------------------------------------------------------------
-    def _localise(self, frame: _Frame, step: int) -> None:
-        """Tap, move by the predicted r, tap again; if the model contradicts itself, collect a line."""
+    def _localise(self, frame: _Frame, step: int, *, final: bool) -> bool:
+        """Tap, move by the predicted r, tap again; if the model contradicts itself, collect a line.
+        Returns False (and adds no edge point) if that line found no contact and this is not ``final``."""
         first = self._tap(self._pose(frame.point, frame.theta), "localise", step)
         r1 = self._predict(first).r_mm
         r1 = float(np.clip(r1, -self.s.max_move_mm, self.s.max_move_mm))
@@ -150,21 +177,28 @@ class ContourFollower:
             edge = at - pred.r_mm * frame.normal if self.s.refine_edge else at
             self._add_edge(edge, step, "prediction")
         else:
-            self._add_edge(self._collect_line(frame, step, "line"), step, "line")
+            edge, contact = self._collect_line(frame, step, "line")
+            if contact == "none" and not final:
+                return False
+            self._add_edge(edge, step, "line")
         self._report("localise")
+        return True
 
     def _collect_line(self, frame: _Frame, step: int, phase: str,
-                      taken: list[TapSample] | None = None) -> np.ndarray:
-        """Taps over ±half width along the outward normal, labelled and added; returns the edge point.
-        An unbracketed minimum is retaken centred on the end it fell at, if the settings allow."""
+                      taken: list[TapSample] | None = None) -> tuple[np.ndarray, str]:
+        """Taps over ±half width along the outward normal, labelled and added; returns the edge point and
+        the line's contact ("none", "all", "edge"). An unbracketed minimum is retaken, if the settings
+        allow, centred on the end it fell at — or inward if no tap touched, outward if every tap pressed."""
         centre = 0.0
         for attempt in range(self.s.retake_unbracketed + 1):
             result, line = self._line(frame, step, phase, centre, taken if attempt == 0 else None)
             edge = frame.point + result * frame.normal
             if line.bracketed or attempt == self.s.retake_unbracketed:
-                return edge
-            centre += math.copysign(self.s.line_half_width_mm, result - centre)
-            log.info("step %d: line minimum at its end (%.1f mm); retaking centred there", step, result)
+                return edge, line.contact
+            way = {"none": -1.0, "all": 1.0}.get(line.contact, result - centre)
+            centre += math.copysign(self.s.line_half_width_mm, way)
+            log.info("step %d: line minimum at its end (%.1f mm, contact %s); retaking centred at %.1f mm",
+                     step, result, line.contact, centre)
         raise AssertionError("unreachable")
 
     def _line(self, frame: _Frame, step: int, phase: str, centre: float,
@@ -188,7 +222,8 @@ class ContourFollower:
                           centre=(float(frame.point[0]), float(frame.point[1])),
                           direction=(float(frame.normal[0]), float(frame.normal[1])),
                           positions_mm=positions.tolist(), edge_mm=edge_mm, phi=finite_or_none(phi) or 0.0,
-                          bracketed=bracketed, added=added, revision=revision)
+                          bracketed=bracketed, added=added, revision=revision,
+                          contact=self._contact(taps))
         self.record.lines.append(line)
         return edge_mm, line
 
@@ -213,6 +248,11 @@ class ContourFollower:
         if not math.isfinite(pred.r_mm):
             raise RunStopped(f"the model predicted a non-finite r at tap {tap.index}")
         return pred
+
+    def _contact(self, taps: list[TapSample]) -> str:
+        """Whether a line touched the object: pins move far more pressing on it than over free space."""
+        touching = [float(np.linalg.norm(t.taxels)) > self._contact_mid for t in taps]
+        return "all" if all(touching) else "edge" if any(touching) else "none"
 
     def _reference_taxels(self) -> np.ndarray:
         return self.record.taps[0].taxels
@@ -253,9 +293,8 @@ def _positions(taps: list[TapSample], frame: _Frame) -> np.ndarray:
     return np.array([float(np.dot(_xy(t.commanded) - frame.point, frame.normal)) for t in taps])
 
 
-def _outward_last(taps: list[TapSample]) -> bool:
-    """True if the last taps of a line are off the object: the pins move much more where the sensor
-    presses on the object than over free space."""
+def _end_contact(taps: list[TapSample]) -> tuple[float, float]:
+    """Mean pin movement (‖taxels‖) over the first and the last quarter of a line's taps."""
     k = max(1, len(taps) // 4)
-    contact = [float(np.mean([np.linalg.norm(t.taxels) for t in end])) for end in (taps[:k], taps[-k:])]
-    return contact[1] < contact[0]
+    first, last = (float(np.mean([np.linalg.norm(t.taxels) for t in end])) for end in (taps[:k], taps[-k:]))
+    return first, last

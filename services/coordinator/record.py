@@ -55,6 +55,8 @@ class LineRecord:
     bracketed: bool
     added: bool
     revision: int
+    contact: str = ""
+    """"none" (every tap over free space), "all" (every tap on the object) or "edge" (both)."""
 
 
 @dataclass

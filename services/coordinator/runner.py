@@ -21,7 +21,7 @@ from services.coordinator.scoring import Metrics, score
 from services.coordinator.settings import PolicySettings
 from shared import keys
 from shared.bus import Bus
-from shared.errors import ConfigError, NoResponder, RequestTimeout
+from shared.errors import ConfigError, NoResponder, NotFound, RemoteError, RequestTimeout
 from shared.rig_messages import Empty, NeutralReply, Truth
 
 log = logging.getLogger(__name__)
@@ -104,10 +104,16 @@ def _set_stimulus(bus: Bus, spec: RunSpec) -> Truth:
 
 
 def _recapture_neutral(bus: Bus, rig: str) -> None:
+    """Ask the pins service to take a fresh no-contact frame; with no camera frame yet (the sim publishes
+    frames only during taps) it takes the next tap's first frame, which is out of contact, instead."""
     try:
         bus.request(keys.neutral(rig), Empty(), NeutralReply, timeout_s=30.0)
     except NoResponder:
         log.warning("no pins service answers %s; taps will fail", keys.neutral(rig))
+    except RemoteError as exc:
+        if exc.code != NotFound.code:
+            raise
+        log.info("pins: %s", exc.message)
 
 
 def _model_client(bus: Bus, name: str) -> Any:

@@ -91,7 +91,7 @@ def setup(bus: Bus) -> None:
     results = os.environ.get("EDGETRACE_RESULTS_DIR")
     explicit = "EDGETRACE_COORDINATOR_OUT_ROOT" in os.environ
     defaults = {"out_root": results} if results and not explicit else {}
-    settings = from_env(CoordinatorSettings, "EDGETRACE_COORDINATOR_", **defaults)
+    settings = from_env(CoordinatorSettings, "EDGETRACE_COORDINATOR_", None, **defaults)
     coordinator = Coordinator(bus, rig, settings)
     bus.serve(keys.coordinator(rig, "run"), RunRequest, coordinator.run)
     bus.serve(keys.coordinator(rig, "status"), Empty, coordinator.status)

@@ -51,6 +51,10 @@ class PolicySettings:
     """Algorithm 2: rotate the sensor to stay aligned with the exploration line."""
     retake_unbracketed: int = 0
     """Retake a line centred on its end when the dissimilarity minimum falls there, up to this many times."""
+    recover_turns: int = 0
+    """If a line finds no contact at all (the step overshot a corner), retry this many times from the last
+    edge point, turned toward the object by ``recover_turn_deg`` more each time, half a step (0 = paper)."""
+    recover_turn_deg: float = 45.0
     refine_edge: bool = True
     """Edge estimate after Localisation = second tap − its predicted r (False: the second tap itself)."""
     leave_start_steps: float = 2.0
@@ -69,6 +73,9 @@ class PolicySettings:
             raise ValueError(f"taps_per_line must be at least 3; got {self.taps_per_line} instead")
         if self.max_steps < 1 or self.max_taps < 1:
             raise ValueError(f"max_steps and max_taps must be >= 1; got {self.max_steps}, {self.max_taps}")
+        if self.recover_turns < 0 or not (0 < self.recover_turn_deg <= 90):
+            raise ValueError(f"recover_turns must be >= 0 and recover_turn_deg in (0, 90]; got "
+                             f"{self.recover_turns}, {self.recover_turn_deg} instead")
         if self.retake_unbracketed < 0:
             raise ValueError(f"retake_unbracketed must be >= 0; got {self.retake_unbracketed} instead")
         if not (math.isfinite(self.tolerance_sd) and self.tolerance_sd >= 0):
@@ -88,7 +95,8 @@ class PolicySettings:
     @classmethod
     def improved(cls, **overrides: Any) -> PolicySettings:
         """The paper's policy plus the departures that made it complete where it failed (paper-targets.md)."""
-        base: dict[str, Any] = {"retake_unbracketed": 2, "triangle_leg_mm": 3.0, "tolerance_sd": 2.0}
+        base: dict[str, Any] = {"retake_unbracketed": 2, "triangle_leg_mm": 3.0, "tolerance_sd": 2.0,
+                                "recover_turns": 2}
         return cls(**{**base, **overrides})
 
     @classmethod

@@ -19,7 +19,7 @@ online = pytest.importorskip("services.model.online")
 
 
 class RemovingRig:
-    """The local rig, with the stimulus taken out of the world after ``after`` taps (as SetStimulus "none")."""
+    """The local rig; the stimulus leaves the world after ``after`` taps (as SetStimulus "none")."""
 
     def __init__(self, sim: object, after: int) -> None:
         self.sim = sim

@@ -1,0 +1,46 @@
+"""Scoring of the offline test (Table I): φ's symmetry resolved by an affine map, anomalies as the paper's."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pytest
+
+from services.coordinator.offline import TestSet, fit_phi_map, score_predictions
+
+
+@dataclass
+class P:
+    r_mm: float
+    phi: float
+
+
+def _grid() -> TestSet:
+    r, a = np.meshgrid(np.arange(-10.0, 11.0), [-45.0, -15.0, 15.0, 45.0])
+    return TestSet(r.ravel(), a.ravel(), np.zeros((r.size, 254)))
+
+
+def test_phi_map_recovers_sign_scale_and_offset() -> None:
+    target = np.linspace(-2, 2, 9)
+    a, b = fit_phi_map(-0.5 * target + 0.3, target)
+    assert (a, b) == pytest.approx((-2.0, 0.6))
+    assert fit_phi_map(np.full(4, 0.7), np.array([-1.0, 0.0, 1.0, 2.0])) == (0.0, 0.5)
+
+
+def test_perfect_predictions_score_zero_whatever_phis_scale() -> None:
+    tests = _grid()
+    preds = [P(r, -3.0 * a / 45.0 + 1.0) for r, a in zip(tests.r_mm, tests.angle_deg, strict=True)]
+    row = score_predictions(1, tests, preds, 22, 1)
+    assert row.r_error_mean_mm == pytest.approx(0.0) and row.phi_error_mean == pytest.approx(0.0, abs=1e-9)
+    assert (row.anomalies_r, row.anomalies_phi) == (0, 0)
+
+
+def test_anomalies_are_counted_and_left_out_of_the_errors() -> None:
+    tests = _grid()
+    preds = [P(r + 0.5, a / 45.0 * 2.0) for r, a in zip(tests.r_mm, tests.angle_deg, strict=True)]
+    preds[0] = P(30.0, 0.0)
+    preds[1] = P(-13.0, 0.0)
+    row = score_predictions(3, tests, preds, 64, 3)
+    assert row.anomalies_r == 2
+    assert row.r_error_mean_mm == pytest.approx(0.5) and row.r_error_sd_mm == pytest.approx(0.0, abs=1e-12)
