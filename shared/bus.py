@@ -197,7 +197,10 @@ class Bus:
 
     def watch_alive(self, callback: Callable[[keys.AliveKey, bool], None]) -> None:
         """Call ``callback(token, present)`` for every liveliness token already declared and every
-        later change (present=False when a process leaves or dies); lives until the bus closes."""
+        later change (present=False when a process leaves or dies); lives until the bus closes.
+
+        Trap (zenoh 1.10, reproduced): while a watcher exists, ``alive()`` on the same session sometimes
+        returns nothing; ask ``alive()`` from another session, or keep the watcher's view."""
 
         def on_token(sample: zenoh.Sample) -> None:
             try:

@@ -34,6 +34,13 @@ def _raw_query(bus: Bus, key_expr: str, payload: bytes) -> ErrorReply:
     return decode(replies[0].err.payload.to_bytes(), ErrorReply)
 
 
+def _alive_now(router) -> set[str]:
+    """Services alive, asked from a fresh session: a liveliness get on a session that also has a
+    liveliness subscriber sometimes comes back empty (zenoh 1.10; see Bus.watch_alive)."""
+    with Bus(router.config) as other:
+        return {t.service for t in other.alive()}
+
+
 def test_request_reply_round_trip(echo, bus: Bus) -> None:
     values = np.random.default_rng(1).normal(size=N_TAXELS)
     reply = bus.request(key("alpha", "echo"), EchoRequest(values=Array.of(values), text="hi"), EchoReply)
@@ -82,13 +89,13 @@ def test_liveliness_appears_and_disappears_when_the_process_is_killed(router, bu
 
     bus.watch_alive(on_token)
     proc = router.spawn(SERVICE_MODULE, "echo", "beta", wait_for="beta")
-    assert "beta" in {t.service for t in bus.alive()}
+    assert "beta" in _alive_now(router)
     proc.kill()
     proc.wait(timeout=10)
     assert gone.wait(timeout=10.0), "the token of a killed process must vanish"
     assert [present for _, present in events] == [True, False]
     assert events[0][0].endswith(f"-{proc.pid}")
-    assert "beta" not in {t.service for t in bus.alive()}
+    assert "beta" not in _alive_now(router)
 
 
 def test_sigterm_exits_within_one_second(echo) -> None:
