@@ -9,17 +9,21 @@ from dataclasses import dataclass
 from shared.config import from_env
 
 ENV_PREFIX = "EDGETRACE_MODEL_"
+# The simulated TacTip's taxel noise: the standard deviation of each taxel (dx, dy in camera px) over 40
+# repeated taps at one pose with the sim's default noise (sim.rig.SimSettings), averaged over the 254
+# taxels — measured by the sim helper (the check in tests/sim: test_measured_taxel_scatter_is_about_one_pixel).
+# The paper fixed σn = 1.14 px for its real rig the same way; set EDGETRACE_MODEL_SIGMA_N for a real sensor.
+SIM_TAXEL_SCATTER_PX = 1.03
 
 
 @dataclass(frozen=True)
 class ModelSettings:
-    """``store_dir``: folder of model files; ``sigma_n``: taxel noise (px) of new models, fixed per model —
-    1.0 px until the simulated sensor's noise is measured (the paper's rig: 1.14); ``r_range_mm``: the
-    prediction search range ±r; ``add_unbracketed``: whether a line whose dissimilarity minimum is at
-    its end is still added to the model."""
+    """``store_dir``: folder of model files; ``sigma_n``: taxel noise (px) of new models, fixed per model
+    (default SIM_TAXEL_SCATTER_PX); ``r_range_mm``: the prediction search range ±r; ``add_unbracketed``:
+    whether a line whose dissimilarity minimum is at its end is still added to the model."""
 
     store_dir: str = "./models"
-    sigma_n: float = 1.0
+    sigma_n: float = SIM_TAXEL_SCATTER_PX
     r_range_mm: float = 15.0
     add_unbracketed: bool = False
 
