@@ -10,6 +10,7 @@
 
 from __future__ import annotations
 
+import itertools
 import math
 from dataclasses import dataclass
 
@@ -20,7 +21,8 @@ from services.model import gplvm
 from services.model.dataset import Dataset
 from services.model.dissimilarity import EdgeEstimate
 from services.model.kernel import Hyper, cross
-from services.model.objective import cholesky, covariance
+from services.model.objective import NumericalError, cholesky, covariance, inverse_from_cholesky
+from services.model.predict import Predictor
 
 PHI_GRID = 25
 PHI_REACH = 3.0
@@ -28,40 +30,104 @@ PHI_REACH = 3.0
 
 @dataclass(frozen=True)
 class Conditional:
-    """The current model, factorised once for evaluating new lines against it: β = L⁻¹Y."""
+    """The current model, factorised once, for evaluating new lines against it: α = K⁻¹Y and K⁻¹
+    (taken from the live revision's Predictor, so nothing is refactored)."""
 
     hyper: Hyper
     sigma_n: float
     x: np.ndarray
-    chol: np.ndarray
-    beta: np.ndarray
+    k_inv: np.ndarray
+    alpha: np.ndarray
 
     @classmethod
     def of(cls, hyper: Hyper, sigma_n: float, data: Dataset) -> Conditional:
         chol, _ = cholesky(covariance(hyper, sigma_n, data.x))
-        beta = linalg.solve_triangular(chol, data.y, lower=True, check_finite=False)
-        return cls(hyper, sigma_n, data.x, chol, beta)
+        alpha = linalg.cho_solve((chol, True), data.y, check_finite=False)
+        return cls(hyper, sigma_n, data.x, inverse_from_cholesky(chol), alpha)
+
+    @classmethod
+    def of_predictor(cls, predictor: Predictor) -> Conditional:
+        return cls(predictor.hyper, predictor.sigma_n, predictor.x, predictor.k_inv, predictor.alpha)
 
     def line_log_density(self, r_mm: np.ndarray, y: np.ndarray, psi: float) -> float:
-        """log p(Y_new | X_new = (r, ψ), X, Y): the joint predictive density of a whole line."""
+        """log p(Y_new | X_new = (r, ψ), X, Y): the joint predictive density of a whole line (direct)."""
         xn = np.column_stack([r_mm, np.full(len(r_mm), psi)])
-        a = linalg.solve_triangular(self.chol, cross(self.hyper, self.x, xn), lower=True, check_finite=False)
-        cov = covariance(self.hyper, self.sigma_n, xn) - a.T @ a
-        resid = y - a.T @ self.beta
-        chol, _ = cholesky(cov)
-        white = linalg.solve_triangular(chol, resid, lower=True, check_finite=False)
-        k, d = y.shape
-        logdet = 2.0 * float(np.sum(np.log(np.diag(chol))))
-        return -0.5 * d * logdet - 0.5 * float(np.sum(white * white)) - 0.5 * d * k * math.log(2 * math.pi)
+        p = cross(self.hyper, self.x, xn)
+        cov = covariance(self.hyper, self.sigma_n, xn) - p.T @ (self.k_inv @ p)
+        resid = y - p.T @ self.alpha
+        return _gaussian(cov, resid @ resid.T, y.shape[1])
+
+    def line(self, r_mm: np.ndarray, y: np.ndarray) -> LineDensity:
+        """``line_log_density`` of this line as a function of ψ alone, with everything else precomputed."""
+        return LineDensity.of(self, r_mm, y)
+
+
+@dataclass(frozen=True)
+class LineDensity:
+    """log p(Y_new | ψ) of one new line at O(G²k²) per ψ (G = distinct φ values in the model, k taps).
+
+    Every tap of a line shares its φ, so K_f(X, X_new(ψ)) = diag(b(ψ)) A with A the r part and
+    b_i = exp(−½(φ_i − ψ)²/l_φ²) constant over each group of taps with one φ. The conditional covariance
+    C = K_new − Σ_gh b_g b_h A_gᵀ K⁻¹_gh A_h and the residual scatter RRᵀ (R = Y_new − Σ_g b_g A_gᵀ α_g)
+    are then fixed bilinear forms in b, whose k×k blocks are computed once per line."""
+
+    d: int
+    phi: np.ndarray
+    l_phi: float
+    k_new: np.ndarray
+    scatter: np.ndarray
+    forms: np.ndarray
+    cross_mean: np.ndarray
+
+    @classmethod
+    def of(cls, cond: Conditional, r_mm: np.ndarray, y: np.ndarray) -> LineDensity:
+        phi, group = np.unique(cond.x[:, 1], return_inverse=True)
+        order = np.argsort(group, kind="stable")
+        bounds = np.searchsorted(group[order], np.arange(len(phi) + 1))
+        spans = [slice(int(lo), int(hi)) for lo, hi in itertools.pairwise(bounds)]
+        xn = np.column_stack([r_mm, np.zeros_like(r_mm)])
+        a = cross(cond.hyper, np.column_stack([cond.x[order, 0], np.zeros(len(order))]), xn)
+        k_inv = cond.k_inv[np.ix_(order, order)]
+        k_inv_a = np.hstack([k_inv[:, s] @ a[s] for s in spans])          # n × Gk: K⁻¹ Â
+        quad = np.vstack([a[s].T @ k_inv_a[s] for s in spans])            # Gk × Gk: Âᵀ K⁻¹ Â
+        means = np.vstack([a[s].T @ cond.alpha[order[s]] for s in spans])  # Gk × D: Âᵀ α
+        g, k = len(phi), len(r_mm)
+
+        def by_pair(m: np.ndarray) -> np.ndarray:  # Gk × Gk → k² × G² (row (i, j), column (g, h))
+            return m.reshape(g, k, g, k).transpose(1, 3, 0, 2).reshape(k * k, g * g)
+
+        forms = np.vstack([by_pair(quad), by_pair(means @ means.T)])
+        cross_mean = (y @ means.T).reshape(k, g, k).transpose(0, 2, 1).reshape(k * k, g)
+        return cls(y.shape[1], phi, cond.hyper.l_phi, covariance(cond.hyper, cond.sigma_n, xn), y @ y.T,
+                   forms, cross_mean)
+
+    def __call__(self, psi: float) -> float:
+        b = np.exp(-0.5 * ((self.phi - psi) / self.l_phi) ** 2)
+        k = self.k_new.shape[0]
+        quad, mean_sq = (self.forms @ np.outer(b, b).ravel()).reshape(2, k, k)
+        cross_mean = (self.cross_mean @ b).reshape(k, k)
+        return _gaussian(self.k_new - quad, self.scatter - cross_mean - cross_mean.T + mean_sq, self.d)
+
+
+def _gaussian(cov: np.ndarray, scatter: np.ndarray, d: int) -> float:
+    """log N of d independent k-vectors with covariance ``cov`` (k×k) and scatter matrix RRᵀ (k×k)."""
+    chol, _ = cholesky(cov)
+    k = cov.shape[0]
+    logdet = 2.0 * float(np.sum(np.log(np.diag(chol))))
+    solved, info = linalg.lapack.dpotrs(chol, scatter, lower=1)
+    if info != 0:
+        raise NumericalError(f"solving with the line covariance failed (LAPACK potrs info={info})")
+    return -0.5 * d * logdet - 0.5 * float(np.trace(solved)) - 0.5 * d * k * math.log(2 * math.pi)
 
 
 def search_phi(cond: Conditional, r_mm: np.ndarray, y: np.ndarray, lo: float, hi: float) -> float:
     """ψ in [lo, hi] maximising the line's predictive density: grid, then bounded Brent around the best."""
+    density = cond.line(r_mm, y)
     grid = np.linspace(lo, hi, PHI_GRID)
-    values = np.array([cond.line_log_density(r_mm, y, float(g)) for g in grid])
+    values = np.array([density(float(g)) for g in grid])
     i = int(np.argmax(values))
     a, b = grid[max(i - 1, 0)], grid[min(i + 1, PHI_GRID - 1)]
-    res = optimize.minimize_scalar(lambda p: -cond.line_log_density(r_mm, y, float(p)), bounds=(a, b),
+    res = optimize.minimize_scalar(lambda p: -density(float(p)), bounds=(a, b),
                                    method="bounded", options={"xatol": 1e-4})
     return float(res.x) if -float(res.fun) >= values[i] else float(grid[i])
 
@@ -78,16 +144,21 @@ class LabelledLine:
 
 def add_line(
     data: Dataset, hyper: Hyper | None, line_phi: np.ndarray, sigma_n: float,
-    taxels: np.ndarray, positions_mm: np.ndarray, edge: EdgeEstimate,
+    taxels: np.ndarray, positions_mm: np.ndarray, edge: EdgeEstimate, predictor: Predictor | None = None,
 ) -> LabelledLine:
-    """Label ``taxels`` (r from ``edge``, φ by search) and refit θ and every φ with the line included."""
+    """Label ``taxels`` (r from ``edge``, φ by search) and refit θ and every φ with the line included;
+    ``predictor`` (the current revision's) lends its K⁻¹ and α to the φ search."""
     r_mm = positions_mm - edge.edge_mm
     first = len(line_phi) == 0
     start = gplvm.initial_hyper(r_mm, taxels, sigma_n) if hyper is None or first else hyper
     seen = gplvm.tap_phi(data.line, line_phi)
     lo = 0.0 if first else max(float(seen.min()) - PHI_REACH, -gplvm.PHI_BOUND)
     hi = min(float(seen.max()) + PHI_REACH, gplvm.PHI_BOUND)
-    psi = search_phi(Conditional.of(start, sigma_n, data), r_mm, taxels, lo, hi)
+    if predictor is not None and predictor.hyper == start and predictor.x is data.x:
+        cond = Conditional.of_predictor(predictor)
+    else:
+        cond = Conditional.of(start, sigma_n, data)
+    psi = search_phi(cond, r_mm, taxels, lo, hi)
     line_id = np.full(len(r_mm), len(line_phi), dtype=np.int64)
     grown = data.appended(np.column_stack([r_mm, np.full(len(r_mm), psi)]), taxels, line_id)
     refit = gplvm.fit(grown, sigma_n, start, np.append(line_phi, psi))

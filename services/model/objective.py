@@ -41,13 +41,12 @@ class Evaluation:
 def cholesky(k: np.ndarray) -> tuple[np.ndarray, float]:
     """Lower Cholesky factor of ``k`` and the jitter it needed (0.0 when none)."""
     jitter = 0.0
-    scale = 1e-6 * float(np.mean(np.diag(k)))
     for _ in range(_JITTER_TRIES):
         try:
             kj = k if jitter == 0.0 else k + jitter * np.eye(k.shape[0])
             return linalg.cholesky(kj, lower=True, check_finite=False), jitter
         except linalg.LinAlgError:
-            jitter = scale if jitter == 0.0 else jitter * 10.0
+            jitter = 1e-6 * float(np.mean(np.diag(k))) if jitter == 0.0 else jitter * 10.0
     raise NumericalError(
         f"covariance is not positive definite even with jitter {jitter:.3g}; "
         "σn may be too small for these taps, or taps are duplicated"

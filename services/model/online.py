@@ -108,22 +108,24 @@ class OnlineModel:
         unless the line does not bracket the edge (then reported, and added only if the settings say so)."""
         y, p = check_line(taxels, positions_mm)
         with self._lock:
-            state = self._current().state
+            live = self._current()
+            state = live.state
             edge = locate_edge(y, p, state.reference)
             r_mm = p - edge.edge_mm
             if not (edge.bracketed or self.settings.add_unbracketed):
                 return LineResult(edge.edge_mm, float("nan"), False, False, state.revision, len(p), r_mm,
                                   edge.dissimilarity)
-            lab = labelling.add_line(state.data, state.hyper, state.line_phi, state.sigma_n, y, p, edge)
+            lab = labelling.add_line(state.data, state.hyper, state.line_phi, state.sigma_n, y, p, edge,
+                                     live.predictor)
             now = time.time()
             old = [LineRecord(phi=float(phi), edge_mm=rec.edge_mm, bracketed=rec.bracketed, taps=rec.taps,
                               added_s=rec.added_s)
                    for rec, phi in zip(state.lines, lab.fit.line_phi[:-1], strict=True)]
             new = LineRecord(phi=float(lab.fit.line_phi[-1]), edge_mm=edge.edge_mm, bracketed=edge.bracketed,
                              taps=len(p), added_s=now)
-            live = self._commit(ModelState(state.name, state.sigma_n, lab.data, lab.fit.hyper, (*old, new),
+            after = self._commit(ModelState(state.name, state.sigma_n, lab.data, lab.fit.hyper, (*old, new),
                                            state.revision + 1, state.created_s, now))
-        return LineResult(edge.edge_mm, new.phi, edge.bracketed, True, live.state.revision, len(p), r_mm,
+        return LineResult(edge.edge_mm, new.phi, edge.bracketed, True, after.state.revision, len(p), r_mm,
                           edge.dissimilarity)
 
     def predict(self, taxels: object) -> Prediction:
