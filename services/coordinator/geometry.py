@@ -65,6 +65,22 @@ def extrapolate(previous: Vec, last: Vec, step_mm: float) -> tuple[Vec, Vec]:
     return np.asarray(last, dtype=float) + step_mm * direction, direction
 
 
+def rotate(v: Vec, angle_rad: float) -> Vec:
+    """``v`` turned anticlockwise by ``angle_rad``."""
+    c, s = math.cos(angle_rad), math.sin(angle_rad)
+    return np.array([c * v[0] - s * v[1], s * v[0] + c * v[1]], dtype=float)
+
+
+def extrapolate_arc(points: Sequence[Vec], step_mm: float, max_turn_rad: float) -> tuple[Vec, Vec]:
+    """Exploration along the arc through the last three points: the next chord turns from the last one
+    as the last turned from the one before (clipped to ±``max_turn_rad``)."""
+    a, b, c = (np.asarray(p, dtype=float) for p in points[-3:])
+    last, before = unit(c - b), unit(b - a)
+    turn = math.remainder(heading(last) - heading(before), 2 * math.pi)
+    direction = rotate(last, max(-max_turn_rad, min(max_turn_rad, turn)))
+    return c + step_mm * direction, direction
+
+
 def unwrap_to(angle: float, near: float) -> float:
     """``angle`` shifted by whole turns to lie within π of ``near`` (the sensor never spins a turn back)."""
     return near + math.remainder(angle - near, 2 * math.pi)

@@ -120,7 +120,8 @@ class ContourFollower:
         line_taps = [self._tap(self._pose(self._origin + s * descent, self._theta), "bootstrap_line", 0)
                      for s in offsets]
         inner, outer = _end_contact(line_taps)
-        self._contact_mid = 0.5 * (inner + outer)
+        # a quarter of the way from free space to pressing on the object: well above the noise floor
+        self._contact_mid = min(inner, outer) + 0.25 * abs(inner - outer)
         normal = descent if outer < inner else -descent
         if normal is not descent:
             line_taps.reverse()
@@ -130,6 +131,8 @@ class ContourFollower:
         self._tangent0 = self._direction = geo.left_normal(normal)
         self._report("bootstrap")
         self._localise(_Frame(edge + self.s.step_mm * self._tangent0, normal, self._theta), 0, final=True)
+        if self.s.realign_start:
+            self._tangent0 = geo.unit(self._edges[-1] - self._edges[-2])
 
     def _step(self, step: int) -> None:
         """One Exploration and Localisation; a line with no contact is retried turned toward the object."""
@@ -143,15 +146,17 @@ class ContourFollower:
 
     def _turned(self, turn_rad: float) -> _Frame:
         """Half a step from the last edge point, along the exploration direction turned left ``turn_rad``."""
-        c, s = math.cos(turn_rad), math.sin(turn_rad)
-        d = self._direction
-        direction = np.array([c * d[0] - s * d[1], s * d[0] + c * d[1]])
+        direction = geo.rotate(self._direction, turn_rad)
         return self._frame_along(self._edges[-1] + 0.5 * self.s.step_mm * direction, direction)
 
     # Algorithm 2 ---------------------------------------------------------------------------------------
     def _explore(self) -> _Frame:
         """Extrapolate through the last two edge points; turn the sensor with it; one step along."""
-        point, direction = geo.extrapolate(self._edges[-2], self._edges[-1], self.s.step_mm)
+        if self.s.arc_turn_max_deg > 0 and len(self._edges) >= 3:
+            point, direction = geo.extrapolate_arc(self._edges, self.s.step_mm,
+                                                   math.radians(self.s.arc_turn_max_deg))
+        else:
+            point, direction = geo.extrapolate(self._edges[-2], self._edges[-1], self.s.step_mm)
         self._direction = direction
         return self._frame_along(point, direction)
 
@@ -165,24 +170,28 @@ class ContourFollower:
     def _localise(self, frame: _Frame, step: int, *, final: bool) -> bool:
         """Tap, move by the predicted r, tap again; if the model contradicts itself, collect a line.
         Returns False (and adds no edge point) if that line found no contact and this is not ``final``."""
-        first = self._tap(self._pose(frame.point, frame.theta), "localise", step)
-        r1 = self._predict(first).r_mm
-        r1 = float(np.clip(r1, -self.s.max_move_mm, self.s.max_move_mm))
-        second_at = _xy(first.reached) - r1 * frame.normal
-        second = self._tap(self._pose(second_at, frame.theta), "localise", step)
-        pred = self._predict(second)
-        tolerance = max(self.s.tolerance_mm, self.s.tolerance_sd * pred.r_sd_mm)
-        if abs(pred.r_mm) <= tolerance:
-            at = _xy(second.reached)
+        tap = self._tap(self._pose(frame.point, frame.theta), "localise", step)
+        pred = self._predict(tap)
+        for _ in range(self.s.corrections):
+            move = float(np.clip(pred.r_mm, -self.s.max_move_mm, self.s.max_move_mm))
+            tap = self._tap(self._pose(_xy(tap.reached) - move * frame.normal, frame.theta), "localise", step)
+            pred = self._predict(tap)
+            if abs(pred.r_mm) <= self._tolerance(pred):
+                break
+        if abs(pred.r_mm) <= self._tolerance(pred):
+            at = _xy(tap.reached)
             edge = at - pred.r_mm * frame.normal if self.s.refine_edge else at
             self._add_edge(edge, step, "prediction")
         else:
             edge, contact = self._collect_line(frame, step, "line")
-            if contact == "none" and not final:
+            if contact == "none" and not final and self.s.recover_turns:
                 return False
             self._add_edge(edge, step, "line")
         self._report("localise")
         return True
+
+    def _tolerance(self, pred: Prediction) -> float:
+        return max(self.s.tolerance_mm, self.s.tolerance_sd * pred.r_sd_mm)
 
     def _collect_line(self, frame: _Frame, step: int, phase: str,
                       taken: list[TapSample] | None = None) -> tuple[np.ndarray, str]:
@@ -218,12 +227,15 @@ class ContourFollower:
             log.warning("step %d: the model refused the line: %s", step, exc)
             edge_mm, phi, bracketed, added, revision = float(positions[np.argmin(
                 np.linalg.norm(taxels - self._reference_taxels(), axis=1))]), math.nan, False, False, -1
+        contact = self._contact(taps)
+        if bracketed and contact != "edge":
+            contact = "edge"  # a bracketed minimum is an edge the taps felt, whatever their level
         line = LineRecord(step=step, phase=phase, taps=[self._index_of(t) for t in taps],
                           centre=(float(frame.point[0]), float(frame.point[1])),
                           direction=(float(frame.normal[0]), float(frame.normal[1])),
                           positions_mm=positions.tolist(), edge_mm=edge_mm, phi=finite_or_none(phi) or 0.0,
                           bracketed=bracketed, added=added, revision=revision,
-                          contact=self._contact(taps))
+                          contact=contact)
         self.record.lines.append(line)
         return edge_mm, line
 

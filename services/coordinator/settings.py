@@ -33,6 +33,9 @@ class PolicySettings:
     """Localisation: a second prediction |r| above this means the model is wrong here; collect a line."""
     tolerance_sd: float = 0.0
     """If > 0, tolerance = max(tolerance_mm, tolerance_sd × predicted r SD); 0 is the paper's fixed rule."""
+    corrections: int = 1
+    """Localisation moves by the predicted r and taps again this many times while |r| exceeds the tolerance
+    before the model counts as wrong (the paper: once). Far over free space r is only known to be large."""
     tap_depth_mm: float | None = None
     """Tap depth passed to the rig (None = the rig's own setting, 5 mm on the paper's rig)."""
     max_steps: int = 300
@@ -49,6 +52,12 @@ class PolicySettings:
     """Sensor angle of the reference tap; later taps turn with the exploration direction relative to it."""
     turn_sensor: bool = True
     """Algorithm 2: rotate the sensor to stay aligned with the exploration line."""
+    arc_turn_max_deg: float = 0.0
+    """If > 0, Exploration follows the arc through the last three edge points instead of the straight line
+    through the last two: the step turns as the last one did, at most this much (0 = the paper's line)."""
+    realign_start: bool = False
+    """Take the start's edge direction from the first two edge points rather than from the bootstrap
+    gradient, so later taps meet the edge at the reference tap's angle (False = the paper)."""
     retake_unbracketed: int = 0
     """Retake a line centred on its end when the dissimilarity minimum falls there, up to this many times."""
     recover_turns: int = 0
@@ -69,10 +78,14 @@ class PolicySettings:
         for name, value in positive.items():
             if not (math.isfinite(value) and value > 0):
                 raise ValueError(f"{name} must be a positive finite number; got {value!r} instead")
+        if self.corrections < 1:
+            raise ValueError(f"corrections must be >= 1; got {self.corrections} instead")
         if self.taps_per_line < 3:
             raise ValueError(f"taps_per_line must be at least 3; got {self.taps_per_line} instead")
         if self.max_steps < 1 or self.max_taps < 1:
             raise ValueError(f"max_steps and max_taps must be >= 1; got {self.max_steps}, {self.max_taps}")
+        if not (math.isfinite(self.arc_turn_max_deg) and 0 <= self.arc_turn_max_deg <= 90):
+            raise ValueError(f"arc_turn_max_deg must be in [0, 90]; got {self.arc_turn_max_deg} instead")
         if self.recover_turns < 0 or not (0 < self.recover_turn_deg <= 90):
             raise ValueError(f"recover_turns must be >= 0 and recover_turn_deg in (0, 90]; got "
                              f"{self.recover_turns}, {self.recover_turn_deg} instead")
@@ -96,7 +109,8 @@ class PolicySettings:
     def improved(cls, **overrides: Any) -> PolicySettings:
         """The paper's policy plus the departures that made it complete where it failed (paper-targets.md)."""
         base: dict[str, Any] = {"retake_unbracketed": 2, "triangle_leg_mm": 3.0, "tolerance_sd": 2.0,
-                                "recover_turns": 2}
+                                "recover_turns": 2, "corrections": 2, "realign_start": True,
+                                "arc_turn_max_deg": 30.0}
         return cls(**{**base, **overrides})
 
     @classmethod

@@ -91,3 +91,19 @@ def test_distance_to_a_fine_circle_is_radial() -> None:
     circle = np.column_stack([53 * np.cos(a), 53 * np.sin(a)])
     pts = np.array([[54.0, 0.0], [0.0, 51.5], [-30.0, 40.0]])
     assert geo.distances_to_outline(pts, circle) == pytest.approx([1.0, 1.5, 3.0], abs=1e-3)
+
+
+def test_arc_extrapolation_stays_on_a_circle() -> None:
+    r, step = 50.0, 10.0
+    dtheta = 2 * math.asin(step / (2 * r))
+    pts = [np.array([r * math.cos(k * dtheta), r * math.sin(k * dtheta)]) for k in range(3)]
+    point, direction = geo.extrapolate_arc(pts, step, math.radians(30))
+    assert point == pytest.approx([r * math.cos(3 * dtheta), r * math.sin(3 * dtheta)])
+    assert float(np.hypot(*direction)) == pytest.approx(1.0)
+    clipped, _ = geo.extrapolate_arc(pts, step, math.radians(1))
+    straight, _ = geo.extrapolate(pts[1], pts[2], step)
+    assert np.linalg.norm(clipped - straight) < np.linalg.norm(point - straight)
+
+
+def test_rotate_turns_anticlockwise() -> None:
+    assert geo.rotate(np.array([1.0, 0.0]), math.pi / 2) == pytest.approx([0.0, 1.0])

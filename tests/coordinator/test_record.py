@@ -24,7 +24,8 @@ def test_defaults_are_the_papers() -> None:
 def test_improved_changes_only_the_documented_departures() -> None:
     paper, better = PolicySettings().as_dict(), PolicySettings.improved().as_dict()
     changed = {k for k in paper if paper[k] != better[k]}
-    assert changed == {"retake_unbracketed", "triangle_leg_mm", "tolerance_sd", "recover_turns"}
+    assert changed == {"retake_unbracketed", "triangle_leg_mm", "tolerance_sd", "recover_turns",
+                       "corrections", "realign_start", "arc_turn_max_deg"}
 
 
 @pytest.mark.parametrize("bad", [{"step_mm": 0.0}, {"step_mm": math.nan}, {"taps_per_line": 2},
