@@ -43,7 +43,7 @@ services:
     command: ["python", "-m", "services.model"]
     environment:
       <<: *common-env
-      EDGETRACE_MODEL_STORE: /data/models
+      EDGETRACE_MODEL_STORE_DIR: /data/models
     volumes:
       - models:/data/models
     healthcheck:

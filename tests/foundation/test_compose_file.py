@@ -75,7 +75,7 @@ def test_every_service_has_the_bus_env_one_blas_thread_and_a_healthcheck(doc: di
         assert env["EDGETRACE_RIG"] == "sim"
         assert all(env[v] == "1" for v in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"))
         assert spec["healthcheck"]["test"][-1] == name, "the healthcheck waits for that service's liveliness"
-    assert compose.environment(doc["services"]["model"])["EDGETRACE_MODEL_STORE"] == "/data/models"
+    assert compose.environment(doc["services"]["model"])["EDGETRACE_MODEL_STORE_DIR"] == "/data/models"
     assert set(doc["volumes"]) == {"models", "results"}
 
 
