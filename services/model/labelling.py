@@ -161,5 +161,5 @@ def add_line(
     psi = search_phi(cond, r_mm, taxels, lo, hi)
     line_id = np.full(len(r_mm), len(line_phi), dtype=np.int64)
     grown = data.appended(np.column_stack([r_mm, np.full(len(r_mm), psi)]), taxels, line_id)
-    refit = gplvm.fit(grown, sigma_n, start, np.append(line_phi, psi))
+    refit = gplvm.refit(grown, sigma_n, start, np.append(line_phi, psi))
     return LabelledLine(r_mm, psi, grown.with_phi(gplvm.tap_phi(grown.line, refit.line_phi)), refit)

@@ -104,3 +104,36 @@ def _gradients(
     scales = np.array([hyper.l_r, hyper.l_phi]) ** 2
     grad_x = -2.0 * (x * row[:, None] - wk @ x) / scales
     return grad_hyper, grad_sn, grad_x
+
+
+def fisher_information(hyper: Hyper, sigma_n: float, data: Dataset, groups: np.ndarray, m: int) -> np.ndarray:
+    """Expected information of L in (log σf, log l_r, ψ_0..ψ_{m−1}): F_pq = (D/2) tr(K⁻¹ ∂_pK K⁻¹ ∂_qK).
+
+    ψ_g is the φ shared by the taps with ``groups == g`` (other taps, e.g. the reference, are fixed).
+    With M = K⁻¹ and E = ∂k(x_i, x_j)/∂φ_i (antisymmetric), ∂K/∂ψ_g = P_g E − E P_g (P_g selects the
+    group's rows), which gives F_ψψ' = D Σ_{i∈g, j∈g'} [(EM)_ij (EM)_ji + M_ij (EMEᵀ)_ij] and
+    F_ψθ = D Σ_{i∈g} Σ_j E_ij (M ∂_θK M)_ij; and M K_f M = M − σn² M² for θ = log σf. Five n³ products.
+    """
+    r2, phi2 = scaled_sq_dists(hyper, data.x, data.x)
+    kf = hyper.sigma_f**2 * np.exp(-0.5 * (r2 + phi2))
+    k = kf.copy()
+    k[np.diag_indices_from(k)] += sigma_n**2
+    chol, _ = cholesky(k)
+    inv = inverse_from_cholesky(chol)
+    d_sigma = 2.0 * (inv - sigma_n**2 * (inv @ inv))           # M (∂K/∂log σf) M
+    d_len = inv @ ((kf * r2) @ inv)                              # M (∂K/∂log l_r) M
+    e = -kf * np.subtract.outer(data.x[:, 1], data.x[:, 1]) / hyper.l_phi**2
+    em = e @ inv
+    member = np.zeros((data.n, m))
+    on = groups >= 0
+    member[np.flatnonzero(on), groups[on]] = 1.0
+    d = data.d
+    out = np.empty((m + 2, m + 2))
+    out[0, 0] = d * float(np.sum(d_sigma * kf))                 # (D/2) tr(M ∂σ M ∂σ), ∂σ = 2K_f
+    out[0, 1] = out[1, 0] = 0.5 * d * float(np.sum(d_sigma * kf * r2))
+    out[1, 1] = 0.5 * d * float(np.sum(d_len * kf * r2))
+    out[2:, 0] = out[0, 2:] = d * (member.T @ np.sum(e * d_sigma, axis=1))
+    out[2:, 1] = out[1, 2:] = d * (member.T @ np.sum(e * d_len, axis=1))
+    both = em * em.T + inv * (em @ e.T)
+    out[2:, 2:] = d * (member.T @ both @ member)
+    return out

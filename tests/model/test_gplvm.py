@@ -42,7 +42,7 @@ def _grow(data: Dataset) -> gplvm.Fit:
         psi = labelling.search_phi(labelling.Conditional.of(start, SIGMA_N, grown), r, y, lo,
                                    float(seen.max()) + labelling.PHI_REACH)
         grown = grown.appended(np.column_stack([r, np.full(len(r), psi)]), y, np.full(len(r), j))
-        fit = gplvm.fit(grown, SIGMA_N, start, np.append(phis, psi))
+        fit = gplvm.refit(grown, SIGMA_N, start, np.append(phis, psi))
         hyper, phis = fit.hyper, fit.line_phi
         grown = grown.with_phi(gplvm.tap_phi(grown.line, phis))
     return fit
