@@ -40,7 +40,7 @@ class SimSettings:
     seed: int = 0
     width: int = 320
     height: int = 320
-    frames_per_tap: int = 8
+    frames_per_tap: int = 14  # 5 mm down and up at ~25 mm/s (0.4 s) plus a dwell, at a camera's 30 fps
     depth_mm: float = 4.0
     clearance_mm: float = 1.0
     noise_scale: float = 1.0
@@ -51,7 +51,7 @@ class SimSettings:
     depth_jitter_mm: float = 0.05
     grid_mm: float = 0.5
     heightfield_mm: float = 0.5
-    membrane_sigma_mm: float = 1.2
+    membrane_sigma_mm: float = 1.5  # the ~1 mm skin over gel spreads an edge's cliff over a few mm
     stalk_mm: float = 3.0
     gel_push_mm: float = 5.0
 
@@ -173,11 +173,15 @@ class SimRig:
         )
 
     def press_profile(self, depth_mm: float) -> np.ndarray:
-        """Apex height (mm, work frame) at each frame: down from the clearance, a dwell at depth, back up."""
+        """Apex height (mm, work frame) at each frame: down from the clearance, a dwell at depth, back up.
+
+        The arm moves at constant speed (a 5 mm tap at ~25 mm/s is 0.2 s each way, six frames of a
+        30 fps camera), so the apex descends linearly, dwells about two frames at depth and returns;
+        frames 0 and the last are at the clearance height, out of contact."""
         n = self.settings.frames_per_tap
         start = max(0.0, self.world.top_max_mm) + self.settings.clearance_mm
         phase = np.arange(n) / (n - 1)
-        press = np.clip(1.25 * np.sin(np.pi * phase), 0.0, 1.0)
+        press = np.clip(1.15 * (1.0 - np.abs(2.0 * phase - 1.0)), 0.0, 1.0)
         press[0] = press[-1] = 0.0
         return start - (start + depth_mm) * press
 

@@ -9,8 +9,12 @@ sensor angle θ relative to the work frame. One tap, physically:
    surface softens the contact's outline, so the skin sees less and softer indentation;
 4. the skin (a membrane under tension) spreads the indentation: deflection = Gaussian of penetration;
 5. each pin is a stalk normal to the skin; its tip rises with the skin and tilts with the skin's local
-   slope (lateral motion = stalk length × slope: why TacTip pins amplify edges), and the gel squeezed out
-   of the contact pushes the tips away from it.
+   slope (lateral motion = stalk length × sin(tilt): why TacTip pins amplify edges), and the gel squeezed
+   out of the contact pushes the tips away from it.
+
+Magnitudes are a real TacTip's: the tilt saturates (the gel round each stalk resists it) and the gel's
+push is bounded (it is confined by the skin), so pins move at most about half their spacing and neighbours
+never pass through each other (the skin is continuous).
 """
 
 from __future__ import annotations
@@ -33,9 +37,11 @@ class Mechanics:
     rings: int = 6
     max_polar_deg: float = 80.0
     stalk_mm: float = 3.0
-    membrane_sigma_mm: float = 1.2
+    membrane_sigma_mm: float = 1.5
     gel_push_mm: float = 5.0
-    gel_sigma_mm: float = 4.0
+    gel_sigma_mm: float = 2.0
+    max_tilt_deg: float = 25.0
+    gel_max_mm: float = 0.5
     object_sigma_mm: float = 3.0
     grid_mm: float = 0.5
 
@@ -146,9 +152,17 @@ class TacTip:
         w = self._at_pins(defl)
         wx, wy = self._at_pins(dx), self._at_pins(dy)
         qx, qy = self._at_pins(sx), self._at_pins(sy)
-        tilt = 1.0 / np.sqrt(1.0 + wx**2 + wy**2)
+        # the gel round each stalk resists its tilting: the tip follows a gentle slope, then saturates
+        max_tilt = math.radians(m.max_tilt_deg)
+        slope = np.hypot(wx, wy)
+        angle = np.arctan(slope)
+        tilt = angle / (1.0 + (angle / max_tilt) ** 4) ** 0.25
+        swing = m.stalk_mm * np.sin(tilt) / np.maximum(slope, 1e-12)
+        # the gel is confined by the skin: what the contact squeezes sideways is bounded by its volume
+        px, py = m.gel_push_mm * qx, m.gel_push_mm * qy
+        bound = 1.0 / np.sqrt(1.0 + (px**2 + py**2) / m.gel_max_mm**2)
         tips = np.broadcast_to(self.tips_rest, (pen.shape[0], N_PINS, 3)).copy()
-        tips[..., 0] += -m.stalk_mm * wx * tilt - m.gel_push_mm * qx
-        tips[..., 1] += -m.stalk_mm * wy * tilt - m.gel_push_mm * qy
-        tips[..., 2] += w + m.stalk_mm * (1.0 - tilt)
+        tips[..., 0] += -swing * wx - px * bound
+        tips[..., 1] += -swing * wy - py * bound
+        tips[..., 2] += w + m.stalk_mm * (1.0 - np.cos(tilt))
         return tips

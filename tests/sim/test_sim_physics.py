@@ -22,6 +22,13 @@ def tap_at(rig: SimRig, x: float, y: float = 0.0, deg: float = 0.0) -> np.ndarra
     return taxels(rig.tap(Pose(x_mm=x, y_mm=y, theta_rad=math.radians(deg))))
 
 
+def mean_tap(rig: SimRig, x: float, deg: float = 0.0, n: int = 4) -> np.ndarray:
+    """Taxels averaged over ``n`` repeated noisy taps: at a real TacTip's magnitudes (pins move a fraction of
+    their spacing) and noise (~1 px per taxel) one tap's 254-dim difference is noise-dominated, so the noisy
+    checks compare patterns measured as an experimenter would, averaging a few taps (noise / √n)."""
+    return np.mean([tap_at(rig, x, deg=deg) for _ in range(n)], axis=0)
+
+
 def repeat_distance(rig: SimRig, x: float, n: int = 6) -> float:
     """Mean Euclidean distance between taxels of repeated noisy taps at one pose (the noise floor)."""
     reps = np.array([tap_at(rig, x) for _ in range(n)])
@@ -57,15 +64,15 @@ def test_flat_area_is_rotation_invariant_compared_with_edges(clean: SimRig, nois
     edge_vs_off = np.linalg.norm(tap_at(clean, 0.0) - tap_at(clean, 3.0))
     rotations = max(np.linalg.norm(a - b) for a in flat for b in flat)
     assert rotations < 0.05 * edge_vs_off
-    noisy_flat = [tap_at(noisy, -35.0, deg=d) for d in (0, 45, 90)]
+    noisy_flat = [mean_tap(noisy, -35.0, deg=d) for d in (0, 45, 90)]
     noisy_rot = max(np.linalg.norm(a - b) for a in noisy_flat for b in noisy_flat)
-    noisy_edge = np.linalg.norm(tap_at(noisy, 0.0) - tap_at(noisy, 3.0))
+    noisy_edge = np.linalg.norm(mean_tap(noisy, 0.0) - mean_tap(noisy, 3.0))
     assert noisy_rot < 0.7 * noisy_edge
 
 
-def _profile(rig: SimRig, deg: float) -> np.ndarray:
-    ref = tap_at(rig, 0.0, deg=deg)
-    return np.array([np.linalg.norm(tap_at(rig, x, deg=deg) - ref) for x in LINE_MM])
+def _profile(rig: SimRig, deg: float, n: int = 1) -> np.ndarray:
+    ref = mean_tap(rig, 0.0, deg=deg, n=n)
+    return np.array([np.linalg.norm(mean_tap(rig, x, deg=deg, n=n) - ref) for x in LINE_MM])
 
 
 @pytest.mark.parametrize("deg", ANGLES_DEG)
@@ -75,7 +82,7 @@ def test_dissimilarity_has_one_clear_minimum_at_the_edge(clean: SimRig, noisy: S
     assert abs(LINE_MM[low]) <= 0.5
     # a single minimum: strictly falling towards it and rising after it (no noise)
     assert np.all(np.diff(exact[: low + 1]) < 0) and np.all(np.diff(exact[low:]) > 0)
-    measured = _profile(noisy, deg)
+    measured = _profile(noisy, deg, n=4)
     assert abs(LINE_MM[int(np.argmin(measured))]) <= 0.5
     floor = float(np.min(measured))
     assert measured[LINE_MM == -3][0] > 1.5 * floor and measured[LINE_MM == 3][0] > 1.5 * floor
@@ -87,7 +94,7 @@ def test_rotation_changes_the_pattern_smoothly(clean: SimRig, noisy: SimRig) -> 
     steps = np.linalg.norm(np.diff(pats, axis=0), axis=1)
     assert steps.max() < 2.0 * np.median(steps)
     total = np.linalg.norm(pats[-1] - pats[0])
-    assert total > 1.5 * repeat_distance(noisy, 0.0)
+    assert total > 1.5 * repeat_distance(noisy, 0.0) / 2  # the noise floor of 4-tap means
     assert np.all(np.linalg.norm(pats - pats[0], axis=1)[1:] > 0)
 
 
@@ -97,16 +104,18 @@ def test_rotation_changes_the_pattern_smoothly(clean: SimRig, noisy: SimRig) -> 
     ids=["edge height", "compliance", "edge rounding"],
 )
 def test_confounders_change_the_pattern_measurably(clean: SimRig, change: dict) -> None:
-    """Noisy on-edge taps of the changed stimulus are told apart from the plain one's, tap by tap."""
+    """Noisy on-edge patterns (4-tap means) of the changed stimulus are told apart from the plain one's."""
     n = 6
     with SimRig(square(), seed=21) as plain, SimRig(square(**change), seed=22) as changed:
-        a = np.array([tap_at(plain, 0.0) for _ in range(n)])
-        b = np.array([tap_at(changed, 0.0) for _ in range(n)])
+        a = np.array([mean_tap(plain, 0.0) for _ in range(n)])
+        b = np.array([mean_tap(changed, 0.0) for _ in range(n)])
     within = [np.linalg.norm(s[i] - s[j]) for s in (a, b) for i in range(n) for j in range(i + 1, n)]
     cross = [np.linalg.norm(p - q) for p in a for q in b]
     assert np.mean(cross) - np.mean(within) > 4 * np.std(within) / math.sqrt(len(within) / 3)
     with SimRig(square(**change), seed=11, settings=SimSettings(noise_scale=0.0)) as exact:
-        assert np.linalg.norm(tap_at(exact, 0.0) - tap_at(clean, 0.0)) > 5.0
+        change_px = np.linalg.norm(tap_at(exact, 0.0) - tap_at(clean, 0.0))
+    # larger than the noise of a few taxels (each scatters by √2 × the per-frame pin noise)
+    assert change_px > 3 * math.sqrt(2) * SimSettings().pin_noise_px
 
 
 def test_shallower_top_means_shallower_contact() -> None:
