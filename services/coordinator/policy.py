@@ -228,8 +228,6 @@ class ContourFollower:
             edge_mm, phi, bracketed, added, revision = float(positions[np.argmin(
                 np.linalg.norm(taxels - self._reference_taxels(), axis=1))]), math.nan, False, False, -1
         contact = self._contact(taps)
-        if bracketed and contact != "edge":
-            contact = "edge"  # a bracketed minimum is an edge the taps felt, whatever their level
         line = LineRecord(step=step, phase=phase, taps=[self._index_of(t) for t in taps],
                           centre=(float(frame.point[0]), float(frame.point[1])),
                           direction=(float(frame.normal[0]), float(frame.normal[1])),
