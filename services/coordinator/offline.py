@@ -95,7 +95,8 @@ def evaluate(settings: OfflineSettings, *, model_factory: Any = None, extractor_
     rig = LocalRig(SimRig(stimulus, seed=settings.seed), extractor_factory)
     frame = EdgeFrame(np.asarray(stimulus.outline_mm, dtype=float))
     reference = rig.tap(frame.pose(0.0, 0.0)).taxels
-    lines = {a: _train_line(rig, frame, a, settings) for a in TRAIN_ANGLES_DEG[max(settings.line_counts)]}
+    angles = sorted({a for count in settings.line_counts for a in TRAIN_ANGLES_DEG[count]})
+    lines = {a: _train_line(rig, frame, a, settings) for a in angles}
     tests = _test_set(rig, frame, settings, progress)
     rows = []
     for count in settings.line_counts:
