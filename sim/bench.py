@@ -32,20 +32,20 @@ def in_process(quick: bool) -> list[Measurement]:
         pose = Pose(x_mm=-1.0, y_mm=0.0, theta_rad=0.3)
         tap = summarise(
             SECTION,
-            "tap in-process (8 frames, 320×320)",
+            f"tap in-process ({rig.settings.frames_per_tap} frames, 320×320)",
             time_calls(lambda: rig.tap(pose), repeat=repeat),
             note="target ≤ 15 ms median",
         )
         out.append(tap)
-        apex = rig.press_profile(rig.settings.depth_mm)
+        heights, each = np.unique(rig.press_profile(rig.settings.depth_mm), return_inverse=True)
         xy = np.array([pose.x_mm, pose.y_mm])
-        pen = rig.sensor.penetration(rig.world, xy, pose.theta_rad, apex)
+        pen = rig.sensor.penetration(rig.world, xy, pose.theta_rad, heights)
         tips = rig.sensor.pin_tips(pen, 0.0)
-        pins = rig.camera.project(tips)
+        pins = rig.camera.project(tips[each])
         stages = {
-            "ray casts + penetration": lambda: rig.sensor.penetration(rig.world, xy, pose.theta_rad, apex),
-            "membrane + pins": lambda: rig.sensor.pin_tips(pen, 0.0),
-            "render 8 frames": lambda: rig.camera.render(pins),
+            "ray casts + penetration": lambda: rig.sensor.penetration(rig.world, xy, pose.theta_rad, heights),
+            f"membrane + pins ({len(heights)} heights)": lambda: rig.sensor.pin_tips(pen, 0.0),
+            f"render {len(each)} frames": lambda: rig.camera.render(pins),
         }
         for name, fn in stages.items():
             out.append(summarise(SECTION, name, time_calls(fn, repeat=repeat), baseline=tap))

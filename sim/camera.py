@@ -46,7 +46,8 @@ class Camera:
         self.background = self._background()
         pad = self.NOISE_PAD
         self._bank = rng.standard_normal((self.NOISE_BANK, o.height + pad, o.width + pad), dtype=np.float32)
-        self.dot_sigma_px = max(1.0, 0.0085 * min(o.width, o.height))
+        # a pin's white tip is ~1.2 mm across against ~4 mm spacing: neighbouring dots keep a dark gap
+        self.dot_sigma_px = max(1.0, 0.0065 * min(o.width, o.height))
 
     def _background(self) -> np.ndarray:
         """Dark, unevenly lit interior with the bright rim of the tip and the black housing outside it."""
@@ -78,37 +79,40 @@ class Camera:
     def render(self, pins_px: np.ndarray) -> list[np.ndarray]:
         """One uint8 frame per row of ``pins_px`` (F × 127 × 2): each pin a bright blurred dot.
 
-        Each dot is a sub-pixel (bilinear) impulse spread by a Gaussian blur, bright enough that its core
-        saturates the sensor (as the real pins' white tips do); its centroid is the true pin centre."""
+        Each dot is a Gaussian spot sampled exactly at its sub-pixel centre and stamped (one separable
+        sprite per pin, all frames at once), bright enough that its core saturates the sensor as the real
+        pins' white tips do; its centroid is the true pin centre."""
         o = self.optics
         frames_n = pins_px.shape[0]
-        x0 = np.floor(pins_px[..., 0]).astype(np.int64)
-        y0 = np.floor(pins_px[..., 1]).astype(np.int64)
-        fx = pins_px[..., 0] - x0
-        fy = pins_px[..., 1] - y0
-        lit = self._brightness(pins_px)
-        rows = np.arange(frames_n)[:, None] * o.height + y0
-        idx = np.concatenate([(rows + dy) * o.width + x0 + dx for dy in (0, 1) for dx in (0, 1)], axis=None)
-        wts = np.concatenate([lit * (fx if dx else 1 - fx) * (fy if dy else 1 - fy)
-                              for dy in (0, 1) for dx in (0, 1)], axis=None)
-        ok = (idx >= 0) & (idx < frames_n * o.height * o.width)
-        impulses = np.bincount(idx[ok], weights=wts[ok], minlength=frames_n * o.height * o.width)
-        stack = impulses.reshape(frames_n * o.height, o.width).astype(np.float32)
         sigma = self.dot_sigma_px
-        spread: np.ndarray = cv2.GaussianBlur(stack, (0, 0), sigma, borderType=cv2.BORDER_CONSTANT)
-        images = spread.reshape(frames_n, o.height, o.width)
+        r = math.ceil(3.0 * sigma)
+        off = np.arange(-r, r + 1)
+        cx, cy = np.floor(pins_px[..., 0]).astype(np.int64), np.floor(pins_px[..., 1]).astype(np.int64)
+        xs, ys = cx[..., None] + off, cy[..., None] + off
+        gx = np.exp(-((xs - pins_px[..., 0, None]) ** 2) / (2 * sigma**2))
+        gy = np.exp(-((ys - pins_px[..., 1, None]) ** 2) / (2 * sigma**2))
+        gy *= self._brightness(pins_px)[..., None]
+        gx *= (xs >= 0) & (xs < o.width)
+        gy *= (ys >= 0) & (ys < o.height)
+        rows = np.clip(ys, 0, o.height - 1) + (np.arange(frames_n) * o.height)[:, None, None]
+        idx = rows[..., :, None] * o.width + np.clip(xs, 0, o.width - 1)[..., None, :]
+        spots = np.bincount(idx.ravel(), (gy[..., :, None] * gx[..., None, :]).ravel(),
+                            minlength=frames_n * o.height * o.width)
+        images = spots.astype(np.float32).reshape(frames_n, o.height, o.width)
         out = []
         for img in images:
-            gain = np.float32(1.0 + 0.01 * self.rng.standard_normal())
-            out.append(np.clip((img + self.background) * gain + self._noise(), 0, 255).astype(np.uint8))
+            gain = float(1.0 + 0.01 * self.rng.standard_normal())
+            lit = cv2.add(self.background, self._noise())
+            out.append(cv2.addWeighted(img, gain, lit, gain, 0.0, dtype=cv2.CV_8U))
         return out
 
     def _brightness(self, pins_px: np.ndarray) -> np.ndarray:
-        """Integrated brightness of each dot: lit from the centre, dimmer towards the rim."""
+        """Peak brightness of each dot (grey levels before saturation): lit from the centre, dimmer
+        towards the rim."""
         cx, cy = self.centre_px
         rim = 0.47 * min(self.optics.width, self.optics.height)
         rr = np.hypot(pins_px[..., 0] - cx, pins_px[..., 1] - cy) / rim
-        return (330.0 - 110.0 * rr**2) * 2.0 * math.pi * self.dot_sigma_px**2
+        return 330.0 - 110.0 * rr**2
 
     def _noise(self) -> np.ndarray:
         """Camera noise for one frame: a random crop of a pre-drawn bank, scaled to ``noise_gray``."""
@@ -117,4 +121,4 @@ class Camera:
             return np.zeros((o.height, o.width), dtype=np.float32)
         k = int(self.rng.integers(self.NOISE_BANK))
         oy, ox = self.rng.integers(0, self.NOISE_PAD, size=2)
-        return self._bank[k, oy : oy + o.height, ox : ox + o.width] * np.float32(o.noise_gray)
+        return cv2.multiply(self._bank[k, oy : oy + o.height, ox : ox + o.width], o.noise_gray)

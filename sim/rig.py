@@ -195,12 +195,13 @@ class SimRig:
             raise SafetyError(f"tap depth must be in (0, 10] mm; got {depth}", field="depth_mm")
         if s.noise_scale > 0:
             depth += float(self._robot_rng.normal(0.0, s.depth_jitter_mm * s.noise_scale))
-        apex = self.press_profile(depth)
+        # the press goes down and up through the same heights: the mechanics of each height once
+        heights, each = np.unique(self.press_profile(depth), return_inverse=True)
         pen = self.sensor.penetration(
-            self.world, np.array([reached.x_mm, reached.y_mm]), reached.theta_rad, apex
+            self.world, np.array([reached.x_mm, reached.y_mm]), reached.theta_rad, heights
         )
         compliance = self.stimulus.compliance if self.stimulus is not None else 0.0
-        tips = self.sensor.pin_tips(pen, compliance)
+        tips = self.sensor.pin_tips(pen, compliance)[each]
         self.pose = reached
         return self._shoot(tips, reached, depth)
 
