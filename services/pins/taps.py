@@ -84,10 +84,23 @@ class TapCollector:
 
     def _start(self, tap_id: int) -> None:
         if tap_id in self._taps or tap_id <= self._forgotten_below:
-            raise Conflict(f"tap {tap_id} started twice", field="tap_id")
+            self._restart_ids(tap_id)
         self._taps[tap_id] = _Tap(tap_id)
         self._open = tap_id
         self._evict()
+
+    def _restart_ids(self, tap_id: int) -> None:
+        """A start for an id already seen: the rig service restarted (its ids begin again at 1) or repeated
+        a start. The new tap begins afresh; every kept tap from ``tap_id`` up is from before and is dropped,
+        so no later id of the new run is answered with an old tap's result."""
+        stale = [t for t in self._taps if t >= tap_id]
+        for old in stale:
+            del self._taps[old]
+        self._forgotten_below = min(self._forgotten_below, tap_id - 1)
+        if self._open is not None and self._open >= tap_id:
+            self._open = None
+        log.warning("tap %d started again (the rig service restarted?): dropped %d earlier tap(s) with ids "
+                    "from %d up", tap_id, len(stale), tap_id)
 
     def _end(self, tap_id: int, frames: int) -> None:
         tap = self._taps.get(tap_id)
@@ -135,6 +148,10 @@ class TapCollector:
             # a frame may overtake its start event when the two arrive on different threads
             self._changed.wait_for(lambda: tap_id in self._taps, timeout=START_GRACE_S)
         tap = self._taps.get(tap_id)
+        if tap is not None and tap.ended and index == 0:
+            # frame 0 of a tap whose id an earlier, finished tap had: its own start may still be on the way
+            self._changed.wait_for(lambda: self._taps.get(tap_id) is not tap, timeout=START_GRACE_S)
+            tap = self._taps.get(tap_id)
         if tap is None:
             raise NotFound(f"frame {index} is for unknown tap {tap_id} (no start event seen)", field="tap_id")
         if tap.ended and (tap.expected == 0 or tap.received >= tap.expected):

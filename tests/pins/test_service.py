@@ -23,9 +23,7 @@ from shared.sim_messages import SetStimulus
 
 pytestmark = pytest.mark.integration
 RIG = "sim"
-# the sim at its defaults crowds pins until some merge (see test_on_sim); this test is about the
-# processes and determinism, so it lets a tap through with a few pins filled
-PINS_ENV = {"EDGETRACE_PINS_MIN_PINS": "100"}
+PINS_ENV: dict[str, str] = {}  # the defaults: every pin of the sim's frames is found (see test_on_sim)
 
 
 def tap_taxels(bus, pose: Pose) -> tuple[TapReply, TapTaxels]:
@@ -67,3 +65,17 @@ def test_bad_input_is_refused_and_the_service_keeps_serving(router, bus):
     publish(Frame(tap_id=12345, index=0, stamp_s=0.0, image=Array.of(np.zeros((8, 8), np.float32))))
     _, after = tap_taxels(bus, Pose(x_mm=-3.0, y_mm=1.0))
     assert after.pins_found > 0 and after.tap_id == reply.tap_id + 1
+
+
+def test_a_restarted_sim_service_begins_tap_ids_afresh(router, bus):
+    """Tap ids restart at 1 with the rig service: the pins service takes the new tap 1 as a fresh tap."""
+    sim = router.spawn("sim", wait_for="sim")
+    router.spawn("services.pins", wait_for="pins", **PINS_ENV)
+    first, before = tap_taxels(bus, Pose(x_mm=-6.0, y_mm=0.0))
+    sim.terminate()
+    sim.wait(timeout=10)
+    router.spawn("sim", wait_for="sim")
+    again, after = tap_taxels(bus, Pose(x_mm=-1.0, y_mm=0.0))
+    assert again.tap_id == first.tap_id == after.tap_id
+    assert after.frames_used == again.frames
+    assert not np.allclose(after.taxels.numpy(), before.taxels.numpy())

@@ -106,8 +106,28 @@ def test_only_the_last_taps_are_kept(tap):
     with pytest.raises(NotFound, match="tap 1 is no longer kept"):
         c.wait(1, 1.0)
     assert c.wait(4, 1.0).frames_used == 2
-    with pytest.raises(Conflict, match="started twice"):
-        c.on_event(event(0, "start"))
+
+
+def test_a_restarted_rig_begins_its_ids_afresh(tap, caplog):
+    """The rig service's tap ids restart at 1 when it restarts: a start for an id already seen begins a
+    fresh tap, and the earlier run's taps from that id up are dropped (never answered for the new run)."""
+    c = TapCollector(make, keep=3)
+    for tap_id in range(1, 6):
+        run_tap(c, tap_id, tap[:2])
+    assert c.wait(5, 1.0).frames_used == 2
+    with caplog.at_level("WARNING", logger="services.pins.taps"):
+        run_tap(c, 1, tap[:4])
+    assert "tap 1 started again" in caplog.text
+    assert c.wait(1, 1.0).frames_used == 4
+    with pytest.raises(RequestTimeout, match=r"tap 5 not complete after 0\.05 s: it was never seen"):
+        c.wait(5, 0.05)
+    for tap_id in range(2, 6):
+        run_tap(c, tap_id, tap[:3])
+    assert c.wait(5, 1.0).frames_used == 3
+    c.on_event(event(5, "start"))  # the same id started twice: the second start wins
+    c.add_frame(tap[0], tap_id=5, index=0)
+    with pytest.raises(RequestTimeout, match="it has 1 frames, still running"):
+        c.wait(5, 0.05)
 
 
 def test_camera_frames_join_the_open_tap_and_idle_frames_feed_the_neutral(tap):
