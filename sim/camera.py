@@ -8,7 +8,6 @@ the true centres are returned alongside so the pin extractor can be tested again
 from __future__ import annotations
 
 import dataclasses
-import math
 
 import cv2
 import numpy as np
@@ -45,7 +44,8 @@ class Camera:
         self.rng = rng
         self.background = self._background()
         pad = self.NOISE_PAD
-        self._bank = rng.standard_normal((self.NOISE_BANK, o.height + pad, o.width + pad), dtype=np.float32)
+        bank = rng.standard_normal((self.NOISE_BANK, o.height + pad, o.width + pad), dtype=np.float32)
+        self._bank = bank.astype(np.float64) * o.noise_gray
         # a pin's white tip is ~1.2 mm across against ~4 mm spacing: neighbouring dots keep a dark gap
         self.dot_sigma_px = max(1.0, 0.0065 * min(o.width, o.height))
 
@@ -61,7 +61,7 @@ class Camera:
         base = 14.0 + glow + 6.0 * (rr / rim) ** 2
         ring = 70.0 * np.exp(-((rr - rim) ** 2) / (2 * (0.018 * rim + 0.6) ** 2))
         outside = np.clip((rr - rim) / (0.03 * rim + 1.0), 0.0, 1.0)
-        return (base * (1 - outside) + 5.0 * outside + ring).astype(np.float32)
+        return (base * (1 - outside) + 5.0 * outside + ring).astype(np.float64)
 
     @property
     def centre_px(self) -> tuple[float, float]:
@@ -85,7 +85,7 @@ class Camera:
         o = self.optics
         frames_n = pins_px.shape[0]
         sigma = self.dot_sigma_px
-        r = math.ceil(3.0 * sigma)
+        r = round(3.0 * sigma)
         off = np.arange(-r, r + 1)
         cx, cy = np.floor(pins_px[..., 0]).astype(np.int64), np.floor(pins_px[..., 1]).astype(np.int64)
         xs, ys = cx[..., None] + off, cy[..., None] + off
@@ -94,16 +94,14 @@ class Camera:
         gy *= self._brightness(pins_px)[..., None]
         gx *= (xs >= 0) & (xs < o.width)
         gy *= (ys >= 0) & (ys < o.height)
-        rows = np.clip(ys, 0, o.height - 1) + (np.arange(frames_n) * o.height)[:, None, None]
-        idx = rows[..., :, None] * o.width + np.clip(xs, 0, o.width - 1)[..., None, :]
-        spots = np.bincount(idx.ravel(), (gy[..., :, None] * gx[..., None, :]).ravel(),
-                            minlength=frames_n * o.height * o.width)
-        images = spots.astype(np.float32).reshape(frames_n, o.height, o.width)
+        idx = np.clip(ys, 0, o.height - 1)[..., :, None] * o.width + np.clip(xs, 0, o.width - 1)[..., None, :]
+        spots = gy[..., :, None] * gx[..., None, :]
         out = []
-        for img in images:
+        for f in range(frames_n):
+            img = np.bincount(idx[f].ravel(), spots[f].ravel(), minlength=o.height * o.width)
             gain = float(1.0 + 0.01 * self.rng.standard_normal())
             lit = cv2.add(self.background, self._noise())
-            out.append(cv2.addWeighted(img, gain, lit, gain, 0.0, dtype=cv2.CV_8U))
+            out.append(cv2.addWeighted(img.reshape(o.height, o.width), gain, lit, gain, 0.0, dtype=cv2.CV_8U))
         return out
 
     def _brightness(self, pins_px: np.ndarray) -> np.ndarray:
@@ -118,7 +116,7 @@ class Camera:
         """Camera noise for one frame: a random crop of a pre-drawn bank, scaled to ``noise_gray``."""
         o = self.optics
         if o.noise_gray <= 0:
-            return np.zeros((o.height, o.width), dtype=np.float32)
+            return np.zeros((o.height, o.width))
         k = int(self.rng.integers(self.NOISE_BANK))
         oy, ox = self.rng.integers(0, self.NOISE_PAD, size=2)
-        return cv2.multiply(self._bank[k, oy : oy + o.height, ox : ox + o.width], o.noise_gray)
+        return self._bank[k, oy : oy + o.height, ox : ox + o.width]

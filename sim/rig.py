@@ -180,8 +180,8 @@ class SimRig:
         frames 0 and the last are at the clearance height, out of contact."""
         n = self.settings.frames_per_tap
         start = max(0.0, self.world.top_max_mm) + self.settings.clearance_mm
-        phase = np.arange(n) / (n - 1)
-        press = np.clip(1.15 * (1.0 - np.abs(2.0 * phase - 1.0)), 0.0, 1.0)
+        step = np.minimum(np.arange(n), n - 1 - np.arange(n))  # frames from the nearer end: symmetric
+        press = np.clip(1.15 * 2.0 * step / (n - 1), 0.0, 1.0)
         press[0] = press[-1] = 0.0
         return start - (start + depth_mm) * press
 
