@@ -139,6 +139,9 @@ class PinTracker:
         self.spacing = pin_spacing(points)
         self.gate_px = gate_px if gate_px > 0 else 0.5 * self.spacing
         self.neutral = self._ordered(points, previous)
+        near = cKDTree(self.neutral).query_pairs(1.6 * self.spacing, output_type="ndarray")
+        self.neighbours = np.eye(N_PINS)
+        self.neighbours[near[:, 0], near[:, 1]] = self.neighbours[near[:, 1], near[:, 0]] = 1.0
 
     def _ordered(self, points: np.ndarray, previous: np.ndarray | None) -> np.ndarray:
         """Canonical order, or the previous neutral's order when every pin matches it within the gate."""
@@ -150,21 +153,40 @@ class PinTracker:
 
     def sequence(self) -> PinSequence:
         """A new sequence of frames (one tap) starting from the neutral positions."""
-        return PinSequence(self.neutral.copy(), self.gate_px)
+        return PinSequence(self.neutral.copy(), self.gate_px, self.neighbours)
 
 
 class PinSequence:
-    """One run of frames: each frame matched to where every pin was last seen in this run."""
+    """One run of frames: each frame matched to where every pin was last seen in this run.
 
-    def __init__(self, start: np.ndarray, gate_px: float) -> None:
+    When some pins find no match within the gate (a fast press moves them further than the gate between
+    frames), the frame is matched again to a prediction: each pin's last position moved by the mean step
+    of itself and its neutral neighbours that did match (the skin is continuous, so neighbours move
+    together); the second matching is kept when it finds more pins."""
+
+    def __init__(self, start: np.ndarray, gate_px: float, neighbours: np.ndarray | None = None) -> None:
         self._last = start
         self._gate_px = gate_px
+        self._neighbours = np.eye(len(start)) if neighbours is None else neighbours
 
     def update(self, points: np.ndarray) -> np.ndarray:
         """This frame's pins (127×2, canonical order; NaN rows where a pin was not found)."""
         match = assign(self._last, points, self._gate_px)
-        out = np.full_like(self._last, np.nan)
         found = match >= 0
+        if not found.all() and found.any():
+            again = assign(self._predicted(points, match), points, self._gate_px)
+            if np.count_nonzero(again >= 0) > np.count_nonzero(found):
+                match, found = again, again >= 0
+        out = np.full_like(self._last, np.nan)
         out[found] = points[match[found]]
         self._last[found] = out[found]
         return out
+
+    def _predicted(self, points: np.ndarray, match: np.ndarray) -> np.ndarray:
+        """Last positions moved by the mean step of each pin's matched neighbourhood (itself included)."""
+        found = match >= 0
+        step = np.zeros_like(self._last)
+        step[found] = points[match[found]] - self._last[found]
+        weight = self._neighbours @ found.astype(np.float64)
+        mean = (self._neighbours @ step) / np.maximum(weight, 1.0)[:, None]
+        return self._last + mean

@@ -88,3 +88,23 @@ def test_all_pins_found_on_nearly_every_frame(run):
 
 def test_the_peak_frame_is_the_true_peak(run):
     assert np.mean(run.peak_ok) >= 0.95
+
+
+def test_a_fast_press_keeps_every_pin_and_its_identity():
+    """At 7 frames a tap pins step about twice as far between frames (close to the gate): the tracker's
+    neighbour-predicted second matching keeps every pin, each on its own true track."""
+    rng = np.random.default_rng(5)
+    found, err = [], []
+    with sim_rig.SimRig("flower", seed=4, settings=sim_rig.SimSettings(frames_per_tap=7)) as rig:
+        neutral = rig.neutral()
+        extractor = TapExtractor(neutral.frames[0], track=TrackSettings(min_pins=1))
+        order = assign(extractor.neutral_pins, neutral.pins_px[0], 0.5 * extractor.tracker.spacing)
+        for pose in poses(rng, 12):
+            tap = rig.tap(pose)
+            result = extractor.extract(tap.frames)
+            found += list(np.isfinite(result.positions[..., 0]).sum(axis=1))
+            true = tap.pins_px[:, order]
+            seen = np.isfinite(result.positions[..., 0])
+            err.append((result.positions - true)[seen].ravel())
+    assert np.mean(np.array(found) == N_PINS) >= 0.99
+    assert float(np.max(np.abs(np.concatenate(err)))) < 1.0  # no pin took a neighbour's track
