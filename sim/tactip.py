@@ -39,9 +39,9 @@ class Mechanics:
     stalk_mm: float = 3.0
     membrane_sigma_mm: float = 1.5
     gel_push_mm: float = 5.0
-    gel_sigma_mm: float = 2.0
-    max_tilt_deg: float = 25.0
-    gel_max_mm: float = 0.5
+    gel_sigma_mm: float = 2.0  # the squeezed gel moves the skin next to the contact, not across the dome
+    max_tilt_deg: float = 25.0  # stalks held in gel tilt ~25° at most however steep the skin gets
+    gel_max_mm: float = 0.5  # the skin-confined gel shifts tips sideways by well under a pin spacing (~4 mm)
     object_sigma_mm: float = 3.0
     grid_mm: float = 0.5
 
