@@ -54,11 +54,16 @@ def cholesky(k: np.ndarray) -> tuple[np.ndarray, float]:
 
 
 def inverse_from_cholesky(chol: np.ndarray) -> np.ndarray:
-    """K⁻¹ from its lower Cholesky factor (LAPACK potri, a third of the cost of solving against I)."""
+    """K⁻¹ from its lower Cholesky factor (LAPACK potri, a third of the cost of solving against I).
+
+    potri writes the lower triangle only; the rest is the factor's, which scipy's cholesky leaves zero,
+    so K⁻¹ = low + lowᵀ − diag(low) (exact: the diagonal is 2d − d)."""
     inv, info = linalg.lapack.dpotri(chol, lower=True)
     if info != 0:
         raise NumericalError(f"inverting the covariance failed (LAPACK potri info={info})")
-    return np.tril(inv) + np.tril(inv, -1).T
+    full = inv + inv.T
+    full[np.diag_indices_from(full)] -= np.diag(inv)
+    return full
 
 
 def covariance(hyper: Hyper, sigma_n: float, x: np.ndarray) -> np.ndarray:
