@@ -13,12 +13,12 @@ from shared.messages import Message
 class RunRequest(Message):
     """Trace one contour. ``stimulus`` (a built-in name) or ``stimulus_json`` (a user outline) is loaded
     into the simulator first; leave both empty on a real rig. ``settings`` overrides PolicySettings fields
-    on top of ``preset``."""
+    on top of ``preset`` ("paper": the policy as published; "improved": with the documented departures)."""
 
     stimulus: str | None = None
     stimulus_json: str | None = None
     seed: int = 0
-    preset: Literal["paper", "improved"] = "paper"
+    preset: Literal["paper", "improved"] = "improved"
     settings: dict[str, Any] = msgspec.field(default_factory=dict)
     model: str | None = None
     out_dir: str | None = None

@@ -10,19 +10,31 @@ import sys
 import time
 from pathlib import Path
 
-from services.coordinator.paper import CONFIGS, RunResult, run_offline, run_online, write_report
+from services.coordinator.paper import (
+    CONFIGS,
+    RunResult,
+    load_offline,
+    rescore,
+    run_offline,
+    run_online,
+    write_report,
+)
+from services.coordinator.settings import DEFAULT_PRESET, PRESETS
 from shared.errors import EdgetraceError
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seeds", type=int, default=5, metavar="K", help="seeds per configuration (default 5)")
     p.add_argument("--out", type=Path, required=True, metavar="DIR", help="output directory")
-    p.add_argument("--preset", choices=("paper", "improved"), default="paper",
-                   help="'paper' = the published policy; 'improved' = with the documented departures")
+    p.add_argument("--preset", choices=PRESETS, default=DEFAULT_PRESET,
+                   help="'paper' = the policy as published; 'improved' (default) = with the documented "
+                        "departures")
     p.add_argument("--jobs", type=int, default=os.cpu_count() or 1, metavar="N",
                    help="worker processes for the online runs (default: one per core)")
     p.add_argument("--skip-offline", action="store_true", help="leave out Table I")
     p.add_argument("--only", default=None, metavar="TEXT", help="only labels containing TEXT")
+    p.add_argument("--report-only", action="store_true",
+                   help="re-score the records already under DIR (and its Table I) and rewrite the report")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -34,6 +46,12 @@ def run(args: argparse.Namespace) -> int:
     args.out.mkdir(parents=True, exist_ok=True)
     configs = [c for c in CONFIGS if args.only is None or args.only in c.label]
     started = time.time()
+    if args.report_only:
+        results = rescore(args.out, args.seeds, configs)
+        report = write_report(args.out, args.seeds, args.preset, load_offline(args.out), results,
+                              "edgetrace paper --report-only")
+        print(report.read_text())
+        return 0
     try:
         offline = {} if args.skip_offline else run_offline(args.seeds)
         with tqdm(total=len(configs) * args.seeds, desc="online runs", unit="run", file=sys.stderr) as bar:

@@ -17,7 +17,7 @@ from pathlib import Path
 from services.coordinator.policy import Progress
 from services.coordinator.runner import RunOutcome, RunSpec, execute
 from services.coordinator.scoring import format_table
-from services.coordinator.settings import PolicySettings
+from services.coordinator.settings import DEFAULT_PRESET, PRESETS, PolicySettings
 from shared.bus import Bus, BusConfig
 from shared.config import rig_name
 from shared.errors import EdgetraceError
@@ -33,8 +33,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--step", type=float, default=None, metavar="MM", help="exploration step (default 5 mm)")
     p.add_argument("--taps-per-line", type=int, default=None, metavar="N", help="taps per line (default 21)")
     p.add_argument("--seed", type=int, default=0, metavar="S", help="seed of the simulated noise")
-    p.add_argument("--preset", choices=("paper", "improved"), default="paper",
-                   help="'paper' = the published policy; 'improved' = with the documented departures")
+    p.add_argument("--preset", choices=PRESETS, default=DEFAULT_PRESET,
+                   help="'paper' = the policy as published; 'improved' (default) = with the documented "
+                        "departures (see services/coordinator/settings.py)")
     p.add_argument("--max-steps", type=int, default=None, metavar="N", help="step limit (default 300)")
     p.add_argument("--out", type=Path, default=Path("results/run"), metavar="DIR", help="output directory")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -58,8 +59,7 @@ def run(args: argparse.Namespace) -> int:
 def spec_from_args(args: argparse.Namespace) -> RunSpec:
     changes = {k: v for k, v in (("step_mm", args.step), ("taps_per_line", args.taps_per_line),
                                  ("max_steps", args.max_steps)) if v is not None}
-    base = PolicySettings.improved() if args.preset == "improved" else PolicySettings()
-    settings = base.replace(**changes)
+    settings = PolicySettings.preset(args.preset, **changes)
     stimulus_json = None
     if args.stimulus_file is not None:
         try:

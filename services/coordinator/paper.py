@@ -23,6 +23,7 @@ from services.coordinator.paper_targets import (
     PAPER_OTHER,
     PAPER_TABLE_I,
 )
+from services.coordinator.scoring import TRACKED_MAX_ERROR_MM
 from services.coordinator.settings import PolicySettings
 
 
@@ -65,8 +66,7 @@ def run_one(config: Config, seed: int, preset: str, out_root: str) -> RunResult:
     """One online run (top level so worker processes can call it)."""
     from services.coordinator.runner import run_local
 
-    base = PolicySettings.improved() if preset == "improved" else PolicySettings()
-    settings = base.replace(step_mm=config.step_mm, taps_per_line=config.taps_per_line)
+    settings = PolicySettings.preset(preset, step_mm=config.step_mm, taps_per_line=config.taps_per_line)
     out = Path(out_root) / "runs" / f"{config.label}_seed{seed}"
     outcome = run_local(config.stimulus, settings, seed, out)
     return RunResult(config.label, config.stimulus, config.step_mm, config.taps_per_line, seed,
@@ -96,6 +96,33 @@ def run_online(seeds: int, preset: str, out_root: Path, jobs: int,
     return sorted(results, key=lambda r: order[(r.label, r.seed)])
 
 
+def rescore(out_root: Path, seeds: int, configs: Iterable[Config] = CONFIGS) -> list[RunResult]:
+    """RunResults rebuilt from the records saved under ``out_root/runs`` (scored again, plots kept)."""
+    from services.coordinator.record import RunRecord
+    from services.coordinator.scoring import score
+    from sim.stimuli import load
+
+    results = []
+    for c in configs:
+        outline = np.asarray(load(c.stimulus).outline_mm, dtype=float)
+        for seed in range(seeds):
+            run_dir = out_root / "runs" / f"{c.label}_seed{seed}"
+            metrics = score(RunRecord.load(run_dir), outline).as_dict()
+            results.append(RunResult(c.label, c.stimulus, c.step_mm, c.taps_per_line, seed, metrics,
+                                     str(run_dir / "run.png")))
+    return results
+
+
+def load_offline(out_root: Path) -> dict[int, list[OfflineRow]]:
+    """Table I rows saved in ``out_root/results.json`` by an earlier run (empty if none)."""
+    path = out_root / "results.json"
+    if not path.exists():
+        return {}
+    doc = json.loads(path.read_text())
+    return {int(k): [OfflineRow(**{**r, "phi_map": tuple(r["phi_map"])}) for r in rows]
+            for k, rows in doc.get("offline", {}).items()}
+
+
 def run_offline(seeds: int) -> dict[int, list[OfflineRow]]:
     """Table I for each seed."""
     return {seed: evaluate(OfflineSettings(seed=seed)) for seed in range(seeds)}
@@ -109,6 +136,7 @@ class Summary:
     label: str
     runs: int
     completed: int
+    tracked: int
     mean_error_mm: float
     sd_error_mm: float
     lines_added_mean: float
@@ -128,13 +156,14 @@ def summarise(results: list[RunResult]) -> dict[str, Summary]:
 
 def _summary(label: str, runs: list[RunResult]) -> Summary:
     m = [r.metrics for r in runs]
-    done = [x for x in m if x["completed"]]
+    done = [x for x in m if x.get("tracked")]
 
     def avg(key: str, rows: list[dict[str, Any]]) -> float:
         vals = [float(x[key]) for x in rows if x.get(key) is not None]
         return float(np.mean(vals)) if vals else math.nan
 
-    return Summary(label=label, runs=len(m), completed=len(done), mean_error_mm=avg("mean_error_mm", done),
+    return Summary(label=label, runs=len(m), completed=sum(bool(x["completed"]) for x in m),
+                   tracked=len(done), mean_error_mm=avg("mean_error_mm", done),
                    sd_error_mm=avg("sd_error_mm", done), lines_added_mean=avg("lines_added", m),
                    taps_in_model_mean=avg("taps_in_model", m),
                    taps_in_model_max=max(int(x["taps_in_model"]) for x in m),
@@ -201,25 +230,28 @@ def _report_text(seeds: int, preset: str, table_i: list[dict[str, float]], s: di
                          "taps per line")
     other = [(c, PAPER_OTHER.get(c.split("_")[0], "")) for c in s if not c.startswith("circle")]
     out += ["## Flower, foam brick, banana", "",
-            "| configuration | completed | mean error (mm) | SD (mm) | lines added | model taps (mean / max) "
-            "| paper |",
+            "| configuration | completed / tracked | mean error (mm) | SD (mm) | lines added "
+            "| model taps (mean / max) | paper |",
             "|---|---|---|---|---|---|---|"]
     for label, paper in other:
         x = s[label]
-        out.append(f"| {label} | {x.completed}/{x.runs} | {_f(x.mean_error_mm)} | {_f(x.sd_error_mm)} | "
+        out.append(f"| {label} | {x.completed}/{x.runs} / {x.tracked}/{x.runs} | {_f(x.mean_error_mm)} | "
+                   f"{_f(x.sd_error_mm)} | "
                    f"{x.lines_added_mean:.1f} | {x.taps_in_model_mean:.0f} / {x.taps_in_model_max} | "
                    f"{paper} |")
     worst = max((int(r.metrics["taps_in_model"]) for r in results), default=0)
     ok = sum(x.completed for x in s.values())
+    tracked = sum(x.tracked for x in s.values())
     total = sum(x.runs for x in s.values())
     out += ["", "## Overall", "",
-            f"- Runs completed: {ok}/{total}.",
+            f"- Runs completed (the policy's stop rule): {ok}/{total}; tracked (completed, and every edge "
+            f"estimate within {TRACKED_MAX_ERROR_MM:g} mm of the true outline): {tracked}/{total}.",
             f"- Most taps in any model: {worst} (paper's worst case: {PAPER_MAX_MODEL_TAPS}).",
             f"- Mean wall time per run: {np.mean([r.metrics['wall_s'] for r in results]):.1f} s "
             "(in process).",
-            "", "## Runs that did not complete", ""]
-    failed = [r for r in results if not r.metrics["completed"]]
-    out += [f"- {r.label} seed {r.seed}: {r.metrics['reason']}" for r in failed] or ["- none"]
+            "", "## Runs that did not track the edge all the way round", ""]
+    failed = [r for r in results if not r.metrics.get("tracked")]
+    out += [f"- {r.label} seed {r.seed}: {_why(r.metrics)}" for r in failed] or ["- none"]
     out += ["", "Plots: `runs/<configuration>_seed<k>/run.png`; records beside them "
             "(run.json + taps.npz).", ""]
     return "\n".join(out)
@@ -230,18 +262,26 @@ Row = tuple[str, str, tuple[float, float], int | None]
 
 def _online_table(title: str, s: dict[str, Summary], rows: list[Row], what: str) -> list[str]:
     out = [title, "",
-           f"| {what} | completed | mean error (mm) | SD (mm) | lines added | model taps (mean / max) |",
+           f"| {what} | completed / tracked | mean error (mm) | SD (mm) | lines added "
+           "| model taps (mean / max) |",
            "|---|---|---|---|---|---|"]
     for label, name, (pm, psd), plines in rows:
         if label not in s:
             continue
         x = s[label]
         lines = f"{x.lines_added_mean:.1f}" + (f" ({plines})" if plines is not None else "")
-        out.append(f"| {name} | {x.completed}/{x.runs} | {_f(x.mean_error_mm)} ({pm}) | "
-                   f"{_f(x.sd_error_mm)} ({psd}) | {lines} | "
+        out.append(f"| {name} | {x.completed}/{x.runs} / {x.tracked}/{x.runs} | "
+                   f"{_f(x.mean_error_mm)} ({pm}) | {_f(x.sd_error_mm)} ({psd}) | {lines} | "
                    f"{x.taps_in_model_mean:.0f} / {x.taps_in_model_max} |")
-    return [*out, "", "Errors: mean over completed runs of each run's mean (and SD) shortest distance from "
+    return [*out, "", "Errors: mean over tracked runs of each run's mean (and SD) shortest distance from "
             "its edge estimates to the true outline.", ""]
+
+
+def _why(m: dict[str, Any]) -> str:
+    if not m["completed"]:
+        return m["reason"]
+    return (f"completed, but an edge estimate was {m['max_error_mm']:.1f} mm off the outline "
+            "(lost, and came back near the start)")
 
 
 def _f(v: float) -> str:

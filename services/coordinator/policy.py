@@ -10,10 +10,11 @@ read off the taps themselves: the pins move more where the sensor presses on the
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import math
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 
 import numpy as np
@@ -218,7 +219,8 @@ class ContourFollower:
         positions = _positions(taps, frame)
         taxels = np.stack([t.taxels for t in taps])
         try:
-            res = self.model.add_line(taxels, positions)
+            with self._timed("add_line"):
+                res = self.model.add_line(taxels, positions)
             edge_mm, phi, bracketed = float(res.edge_mm), float(res.phi), bool(res.bracketed)
             added, revision = bool(res.added), int(res.revision)
         except (Conflict, RemoteError) as exc:
@@ -241,7 +243,8 @@ class ContourFollower:
     def _tap(self, pose: Pose, phase: str, step: int) -> TapSample:
         if len(self.record.taps) >= self.s.max_taps:
             raise RunStopped(f"tap limit reached: {len(self.record.taps)} taps")
-        sample = self.rig.tap(pose, self.s.tap_depth_mm)
+        with self._timed("taps"):
+            sample = self.rig.tap(pose, self.s.tap_depth_mm)
         self.record.taps.append(TapRecord(
             index=len(self.record.taps), tap_id=sample.tap_id, phase=phase, step=step,
             commanded=(pose.x_mm, pose.y_mm, pose.theta_rad),
@@ -251,7 +254,8 @@ class ContourFollower:
         return sample
 
     def _predict(self, sample: TapSample) -> Prediction:
-        pred = self.model.predict(sample.taxels)
+        with self._timed("predict"):
+            pred = self.model.predict(sample.taxels)
         tap = self.record.taps[-1]
         tap.r_mm, tap.phi = finite_or_none(pred.r_mm), finite_or_none(pred.phi)
         tap.r_sd_mm, tap.revision = finite_or_none(pred.r_sd_mm), int(pred.revision)
@@ -263,6 +267,16 @@ class ContourFollower:
         """Whether a line touched the object: pins move far more pressing on it than over free space."""
         touching = [float(np.linalg.norm(t.taxels)) > self._contact_mid for t in taps]
         return "all" if all(touching) else "edge" if any(touching) else "none"
+
+    @contextlib.contextmanager
+    def _timed(self, what: str) -> Iterator[None]:
+        """Add the time spent in the block to the record's ``timings_s[what]``."""
+        started = time.perf_counter()
+        try:
+            yield
+        finally:
+            spent = time.perf_counter() - started
+            self.record.timings_s[what] = self.record.timings_s.get(what, 0.0) + spent
 
     def _reference_taxels(self) -> np.ndarray:
         return self.record.taps[0].taxels

@@ -12,10 +12,17 @@ import numpy as np
 from services.coordinator.geometry import distances_to_outline
 from services.coordinator.record import RunRecord
 
+TRACKED_MAX_ERROR_MM = 5.0
+
 
 @dataclass(frozen=True)
 class Metrics:
+    """``completed``: the policy's own stop rule fired (back within a step of the start). ``tracked``:
+    completed and every edge estimate within TRACKED_MAX_ERROR_MM of the true outline — a trace that got
+    lost and wandered back to the start completes but does not track (None without a truth)."""
+
     completed: bool
+    tracked: bool | None
     reason: str
     mean_error_mm: float | None
     sd_error_mm: float | None
@@ -39,7 +46,9 @@ def score(record: RunRecord, outline_mm: np.ndarray | None) -> Metrics:
     if outline_mm is not None and len(points):
         dist = distances_to_outline(points, outline_mm)
         mean, sd, worst = float(dist.mean()), float(dist.std()), float(dist.max())
-    return Metrics(completed=record.completed, reason=record.reason, mean_error_mm=mean, sd_error_mm=sd,
+    tracked = None if worst is None else bool(record.completed and worst <= TRACKED_MAX_ERROR_MM)
+    return Metrics(completed=record.completed, tracked=tracked, reason=record.reason, mean_error_mm=mean,
+                   sd_error_mm=sd,
                    max_error_mm=worst, edges=len(points), taps_total=len(record.taps),
                    taps_in_model=record.taps_in_model, lines_added=record.lines_added,
                    lines_taken=len(record.lines), steps=record.steps, wall_s=round(record.wall_s, 3))

@@ -70,8 +70,7 @@ class Coordinator:
         return self._status
 
     def _spec(self, req: RunRequest) -> RunSpec:
-        base = PolicySettings.improved() if req.preset == "improved" else PolicySettings()
-        settings = PolicySettings.from_dict({**base.as_dict(), **req.settings})
+        settings = PolicySettings.from_dict({**PolicySettings.preset(req.preset).as_dict(), **req.settings})
         return RunSpec(settings=settings, stimulus=req.stimulus, stimulus_json=req.stimulus_json,
                        seed=req.seed, rig=self.rig, model=req.model or self.settings.model)
 

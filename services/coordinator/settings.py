@@ -17,6 +17,8 @@ from shared.config import from_env
 from shared.errors import ConfigError
 
 ENV_PREFIX = "EDGETRACE_POLICY_"
+PRESETS = ("paper", "improved")
+DEFAULT_PRESET = "improved"
 
 
 @dataclass(frozen=True)
@@ -112,6 +114,16 @@ class PolicySettings:
                                 "recover_turns": 2, "corrections": 2, "realign_start": True,
                                 "arc_turn_max_deg": 30.0}
         return cls(**{**base, **overrides})
+
+    @classmethod
+    def preset(cls, name: str, **overrides: Any) -> PolicySettings:
+        """``"paper"`` (the published policy) or ``"improved"``."""
+        if name not in PRESETS:
+            raise ConfigError(f"preset must be one of {list(PRESETS)}; got {name!r} instead")
+        try:
+            return cls.improved(**overrides) if name == "improved" else cls(**overrides)
+        except (TypeError, ValueError) as exc:
+            raise ConfigError(str(exc)) from exc
 
     @classmethod
     def from_env(cls, env: dict[str, str] | None = None, **overrides: Any) -> PolicySettings:
