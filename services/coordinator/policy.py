@@ -213,6 +213,9 @@ class ContourFollower:
 
     def _line(self, frame: _Frame, step: int, phase: str, centre: float,
               taken: list[TapSample] | None) -> tuple[float, LineRecord]:
+        if len(self.record.lines) >= self.s.max_lines:
+            raise RunStopped(f"line limit reached: {len(self.record.lines)} lines collected by step {step} "
+                             "(the model keeps failing here: the edge is lost)")
         offsets = geo.line_positions(self.s.taps_per_line, self.s.line_half_width_mm, centre)
         taps = taken or [self._tap(self._pose(frame.point + s * frame.normal, frame.theta), phase, step)
                          for s in offsets]

@@ -44,6 +44,9 @@ class PolicySettings:
     """Stop after this many exploration steps (the authors' code used 300) and record why."""
     max_taps: int = 5000
     """Stop after this many taps in total, whatever happens, and record why."""
+    max_lines: int = 30
+    """Stop once this many lines were collected: a model that keeps failing has lost the edge (the paper's
+    worst case needed 5)."""
     max_move_mm: float = 15.0
     """A predicted displacement is clipped to ±this before the corrective move (the authors' code: 15 mm)."""
     triangle_offset_mm: tuple[float, float] = (-3.0, 0.0)
@@ -84,8 +87,9 @@ class PolicySettings:
             raise ValueError(f"corrections must be >= 1; got {self.corrections} instead")
         if self.taps_per_line < 3:
             raise ValueError(f"taps_per_line must be at least 3; got {self.taps_per_line} instead")
-        if self.max_steps < 1 or self.max_taps < 1:
-            raise ValueError(f"max_steps and max_taps must be >= 1; got {self.max_steps}, {self.max_taps}")
+        if self.max_steps < 1 or self.max_taps < 1 or self.max_lines < 1:
+            raise ValueError("max_steps, max_taps and max_lines must be >= 1; got "
+                             f"{self.max_steps}, {self.max_taps}, {self.max_lines}")
         if not (math.isfinite(self.arc_turn_max_deg) and 0 <= self.arc_turn_max_deg <= 90):
             raise ValueError(f"arc_turn_max_deg must be in [0, 90]; got {self.arc_turn_max_deg} instead")
         if self.recover_turns < 0 or not (0 < self.recover_turn_deg <= 90):
