@@ -4,8 +4,10 @@
 2. φ of the line (one value for all its taps): with θ and every other tap fixed, maximise the augmented
    likelihood L([Y; Y_new] | [X; X_new(ψ)]) = L(Y|X) + log p(Y_new | ψ, X, Y) over ψ — a grid, then a
    bounded Brent search between the grid neighbours of the best point. The first line searches ψ ≥ 0
-   (the φ → −φ symmetry).
-3. θ and every line's φ refitted from that warm start (gplvm.fit).
+   (the φ → −φ symmetry). The density uses the current revision's K⁻¹ and α (nothing is refactored)
+   and is a precomputed bilinear form in ψ (LineDensity), so each ψ costs O(G²k²), not O(n²k + nkD).
+3. θ and every line's φ refitted from that warm start (gplvm.refit: quasi-Newton from the Fisher
+   information, L-BFGS-B as its fallback).
 """
 
 from __future__ import annotations
