@@ -145,3 +145,17 @@ def test_a_predict_during_add_line_sees_the_old_or_the_new_revision() -> None:
     new = model.predict(tap)
     assert seen and {rev for rev, _ in seen} <= {old.revision, new.revision}
     assert all(r == (old.r_mm if rev == old.revision else new.r_mm) for rev, r in seen)
+
+
+def test_a_reloaded_model_adds_a_line_exactly_as_the_live_one() -> None:
+    s = sensor(seed=13)
+    first, second = lines(s)
+    live = OnlineModel(name="l")
+    live.set_reference(s.tap(0.0))
+    live.add_line(first, POSITIONS)
+    reloaded = OnlineModel.from_document(live.to_document())
+    a, b = live.add_line(second, POSITIONS), reloaded.add_line(second, POSITIONS)
+    assert (a.edge_mm, a.phi, a.revision) == (b.edge_mm, b.phi, b.revision)
+    assert [line.phi for line in live.info().lines] == [line.phi for line in reloaded.info().lines]
+    taxels, _ = probes(s)
+    assert live.predict_batch(taxels) == reloaded.predict_batch(taxels)
