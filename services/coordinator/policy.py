@@ -179,7 +179,7 @@ class ContourFollower:
             pred = self._predict(tap)
             if abs(pred.r_mm) <= self._tolerance(pred):
                 break
-        if abs(pred.r_mm) <= self._tolerance(pred):
+        if abs(pred.r_mm) <= self._tolerance(pred) and not (self.s.contact_checks and self._off(tap)):
             at = _xy(tap.reached)
             edge = at - pred.r_mm * frame.normal if self.s.refine_edge else at
             self._add_edge(edge, step, "prediction")
@@ -205,6 +205,8 @@ class ContourFollower:
             edge = frame.point + result * frame.normal
             if line.bracketed or attempt == self.s.retake_unbracketed:
                 return edge, line.contact
+            if self.s.contact_checks and line.contact == "none" and self.s.recover_turns:
+                return edge, line.contact  # overshot a turn: turning toward the object finds it
             way = {"none": -1.0, "all": 1.0}.get(line.contact, result - centre)
             centre += math.copysign(self.s.line_half_width_mm, way)
             log.info("step %d: line minimum at its end (%.1f mm, contact %s); retaking centred at %.1f mm",
@@ -213,14 +215,18 @@ class ContourFollower:
 
     def _line(self, frame: _Frame, step: int, phase: str, centre: float,
               taken: list[TapSample] | None) -> tuple[float, LineRecord]:
-        if len(self.record.lines) >= self.s.max_lines:
-            raise RunStopped(f"line limit reached: {len(self.record.lines)} lines collected by step {step} "
-                             "(the model keeps failing here: the edge is lost)")
+        offered = sum(1 for line in self.record.lines if line.revision >= 0)
+        if offered >= self.s.max_lines:
+            raise RunStopped(f"line limit reached: {offered} lines offered to the model by step {step} "
+                             "(the model keeps failing: the edge is lost)")
         offsets = geo.line_positions(self.s.taps_per_line, self.s.line_half_width_mm, centre)
         taps = taken or [self._tap(self._pose(frame.point + s * frame.normal, frame.theta), phase, step)
                          for s in offsets]
         positions = _positions(taps, frame)
         taxels = np.stack([t.taxels for t in taps])
+        contact = self._contact(taps)
+        if self.s.contact_checks and contact == "none":
+            return self._unlabelled(frame, step, phase, taps, positions)
         try:
             with self._timed("add_line"):
                 res = self.model.add_line(taxels, positions)
@@ -232,7 +238,6 @@ class ContourFollower:
             log.warning("step %d: the model refused the line: %s", step, exc)
             edge_mm, phi, bracketed, added, revision = float(positions[np.argmin(
                 np.linalg.norm(taxels - self._reference_taxels(), axis=1))]), math.nan, False, False, -1
-        contact = self._contact(taps)
         line = LineRecord(step=step, phase=phase, taps=[self._index_of(t) for t in taps],
                           centre=(float(frame.point[0]), float(frame.point[1])),
                           direction=(float(frame.normal[0]), float(frame.normal[1])),
@@ -265,6 +270,23 @@ class ContourFollower:
         if not math.isfinite(pred.r_mm):
             raise RunStopped(f"the model predicted a non-finite r at tap {tap.index}")
         return pred
+
+    def _unlabelled(self, frame: _Frame, step: int, phase: str, taps: list[TapSample],
+                    positions: np.ndarray) -> tuple[float, LineRecord]:
+        """A line that touched nothing: kept in the record, not given to the model; its "edge" is its
+        inner end (the object is further in)."""
+        log.info("step %d: no tap of the line touched the object; not given to the model", step)
+        line = LineRecord(step=step, phase=phase, taps=[self._index_of(t) for t in taps],
+                          centre=(float(frame.point[0]), float(frame.point[1])),
+                          direction=(float(frame.normal[0]), float(frame.normal[1])),
+                          positions_mm=positions.tolist(), edge_mm=float(positions[0]), phi=0.0,
+                          bracketed=False, added=False, revision=-1, contact="none")
+        self.record.lines.append(line)
+        return float(positions[0]), line
+
+    def _off(self, tap: TapSample) -> bool:
+        """The tap touched nothing (pins moved no more than over free space)."""
+        return float(np.linalg.norm(tap.taxels)) <= self._contact_mid
 
     def _contact(self, taps: list[TapSample]) -> str:
         """Whether a line touched the object: pins move far more pressing on it than over free space."""

@@ -65,6 +65,9 @@ class PolicySettings:
     gradient, so later taps meet the edge at the reference tap's angle (False = the paper)."""
     retake_unbracketed: int = 0
     """Retake a line centred on its end when the dissimilarity minimum falls there, up to this many times."""
+    contact_checks: bool = False
+    """Never give the model a line none of whose taps touched the object (its labels would teach it that
+    free space is an edge), and never accept a localisation tap that touched nothing (False = the paper)."""
     recover_turns: int = 0
     """If a line finds no contact at all (the step overshot a corner), retry this many times from the last
     edge point, turned toward the object by ``recover_turn_deg`` more each time, half a step (0 = paper)."""
@@ -116,6 +119,7 @@ class PolicySettings:
         """The paper's policy plus the departures that made it complete where it failed (paper-targets.md)."""
         base: dict[str, Any] = {"retake_unbracketed": 2, "triangle_leg_mm": 3.0, "tolerance_sd": 2.0,
                                 "recover_turns": 2, "corrections": 2, "realign_start": True,
+                                "contact_checks": True,
                                 "arc_turn_max_deg": 30.0}
         return cls(**{**base, **overrides})
 
