@@ -240,9 +240,9 @@ def _report_text(seeds: int, preset: str, table_i: list[dict[str, float]], s: di
                    f"{x.lines_added_mean:.1f} | {x.taps_in_model_mean:.0f} / {x.taps_in_model_max} | "
                    f"{paper} |")
     if any(label.startswith("banana") for label in s):
-        out += ["", "The simulated banana's top falls below the tap depth towards its ends, so the sensor follows "
-                "the contour it can reach, inside the footprint outline the truth gives; there the distance to "
-                "the outline is not a tracking error (see the plots) and 'tracked' undercounts."]
+        out += ["", "The simulated banana's top falls below the tap depth towards its ends, so the sensor "
+                "follows the contour it can reach, inside the footprint outline the truth gives; there the "
+                "distance to the outline is not a tracking error (see the plots) and 'tracked' undercounts."]
     worst = max((int(r.metrics["taps_in_model"]) for r in results), default=0)
     ok = sum(x.completed for x in s.values())
     tracked = sum(x.tracked for x in s.values())
