@@ -16,9 +16,9 @@ from dataclasses import dataclass
 from services.arm import frames
 from services.arm.abb_client import AbbClient
 from services.arm.abb_protocol import CartesianPose, Zone
-from services.arm.arm import Arm, OnPress
 from services.arm.errors import ConnectionLost, ControllerUnreachable
 from services.arm.settings import ArmSettings
+from shared.arm import Arm, OnPress, Tapped
 from shared.errors import HardwareError
 from shared.rig_messages import Pose
 
@@ -82,7 +82,7 @@ class AbbArm(Arm):
             self._run(legs, "move")
             return self._read_pose()
 
-    def tap(self, pose: Pose, depth_mm: float | None = None, *, on_press: OnPress | None = None) -> Pose:
+    def tap(self, pose: Pose, depth_mm: float | None = None, *, on_press: OnPress | None = None) -> Tapped:
         depth = self.settings.tap_depth_mm if depth_mm is None else depth_mm
         with self._lock:
             self.latch.check()
@@ -98,7 +98,7 @@ class AbbArm(Arm):
             if on_press is not None:
                 on_press(reached)
             self._run(press, "tap")
-            return self._read_pose()
+            return Tapped(self._read_pose())
 
     def _travel(self, current: CartesianPose, pose: Pose) -> list[Leg]:
         """Legs to ``pose`` at the approach height: straight up (or down) to it first if not there."""

@@ -7,7 +7,6 @@ SafetyError naming the limit; the controller is sent nothing. (The RAPID side ca
 from __future__ import annotations
 
 import math
-import threading
 from dataclasses import dataclass
 
 from services.arm import frames
@@ -90,28 +89,3 @@ class Limits:
                               f" ({axis}_min_mm = {lo:g}, {axis}_max_mm = {hi:g})",
                               field=f"{prefix}{axis}_mm")
 
-
-class StopLatch:
-    """Set by a stop request, cleared only by a clear request; while set no motion is sent."""
-
-    def __init__(self) -> None:
-        self._stopped = threading.Event()
-        self._reason = ""
-
-    @property
-    def stopped(self) -> bool:
-        return self._stopped.is_set()
-
-    def stop(self, reason: str = "") -> None:
-        self._reason = reason
-        self._stopped.set()
-
-    def clear(self) -> None:
-        self._stopped.clear()
-        self._reason = ""
-
-    def check(self) -> None:
-        """Raise SafetyError (field "stopped", as the sim service does) while a stop is in force."""
-        if self._stopped.is_set():
-            why = f" ({self._reason})" if self._reason else ""
-            raise SafetyError(f"a stop is in force{why}; send arm/clear before moving again", field="stopped")

@@ -50,7 +50,7 @@ def test_move_goes_to_the_pose_at_the_approach_height(fake, arm):
 def test_a_tap_travels_presses_the_depth_and_comes_back(fake, arm):
     seen: list[tuple[Pose, list[float]]] = []
     reached = arm.tap(Pose(x_mm=-5.0, y_mm=3.0, theta_rad=-0.2),
-                      on_press=lambda above: seen.append((above, zs(fake))))
+                      on_press=lambda above: seen.append((above, zs(fake))) or 1).pose
     assert zs(fake) == [0.0, 5.0, 0.0]
     assert np.array([m.fields[:2] for m in fake.moves]) == pytest.approx(np.array([(-5.0, 3.0)] * 3))
     above, moves_before_press = seen[0]
@@ -104,7 +104,7 @@ def test_stop_refuses_motion_until_clear(fake, arm):
 
 def test_a_stop_before_the_press_cancels_the_press(fake, arm):
     with pytest.raises(SafetyError, match="a stop is in force"):
-        arm.tap(Pose(x_mm=-3.0, y_mm=0.0), on_press=lambda _above: arm.stop("edge lost"))
+        arm.tap(Pose(x_mm=-3.0, y_mm=0.0), on_press=lambda _above: arm.stop("edge lost") or 1)
     assert zs(fake) == [0.0]
 
 

@@ -8,8 +8,9 @@ import pytest
 
 from services.arm import frames
 from services.arm.abb_protocol import CartesianPose
-from services.arm.safety import Limits, StopLatch
+from services.arm.safety import Limits
 from services.arm.settings import ArmSettings
+from shared.arm import StopLatch
 from shared.errors import ConfigError, SafetyError
 from shared.rig_messages import Pose
 
