@@ -66,3 +66,18 @@ def rig_name(env: Mapping[str, str] | None = None) -> str:
 
     env = os.environ if env is None else env
     return check_name(env.get("EDGETRACE_RIG", "sim"), "EDGETRACE_RIG")
+
+
+def setting_names(*classes: type) -> set[str]:
+    """Every field name of these settings dataclasses, nested dataclass fields expanded (they share
+    their parent's prefix, as the pins settings do)."""
+    names: set[str] = set()
+    for cls in classes:
+        hints = get_type_hints(cls)
+        for field in dataclasses.fields(cls):
+            hint = hints[field.name]
+            if dataclasses.is_dataclass(hint) and isinstance(hint, type):
+                names |= setting_names(hint)
+            else:
+                names.add(field.name)
+    return names
