@@ -65,3 +65,13 @@ def test_a_run_that_loses_the_stimulus_stops_at_the_step_limit(tmp_path) -> None
     assert not record.completed
     assert "step limit" in record.reason and record.steps == settings.max_steps
     assert RunRecord.load(tmp_path).reason == record.reason
+
+
+def test_the_improved_policy_keeps_free_space_lines_out_of_the_model(tmp_path) -> None:
+    settings = PolicySettings.improved(step_mm=10.0, taps_per_line=6, max_steps=4)
+    with sim_rig.SimRig("circle", seed=4) as sim:
+        record = ContourFollower(RemovingRig(sim, after=12), online.OnlineModel(), settings).run()
+    assert not record.completed and "step limit" in record.reason
+    blind = [line for line in record.lines if line.contact == "none"]
+    assert blind and not any(line.added or line.revision >= 0 for line in blind)
+    assert all(tap.phase != "localise" or tap.r_mm is not None for tap in record.taps)
