@@ -284,8 +284,7 @@ def _online_table(title: str, s: dict[str, Summary], rows: list[Row], what: str)
 def _why(m: dict[str, Any]) -> str:
     if not m["completed"]:
         return m["reason"]
-    return (f"completed, but an edge estimate was {m['max_error_mm']:.1f} mm off the outline "
-            "(lost, and came back near the start)")
+    return f"completed, but its worst edge estimate was {m['max_error_mm']:.1f} mm off the outline"
 
 
 def _f(v: float) -> str:
