@@ -48,4 +48,5 @@ def plot_run(record: RunRecord, path: str | Path, *, outline_mm: np.ndarray | No
 def _title(record: RunRecord) -> str:
     step = record.settings.get("step_mm")
     state = "completed" if record.completed else "not completed"
-    return f"{record.stimulus or 'stimulus'} · step {step} mm · {state} · {record.lines_added} lines"
+    lines = f"{record.lines_added} line" + ("" if record.lines_added == 1 else "s")
+    return f"{record.stimulus or 'stimulus'} · step {step} mm · {state} · {lines}"
