@@ -1,9 +1,21 @@
 """Every parameter of the contour-following policy in one typed place; the defaults are the paper's.
 
 ``PolicySettings()`` is the policy as published (Algorithms 1–4, constants of the authors' code).
-``PolicySettings.improved()`` switches on the documented departures that made the method more robust
-(notes/paper-targets.md): retaking a line whose dissimilarity minimum falls at its end, a 3 mm bootstrap
-triangle, and a tolerance that grows with the model's predicted uncertainty.
+``PolicySettings.improved()`` (the "improved" preset, which ``edgetrace run``/``paper`` and the coordinator
+service use unless told ``--preset paper``) switches on documented departures, each its own setting:
+
+- ``retake_unbracketed``: a line whose dissimilarity minimum falls at its end is retaken centred there;
+- ``triangle_leg_mm`` 3 mm: a better bootstrap gradient (1 mm legs point 16–51° off);
+- ``tolerance_sd``: the tolerance grows with the predicted r uncertainty;
+- ``corrections`` 2: far over free space r is only known to be large, so Localisation may move twice;
+- ``realign_start``: the sensor angle is referred to the edge direction from the first two edge points,
+  so later taps meet the edge at the reference tap's angle;
+- ``arc_turn_max_deg``: Exploration follows the arc through the last three edge points;
+- ``contact_checks`` and ``recover_turns``: a line that touched nothing never reaches the model, and the
+  step is retried turned toward the object (overshot corners and petal tips).
+
+On the simulated rig these took the circle from 0.80 to 0.18 mm mean error at 5 mm steps and made 15 and
+20 mm steps and the brick complete (REPORT.md of ``edgetrace paper``).
 """
 
 from __future__ import annotations
@@ -119,8 +131,7 @@ class PolicySettings:
         """The paper's policy plus the departures that made it complete where it failed (paper-targets.md)."""
         base: dict[str, Any] = {"retake_unbracketed": 2, "triangle_leg_mm": 3.0, "tolerance_sd": 2.0,
                                 "recover_turns": 2, "corrections": 2, "realign_start": True,
-                                "contact_checks": True,
-                                "arc_turn_max_deg": 30.0}
+                                "contact_checks": True, "arc_turn_max_deg": 30.0}
         return cls(**{**base, **overrides})
 
     @classmethod
