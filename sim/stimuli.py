@@ -233,7 +233,7 @@ BANANA_SPINE_MM = 130.0
 BANANA_HALF_ANGLE = math.radians(40.0)
 BANANA_HALF_WIDTH_MM = 19.0
 BANANA_HEIGHT_MM = 36.0
-BANANA_DROP_MM = 22.0
+BANANA_DROP_MM = 3.0  # the ends stay within the tap depth: a shallower slope, still touched
 BANANA_INNER_ROUND_MM = 9.0
 
 
