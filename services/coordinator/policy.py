@@ -225,8 +225,8 @@ class ContourFollower:
         positions = _positions(taps, frame)
         taxels = np.stack([t.taxels for t in taps])
         contact = self._contact(taps)
-        if self.s.contact_checks and contact == "none":
-            return self._unlabelled(frame, step, phase, taps, positions)
+        if self.s.contact_checks and contact != "edge":
+            return self._unlabelled(frame, step, phase, taps, positions, contact)
         try:
             with self._timed("add_line"):
                 res = self.model.add_line(taxels, positions)
@@ -272,17 +272,19 @@ class ContourFollower:
         return pred
 
     def _unlabelled(self, frame: _Frame, step: int, phase: str, taps: list[TapSample],
-                    positions: np.ndarray) -> tuple[float, LineRecord]:
-        """A line that touched nothing: kept in the record, not given to the model; its "edge" is its
-        inner end (the object is further in)."""
-        log.info("step %d: no tap of the line touched the object; not given to the model", step)
+                    positions: np.ndarray, contact: str) -> tuple[float, LineRecord]:
+        """A line that did not cross the edge (it touched nothing, or pressed on the object all along):
+        kept in the record, not given to the model; its "edge" is its end nearest the edge."""
+        log.info("step %d: the line did not cross the edge (contact %s); not given to the model", step,
+                 contact)
+        end = float(positions[0] if contact == "none" else positions[-1])
         line = LineRecord(step=step, phase=phase, taps=[self._index_of(t) for t in taps],
                           centre=(float(frame.point[0]), float(frame.point[1])),
                           direction=(float(frame.normal[0]), float(frame.normal[1])),
-                          positions_mm=positions.tolist(), edge_mm=float(positions[0]), phi=0.0,
-                          bracketed=False, added=False, revision=-1, contact="none")
+                          positions_mm=positions.tolist(), edge_mm=end, phi=0.0,
+                          bracketed=False, added=False, revision=-1, contact=contact)
         self.record.lines.append(line)
-        return float(positions[0]), line
+        return end, line
 
     def _off(self, tap: TapSample) -> bool:
         """The tap touched nothing (pins moved no more than over free space)."""

@@ -11,8 +11,9 @@ service use unless told ``--preset paper``) switches on documented departures, e
 - ``realign_start``: the sensor angle is referred to the edge direction from the first two edge points,
   so later taps meet the edge at the reference tap's angle;
 - ``arc_turn_max_deg``: Exploration follows the arc through the last three edge points;
-- ``contact_checks`` and ``recover_turns``: a line that touched nothing never reaches the model, and the
-  step is retried turned toward the object (overshot corners and petal tips).
+- ``contact_checks`` and ``recover_turns``: a line that does not cross the edge never reaches the model
+  (it is retaken further out or in), and a step whose line touched nothing is retried turned toward the
+  object (overshot corners and petal tips).
 
 On the simulated rig these took the circle from 0.80 to 0.18 mm mean error at 5 mm steps and made 15 and
 20 mm steps and the brick complete (REPORT.md of ``edgetrace paper``).
@@ -78,8 +79,9 @@ class PolicySettings:
     retake_unbracketed: int = 0
     """Retake a line centred on its end when the dissimilarity minimum falls there, up to this many times."""
     contact_checks: bool = False
-    """Never give the model a line none of whose taps touched the object (its labels would teach it that
-    free space is an edge), and never accept a localisation tap that touched nothing (False = the paper)."""
+    """Give the model only lines that cross the edge — some taps touching the object, some not — (a line
+    over free space would teach it that free space is an edge), and never accept a localisation tap that
+    touched nothing (False = the paper)."""
     recover_turns: int = 0
     """If a line finds no contact at all (the step overshot a corner), retry this many times from the last
     edge point, turned toward the object by ``recover_turn_deg`` more each time, half a step (0 = paper)."""
