@@ -7,7 +7,7 @@ import json
 import sys
 from pathlib import Path
 
-from services.coordinator.offline import OfflineRow, OfflineSettings, evaluate
+from services.coordinator.offline import LABELS, OfflineRow, OfflineSettings, evaluate
 from services.coordinator.paper_targets import PAPER_TABLE_I
 from shared.errors import EdgetraceError
 
@@ -15,6 +15,9 @@ from shared.errors import EdgetraceError
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--stimulus", default="circle", help="stimulus whose start edge is tapped")
     p.add_argument("--seed", type=int, default=0, metavar="S", help="seed of the simulated noise")
+    p.add_argument("--labels", choices=LABELS, default="known",
+                   help="r labels of the training lines: known offsets (the paper's offline dataset, "
+                        "default) or the dissimilarity minimum (as online)")
     p.add_argument("--out", type=Path, default=None, metavar="DIR", help="write DIR/offline.json")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
@@ -22,7 +25,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
-    settings = OfflineSettings(stimulus=args.stimulus, seed=args.seed)
+    settings = OfflineSettings(stimulus=args.stimulus, seed=args.seed, labels=args.labels)
     total = len(settings.test_offsets_mm) * len(settings.test_angles_deg)
     try:
         with tqdm(total=total, desc="test taps", disable=args.no_progress, file=sys.stderr) as bar:
@@ -49,5 +52,9 @@ def format_rows(rows: list[OfflineRow]) -> str:
         paper = PAPER_TABLE_I.get(r.lines)
         cells = [f"{o} ({p})" for o, p in zip(ours, paper, strict=True)] if paper else list(ours)
         lines.append(f"| {r.lines} | " + " | ".join(cells) + " |")
+    if rows:
+        lines.append(f"training lines labelled by: {rows[0].labels}; training angles: "
+                     + "; ".join(f"{r.lines}: " + ", ".join(f"{a:g}°" for a in r.train_angles_deg)
+                                 for r in rows))
     lines.append("(paper's figures in brackets; φ read through the least-squares affine map to angle/45°×2)")
     return "\n".join(lines)

@@ -1,8 +1,16 @@
 """The paper's offline test (Table I): a model built from 1, 3 or 5 lines of taps taken at different sensor
 angles to the edge, tested on a grid of taps over r −10…10 mm and angles −45…45°.
 
-Runs in process (SimRig + TapExtractor + OnlineModel). Each training line is labelled as online, by the
-dissimilarity minimum, after a reference tap on the edge at angle 0. φ is a latent with an arbitrary
+Runs in process (SimRig + TapExtractor + OnlineModel), after a reference tap on the edge at angle 0. The
+training lines are labelled one of two ways (``OfflineSettings.labels``):
+
+- ``known`` (default, the paper's offline setup): the robot took the taps at known offsets from the edge, so
+  each tap's r is its reached offset along the edge normal; φ is still latent, found per line by the model.
+  This tests the GP-LVM's inference alone.
+- ``dissimilarity``: each line is labelled as online, r from the dissimilarity minimum (which lines taken at
+  an angle shift, biasing r); this is what the online runs test.
+
+φ is a latent with an arbitrary
 sign, offset and scale, so it is compared with the angle mapped to −2…2 (−45° → −2, 45° → 2) after the
 least-squares affine map a·φ + b from predicted φ to that mapped angle over the test taps that are not r
 anomalies: the most favourable reading of φ as an angle, fixed once per model. Anomalies as in the paper:
@@ -19,6 +27,7 @@ import numpy as np
 
 from services.coordinator import geometry as geo
 from services.coordinator.rig import LocalRig
+from shared.errors import ConfigError
 from shared.rig_messages import Pose
 
 TRAIN_ANGLES_DEG: dict[int, tuple[float, ...]] = {
@@ -26,6 +35,7 @@ TRAIN_ANGLES_DEG: dict[int, tuple[float, ...]] = {
     3: (0.0, -30.0, 30.0),
     5: (0.0, -22.5, 22.5, -45.0, 45.0),
 }
+LABELS = ("known", "dissimilarity")
 R_ANOMALY_MM = 12.0
 PHI_ANOMALY = 3.0
 ANGLE_SPAN_DEG = 45.0
@@ -41,6 +51,12 @@ class OfflineSettings:
     test_offsets_mm: tuple[float, ...] = tuple(float(v) for v in np.arange(-10.0, 10.5, 1.0))
     test_angles_deg: tuple[float, ...] = (-45.0, -30.0, -15.0, 0.0, 15.0, 30.0, 45.0)
     line_counts: tuple[int, ...] = (1, 3, 5)
+    labels: str = "known"
+
+    def __post_init__(self) -> None:
+        if self.labels not in LABELS:
+            raise ConfigError(f"labels must be one of {', '.join(LABELS)}, not {self.labels!r}",
+                              field="labels")
 
 
 @dataclass
@@ -56,6 +72,8 @@ class OfflineRow:
     anomalies_phi: int
     phi_map: tuple[float, float] = (1.0, 0.0)
     lines_added: int = 0
+    labels: str = "known"
+    train_angles_deg: tuple[float, ...] = ()
 
     def as_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -102,9 +120,11 @@ def evaluate(settings: OfflineSettings, *, model_factory: Any = None, extractor_
     for count in settings.line_counts:
         model = (model_factory or _online_model)()
         model.set_reference(reference)
-        added = sum(bool(model.add_line(*lines[a]).added) for a in TRAIN_ANGLES_DEG[count])
+        added = sum(_add(model, *lines[a], settings.labels) for a in TRAIN_ANGLES_DEG[count])
         preds = model.predict_batch(tests.taxels)
-        rows.append(score_predictions(count, tests, preds, 1 + count * settings.taps_per_line, added))
+        row = score_predictions(count, tests, preds, 1 + count * settings.taps_per_line, added)
+        row.labels, row.train_angles_deg = settings.labels, TRAIN_ANGLES_DEG[count]
+        rows.append(row)
     return rows
 
 
@@ -156,10 +176,17 @@ def _test_set(rig: LocalRig, frame: EdgeFrame, settings: OfflineSettings, progre
     return TestSet(np.array([g[0] for g in grid]), np.array([g[1] for g in grid]), np.stack(taxels))
 
 
-def _online_model() -> Any:
-    from services.model.online import OnlineModel
+def _add(model: Any, taxels: np.ndarray, r_mm: np.ndarray, labels: str) -> bool:
+    """Give the model one training line, labelled as ``labels`` says; whether it was added."""
+    if labels == "known":
+        return bool(model.add_known_line(taxels, r_mm).added)
+    return bool(model.add_line(taxels, r_mm).added)
 
-    return OnlineModel()
+
+def _online_model() -> Any:
+    from services.coordinator.known_labels import KnownLabelModel
+
+    return KnownLabelModel()
 
 
 def _mean(v: np.ndarray) -> float:
