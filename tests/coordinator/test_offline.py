@@ -65,9 +65,8 @@ def test_known_labels_keep_the_given_r_and_still_search_phi() -> None:
 
 
 def test_unknown_labelling_is_refused() -> None:
-    from shared.errors import ConfigError
-
     from services.coordinator.offline import OfflineSettings
+    from shared.errors import ConfigError
 
     with pytest.raises(ConfigError, match="labels"):
         OfflineSettings(labels="guess")
