@@ -119,13 +119,14 @@ def load_offline(out_root: Path) -> dict[int, list[OfflineRow]]:
     if not path.exists():
         return {}
     doc = json.loads(path.read_text())
-    return {int(k): [OfflineRow(**{**r, "phi_map": tuple(r["phi_map"])}) for r in rows]
+    return {int(k): [OfflineRow(**{**r, "phi_map": tuple(r["phi_map"]),
+                                   "train_angles_deg": tuple(r.get("train_angles_deg", ()))}) for r in rows]
             for k, rows in doc.get("offline", {}).items()}
 
 
-def run_offline(seeds: int) -> dict[int, list[OfflineRow]]:
-    """Table I for each seed."""
-    return {seed: evaluate(OfflineSettings(seed=seed)) for seed in range(seeds)}
+def run_offline(seeds: int, labels: str = "known") -> dict[int, list[OfflineRow]]:
+    """Table I for each seed, the training lines labelled as ``labels`` says (offline.LABELS)."""
+    return {seed: evaluate(OfflineSettings(seed=seed, labels=labels)) for seed in range(seeds)}
 
 
 # ------------------------------------------------------------------------------------------ summaries
@@ -170,7 +171,7 @@ def _summary(label: str, runs: list[RunResult]) -> Summary:
                    taps_total_mean=avg("taps_total", m), wall_s_mean=avg("wall_s", m))
 
 
-def offline_mean(offline: dict[int, list[OfflineRow]]) -> list[dict[str, float]]:
+def offline_mean(offline: dict[int, list[OfflineRow]]) -> list[dict[str, Any]]:
     """Table I averaged over seeds (anomaly counts summed per seed, then averaged)."""
     rows = []
     for i, first in enumerate(next(iter(offline.values()))):
@@ -178,6 +179,7 @@ def offline_mean(offline: dict[int, list[OfflineRow]]) -> list[dict[str, float]]
         keys = ("r_error_mean_mm", "r_error_sd_mm", "phi_error_mean", "phi_error_sd", "anomalies_r",
                 "anomalies_phi")
         rows.append({"lines": first.lines, "seeds": len(per), "test_taps": first.test_taps,
+                     "labels": first.labels, "train_angles_deg": list(first.train_angles_deg),
                      **{k: float(np.mean([getattr(p, k) for p in per])) for k in keys},
                      "r_error_mean_mm_worst": float(max(p.r_error_mean_mm for p in per))})
     return rows
@@ -200,7 +202,7 @@ def write_report(out: Path, seeds: int, preset: str, offline: dict[int, list[Off
     return path
 
 
-def _report_text(seeds: int, preset: str, table_i: list[dict[str, float]], s: dict[str, Summary],
+def _report_text(seeds: int, preset: str, table_i: list[dict[str, Any]], s: dict[str, Summary],
                  results: list[RunResult], command: str) -> str:
     out = [f"# edgetrace against the paper ({seeds} seeds per configuration, policy preset '{preset}')", "",
            f"Produced by `{command}`. Figures in brackets are **the paper's** (Stone, Lepora, Barton), "
@@ -221,7 +223,15 @@ def _report_text(seeds: int, preset: str, table_i: list[dict[str, float]], s: di
         out += ["", f"Means over {seeds} seeds of {int(table_i[0]['test_taps'])} test taps each. φ is read "
                 "through the least-squares affine map from predicted φ to angle/45°×2 (φ's sign, offset and "
                 "scale are arbitrary); errors are mean and SD of |error| excluding anomalies "
-                "(|r̂| > 12 mm, |φ| > 3).", ""]
+                "(|r̂| > 12 mm, |φ| > 3).", "",
+                f"Training lines labelled by **{table_i[0]['labels']}** r "
+                + ("(each tap's known offset from the edge, as in the paper's offline dataset; φ latent, "
+                   "found per line)" if table_i[0]["labels"] == "known" else
+                   "(the dissimilarity minimum, as online)")
+                + "; training angles: " + "; ".join(
+                    f"{int(row['lines'])} line(s): " + ", ".join(f"{a:g}°" for a in row["train_angles_deg"])
+                    for row in table_i) + ". `edgetrace offline --labels dissimilarity` gives the other "
+                "labelling.", ""]
     out += _online_table("## Table II — circle, 21 taps per line, by step length", s,
                          [(f"circle_step{k:g}_taps21", f"{k:g} mm", v[:2], v[2]) for k, v in
                           PAPER_CIRCLE_STEPS.items()], "step")

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -70,3 +71,20 @@ def test_unknown_labelling_is_refused() -> None:
 
     with pytest.raises(ConfigError, match="labels"):
         OfflineSettings(labels="guess")
+
+
+def test_report_says_how_lines_were_labelled_and_reloads_table_i(tmp_path: Path) -> None:
+    from services.coordinator.offline import OfflineRow
+    from services.coordinator.paper import load_offline, write_report
+
+    def row(seed: int) -> OfflineRow:
+        return OfflineRow(lines=3, train_taps=64, test_taps=147, r_error_mean_mm=0.2 + seed,
+                          r_error_sd_mm=0.1,
+                          phi_error_mean=0.3, phi_error_sd=0.2, anomalies_r=seed, anomalies_phi=0,
+                          labels="dissimilarity", train_angles_deg=(0.0, -30.0, 30.0))
+
+    offline = {0: [row(0)], 1: [row(1)]}
+    text = write_report(tmp_path, 2, "paper", offline, [], "edgetrace paper").read_text()
+    assert "labelled by **dissimilarity**" in text and "3 line(s): 0°, -30°, 30°" in text
+    assert "| 3 | 0.70" in text
+    assert load_offline(tmp_path) == offline
