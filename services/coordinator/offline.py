@@ -30,9 +30,12 @@ from services.coordinator.rig import LocalRig
 from shared.errors import ConfigError
 from shared.rig_messages import Pose
 
+# Training angles: one line at the reference angle (0°); more lines spread evenly over the test range
+# −45…45° with its ends included, so no test angle is extrapolated in φ. The order (0° first, then
+# outward) does not change the result: the refit of θ and every φ reaches the same optimum in any order.
 TRAIN_ANGLES_DEG: dict[int, tuple[float, ...]] = {
     1: (0.0,),
-    3: (0.0, -30.0, 30.0),
+    3: (0.0, -45.0, 45.0),
     5: (0.0, -22.5, 22.5, -45.0, 45.0),
 }
 LABELS = ("known", "dissimilarity")
