@@ -23,6 +23,7 @@ from services.coordinator import geometry as geo
 from services.coordinator.record import EdgeRecord, LineRecord, RunRecord, TapRecord, finite_or_none
 from services.coordinator.rig import Model, Prediction, Rig, TapSample
 from services.coordinator.settings import PolicySettings
+from services.model.dissimilarity import locate_edge
 from shared.errors import Conflict, EdgetraceError, RemoteError
 from shared.rig_messages import Pose
 
@@ -80,6 +81,7 @@ class ContourFollower:
         self._edges: list[np.ndarray] = []
         self._direction = self._tangent0
         self._contact_mid = 0.0
+        self._free_level = 0.0
 
     # Algorithm 1 ---------------------------------------------------------------------------------------
     def run(self) -> RunRecord:
@@ -121,8 +123,9 @@ class ContourFollower:
         line_taps = [self._tap(self._pose(self._origin + s * descent, self._theta), "bootstrap_line", 0)
                      for s in offsets]
         inner, outer = _end_contact(line_taps)
-        # a quarter of the way from free space to pressing on the object: well above the noise floor
-        self._contact_mid = min(inner, outer) + 0.25 * abs(inner - outer)
+        # a fraction of the way from free space to pressing on the object: above the noise floor
+        self._free_level = min(inner, outer)
+        self._contact_mid = self._free_level + self.s.contact_fraction * abs(inner - outer)
         normal = descent if outer < inner else -descent
         if normal is not descent:
             line_taps.reverse()
@@ -179,7 +182,12 @@ class ContourFollower:
             pred = self._predict(tap)
             if abs(pred.r_mm) <= self._tolerance(pred):
                 break
-        if abs(pred.r_mm) <= self._tolerance(pred) and not (self.s.contact_checks and self._off(tap)):
+        located = abs(pred.r_mm) <= self._tolerance(pred)
+        if not located and not final and self.s.recover_turns and self._grazing(tap):
+            log.info("step %d: the model failed on a tap that only grazes the object (overshot a corner)",
+                     step)
+            return False
+        if located and not (self.s.contact_checks and self._off(tap)):
             at = _xy(tap.reached)
             edge = at - pred.r_mm * frame.normal if self.s.refine_edge else at
             self._add_edge(edge, step, "prediction")
@@ -227,6 +235,18 @@ class ContourFollower:
         contact = self._contact(taps)
         if self.s.contact_checks and contact != "edge":
             return self._unlabelled(frame, step, phase, taps, positions, contact)
+        if self.s.skip_explained and self.record.lines_added > 0:
+            explained = self._explained(taxels, positions)
+            if explained is not None:
+                log.info("step %d: the model already explains the line (edge at %.1f mm); not added", step,
+                         explained)
+                line = LineRecord(step=step, phase=phase, taps=[self._index_of(t) for t in taps],
+                                  centre=(float(frame.point[0]), float(frame.point[1])),
+                                  direction=(float(frame.normal[0]), float(frame.normal[1])),
+                                  positions_mm=positions.tolist(), edge_mm=explained, phi=0.0,
+                                  bracketed=True, added=False, revision=-1, contact=contact)
+                self.record.lines.append(line)
+                return explained, line
         try:
             with self._timed("add_line"):
                 res = self.model.add_line(taxels, positions)
@@ -246,6 +266,21 @@ class ContourFollower:
                           contact=contact)
         self.record.lines.append(line)
         return edge_mm, line
+
+    def _explained(self, taxels: np.ndarray, positions: np.ndarray) -> float | None:
+        """The line's edge if the model already predicts the labels of its taps near the edge within the
+        tolerance (so adding it would teach nothing), else None."""
+        edge = locate_edge(taxels, positions, self._reference_taxels())
+        if not edge.bracketed:
+            return None
+        labels = positions - edge.edge_mm
+        near = np.abs(labels) <= 0.5 * self.s.line_half_width_mm
+        with self._timed("predict"):
+            for tap, label in zip(taxels[near], labels[near], strict=True):
+                pred = self.model.predict(tap)
+                if not abs(pred.r_mm - label) <= self.s.tolerance_mm:
+                    return None
+        return float(edge.edge_mm)
 
     # plumbing ------------------------------------------------------------------------------------------
     def _tap(self, pose: Pose, phase: str, step: int) -> TapSample:
@@ -289,6 +324,14 @@ class ContourFollower:
     def _off(self, tap: TapSample) -> bool:
         """The tap touched nothing (pins moved no more than over free space)."""
         return float(np.linalg.norm(tap.taxels)) <= self._contact_mid
+
+    def _grazing(self, tap: TapSample) -> bool:
+        """The tap barely touches: its pin movement is well below the reference tap's, taken on the edge."""
+        if not (self.s.contact_checks and self.s.grazing_fraction > 0):
+            return False
+        on_edge = float(np.linalg.norm(self._reference_taxels()))
+        level = self._free_level + self.s.grazing_fraction * (on_edge - self._free_level)
+        return float(np.linalg.norm(tap.taxels)) < level
 
     def _contact(self, taps: list[TapSample]) -> str:
         """Whether a line touched the object: pins move far more pressing on it than over free space."""

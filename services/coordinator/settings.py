@@ -13,7 +13,12 @@ service use unless told ``--preset paper``) switches on documented departures, e
 - ``arc_turn_max_deg``: Exploration follows the arc through the last three edge points;
 - ``contact_checks`` and ``recover_turns``: a line that does not cross the edge never reaches the model
   (it is retaken further out or in), and a step whose line touched nothing is retried turned toward the
-  object (overshot corners and petal tips).
+  object (overshot corners and petal tips);
+- ``contact_fraction`` 0.1: a tap counts as touching from a tenth of the way from free space to pressing
+  (a quarter rejected on-edge taps on the compliant brick, whose pins move less);
+- ``skip_explained``: a line whose taps the model already predicts within the tolerance is not added;
+- ``grazing_fraction`` 0.45: a failed localisation on a tap that barely touches is retried turned toward
+  the object before a line is collected (corners of the brick).
 
 On the simulated rig these took the circle from 0.80 to 0.18 mm mean error at 5 mm steps and made 15 and
 20 mm steps and the brick complete (REPORT.md of ``edgetrace paper``).
@@ -86,6 +91,18 @@ class PolicySettings:
     """If a line finds no contact at all (the step overshot a corner), retry this many times from the last
     edge point, turned toward the object by ``recover_turn_deg`` more each time, half a step (0 = paper)."""
     recover_turn_deg: float = 45.0
+    contact_fraction: float = 0.25
+    """With contact checks, a tap touches the object when its pin movement exceeds the bootstrap line's
+    least by this fraction of the line's range (free space to pressing)."""
+    grazing_fraction: float = 0.0
+    """With contact checks and turn recovery, a failed localisation (|r| above the tolerance) whose last
+    tap's pin movement is below this fraction of the way from free space to the reference tap's (taken on
+    the edge) only grazes the object — the step overshot a corner — and is retried turned toward the
+    object before any line is collected (0 = off, the paper)."""
+    skip_explained: bool = False
+    """Before a line is added, the model predicts its taps; if every tap within ±half the line width of
+    the line's edge is predicted within the tolerance of its label, the model already explains the line:
+    its edge is used and it is not added (data efficiency; False = the paper, which adds every line)."""
     refine_edge: bool = True
     """Edge estimate after Localisation = second tap − its predicted r (False: the second tap itself)."""
     leave_start_steps: float = 2.0
@@ -112,6 +129,10 @@ class PolicySettings:
         if self.recover_turns < 0 or not (0 < self.recover_turn_deg <= 90):
             raise ValueError(f"recover_turns must be >= 0 and recover_turn_deg in (0, 90]; got "
                              f"{self.recover_turns}, {self.recover_turn_deg} instead")
+        if not (0 <= self.grazing_fraction < 1):
+            raise ValueError(f"grazing_fraction must be in [0, 1); got {self.grazing_fraction} instead")
+        if not (0 < self.contact_fraction < 1):
+            raise ValueError(f"contact_fraction must be in (0, 1); got {self.contact_fraction} instead")
         if self.retake_unbracketed < 0:
             raise ValueError(f"retake_unbracketed must be >= 0; got {self.retake_unbracketed} instead")
         if not (math.isfinite(self.tolerance_sd) and self.tolerance_sd >= 0):
@@ -133,7 +154,9 @@ class PolicySettings:
         """The paper's policy plus the departures that made it complete where it failed (paper-targets.md)."""
         base: dict[str, Any] = {"retake_unbracketed": 2, "triangle_leg_mm": 3.0, "tolerance_sd": 2.0,
                                 "recover_turns": 2, "corrections": 2, "realign_start": True,
-                                "contact_checks": True, "arc_turn_max_deg": 30.0}
+                                "contact_checks": True, "arc_turn_max_deg": 30.0,
+                                "contact_fraction": 0.1, "skip_explained": True,
+                                "grazing_fraction": 0.45}
         return cls(**{**base, **overrides})
 
     @classmethod
