@@ -26,7 +26,7 @@ def test_improved_changes_only_the_documented_departures() -> None:
     changed = {k for k in paper if paper[k] != better[k]}
     assert changed == {"retake_unbracketed", "triangle_leg_mm", "tolerance_sd", "recover_turns",
                        "corrections", "realign_start", "arc_turn_max_deg",
-                       "contact_checks"}
+                       "contact_checks", "contact_fraction", "skip_explained", "grazing_fraction"}
 
 
 @pytest.mark.parametrize("bad", [{"step_mm": 0.0}, {"step_mm": math.nan}, {"taps_per_line": 2},
