@@ -250,9 +250,10 @@ def _report_text(seeds: int, preset: str, table_i: list[dict[str, Any]], s: dict
                    f"{x.lines_added_mean:.1f} | {x.taps_in_model_mean:.0f} / {x.taps_in_model_max} | "
                    f"{paper} |")
     if any(label.startswith("banana") for label in s):
-        out += ["", "The simulated banana's top falls below the tap depth towards its ends, so the sensor "
-                "follows the contour it can reach, inside the footprint outline the truth gives; there the "
-                "distance to the outline is not a tracking error (see the plots) and 'tracked' undercounts."]
+        out += ["", "The simulated banana's inner side is rounded and its ends slope down: there the tap "
+                "least dissimilar to the sharp-edged reference lies inside the footprint outline the truth "
+                "gives, so the banana's edge estimates read inside it (see the plots); the paper scored no "
+                "banana and shows its trace over an approximate photograph."]
     worst = max((int(r.metrics["taps_in_model"]) for r in results), default=0)
     ok = sum(x.completed for x in s.values())
     tracked = sum(x.tracked for x in s.values())
