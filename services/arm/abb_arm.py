@@ -43,7 +43,7 @@ class AbbArm(Arm):
     def __init__(self, settings: ArmSettings) -> None:
         super().__init__()
         self.settings = settings
-        self.limits = settings.limits()
+        self.limits = settings.limits
         self._client = AbbClient(settings.host, settings.port, connect_timeout_s=settings.connect_timeout_s,
                                  reply_timeout_s=settings.reply_timeout_s)
         self._lock = threading.RLock()

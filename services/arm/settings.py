@@ -6,9 +6,10 @@ is 192.168.125.1 and must be set explicitly.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 from services.arm.safety import Limits
@@ -34,16 +35,8 @@ class ArmSettings:
     angular_speed_deg_s: float = 30.0
     approach_z_mm: float = 0.0  # work-frame z between taps; a tap presses to approach_z_mm + depth
     tap_depth_mm: float = 5.0
-    x_min_mm: float = -150.0
-    x_max_mm: float = 50.0
-    y_min_mm: float = -100.0
-    y_max_mm: float = 100.0
-    z_min_mm: float = -50.0
-    z_floor_mm: float = 8.0
-    max_rotation_deg: float = 90.0
-    max_tilt_deg: float = 1.0
-    max_linear_speed_mm_s: float = 50.0
-    max_angular_speed_deg_s: float = 90.0
+    limits: Limits = field(default_factory=Limits)
+    """The safety envelope; its fields share this prefix (``EDGETRACE_ARM_X_MAX_MM`` …)."""
 
     def __post_init__(self) -> None:
         if not self.host:
@@ -62,7 +55,7 @@ class ArmSettings:
         if not (math.isfinite(self.move_timeout_factor) and self.move_timeout_factor >= 1.0):
             raise ValueError(f"{ENV_PREFIX}MOVE_TIMEOUT_FACTOR must be ≥ 1;"
                              f" got {self.move_timeout_factor} instead")
-        limits = self.limits()  # checks the limits themselves
+        limits = self.limits
         for name in ("move_speed_mm_s", "tap_speed_mm_s"):
             value = getattr(self, name)
             if not (math.isfinite(value) and 0 < value <= limits.max_linear_speed_mm_s):
@@ -82,12 +75,8 @@ class ArmSettings:
 
     @classmethod
     def from_env(cls, env: Mapping[str, str] | None = None, **overrides: Any) -> ArmSettings:
-        return from_env(cls, ENV_PREFIX, env, **overrides)
-
-    def limits(self) -> Limits:
-        return Limits(
-            x_min_mm=self.x_min_mm, x_max_mm=self.x_max_mm, y_min_mm=self.y_min_mm, y_max_mm=self.y_max_mm,
-            z_min_mm=self.z_min_mm, z_floor_mm=self.z_floor_mm, max_rotation_deg=self.max_rotation_deg,
-            max_tilt_deg=self.max_tilt_deg, max_linear_speed_mm_s=self.max_linear_speed_mm_s,
-            max_angular_speed_deg_s=self.max_angular_speed_deg_s,
-        )
+        """Settings and limits from one prefix; ``overrides`` may name fields of either."""
+        limit_names = {f.name for f in dataclasses.fields(Limits)}
+        limits = from_env(Limits, ENV_PREFIX, env, **{k: v for k, v in overrides.items() if k in limit_names})
+        rest = {k: v for k, v in overrides.items() if k not in limit_names}
+        return from_env(cls, ENV_PREFIX, env, limits=limits, **rest)

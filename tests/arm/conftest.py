@@ -38,4 +38,4 @@ def settings(fake: FakeController) -> ArmSettings:
 
 
 def fast_settings(port: int, **overrides: Any) -> ArmSettings:
-    return ArmSettings(port=port, **{**FAST, **overrides})
+    return ArmSettings.from_env({}, port=port, **{**FAST, **overrides})

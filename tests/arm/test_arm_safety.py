@@ -93,14 +93,14 @@ def test_settings_default_to_loopback_and_the_labs_rig():
     s = ArmSettings.from_env({})
     assert (s.host, s.port) == ("127.0.0.1", 5000)
     assert s.tcp == (0.0, 0.0, 89.1, 0.0, 0.0, 0.0) and s.work_frame == (400.0, 0.0, 300.0, 180.0, 0.0, 180.0)
-    assert s.tap_depth_mm == 5.0 and s.limits() == Limits()
+    assert s.tap_depth_mm == 5.0 and s.limits == Limits()
 
 
 def test_settings_read_the_environment():
     s = ArmSettings.from_env({"EDGETRACE_ARM_HOST": "192.168.125.1", "EDGETRACE_ARM_TCP": "0,0,100,0,0,0",
                               "EDGETRACE_ARM_TAP_DEPTH_MM": "4", "EDGETRACE_ARM_X_MAX_MM": "60"})
     assert s.host == "192.168.125.1" and s.tcp[2] == 100.0
-    assert s.tap_depth_mm == 4.0 and s.limits().x_max_mm == 60
+    assert s.tap_depth_mm == 4.0 and s.limits.x_max_mm == 60
 
 
 @pytest.mark.parametrize(("env", "message"), [
