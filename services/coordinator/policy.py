@@ -240,13 +240,8 @@ class ContourFollower:
             if explained is not None:
                 log.info("step %d: the model already explains the line (edge at %.1f mm); not added", step,
                          explained)
-                line = LineRecord(step=step, phase=phase, taps=[self._index_of(t) for t in taps],
-                                  centre=(float(frame.point[0]), float(frame.point[1])),
-                                  direction=(float(frame.normal[0]), float(frame.normal[1])),
-                                  positions_mm=positions.tolist(), edge_mm=explained, phi=0.0,
-                                  bracketed=True, added=False, revision=-1, contact=contact)
-                self.record.lines.append(line)
-                return explained, line
+                return explained, self._kept_line(step, phase, taps, frame, positions, explained,
+                                                  bracketed=True, contact=contact)
         try:
             with self._timed("add_line"):
                 res = self.model.add_line(taxels, positions)
@@ -313,13 +308,19 @@ class ContourFollower:
         log.info("step %d: the line did not cross the edge (contact %s); not given to the model", step,
                  contact)
         end = float(positions[0] if contact == "none" else positions[-1])
+        return end, self._kept_line(step, phase, taps, frame, positions, end,
+                                    bracketed=False, contact=contact)
+
+    def _kept_line(self, step: int, phase: str, taps: list[TapSample], frame: _Frame, positions: np.ndarray,
+                   edge_mm: float, *, bracketed: bool, contact: str) -> LineRecord:
+        """Record a line that is kept in the run record but not given to the model."""
         line = LineRecord(step=step, phase=phase, taps=[self._index_of(t) for t in taps],
                           centre=(float(frame.point[0]), float(frame.point[1])),
                           direction=(float(frame.normal[0]), float(frame.normal[1])),
-                          positions_mm=positions.tolist(), edge_mm=end, phi=0.0,
-                          bracketed=False, added=False, revision=-1, contact=contact)
+                          positions_mm=positions.tolist(), edge_mm=edge_mm, phi=0.0,
+                          bracketed=bracketed, added=False, revision=-1, contact=contact)
         self.record.lines.append(line)
-        return end, line
+        return line
 
     def _off(self, tap: TapSample) -> bool:
         """The tap touched nothing (pins moved no more than over free space)."""
