@@ -129,22 +129,15 @@ def test_a_service_ignoring_sigterm_is_killed_within_the_stop_budget(tmp_path: P
     assert all(_gone(pid) for pid in pids)
 
 
+def _up_command(tmp_path: Path, compose: Path, state: Path) -> list[str]:
+    """``edgetrace up`` on ``compose`` with its state, logs and data under ``tmp_path``."""
+    return [sys.executable, "-m", "services.cli", "up", "--file", str(compose), "--state", str(state),
+            "--logs", str(tmp_path / "logs"), "--data", str(tmp_path / "data")]
+
+
 def _up(tmp_path: Path, compose: Path) -> tuple[subprocess.Popen[str], StackState]:
     state = tmp_path / "state.json"
-    cmd = [
-        sys.executable,
-        "-m",
-        "services.cli",
-        "up",
-        "--file",
-        str(compose),
-        "--state",
-        str(state),
-        "--logs",
-        str(tmp_path / "logs"),
-        "--data",
-        str(tmp_path / "data"),
-    ]
+    cmd = _up_command(tmp_path, compose, state)
     proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, text=True)
     assert proc.stdout is not None
     lines = []
@@ -215,19 +208,8 @@ def test_state_never_signals_a_reused_pid(tmp_path: Path) -> None:
 def test_edgetrace_up_reports_a_service_that_dies_and_stops_the_rest(tmp_path: Path) -> None:
     compose = _compose(tmp_path, {"alpha": _service("echo", "alpha"), "beta": _service("echo", "beta")})
     state = tmp_path / "state.json"
-    cmd = [
-        sys.executable,
-        "-m",
-        "services.cli",
-        "up",
-        "--file",
-        str(compose),
-        "--state",
-        str(state),
-        "--logs",
-        str(tmp_path / "logs"),
-    ]
-    proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    proc = subprocess.Popen(_up_command(tmp_path, compose, state), cwd=ROOT, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
     assert proc.stdout is not None
     assert any(line.startswith("ready") for line in proc.stdout)  # reads up to "ready" (or EOF)
     recorded = StackState.load(state)
