@@ -22,7 +22,7 @@ test: $(STAMP)
 	$(BIN)/pytest tests
 
 lint: $(STAMP)
-	$(BIN)/ruff check shared services sim tests
+	$(BIN)/ruff check shared services sim experiments tests
 	$(BIN)/mypy
 
 demo: $(STAMP)

@@ -15,13 +15,13 @@ import traceback
 from pathlib import Path
 from typing import Any
 
-from shared.bench import Measurement
+from shared.bench import Measurement, table
 
 SECTIONS: dict[str, str] = {
     "bus": "services.bench_bus",
     "model": "services.model.bench",
     "sim": "sim.bench",
-    "pins": "services.pins.bench",
+    "pins": "experiments.bench_pins",
 }
 DEFAULT_OUT = Path("results/bench")
 
@@ -66,26 +66,6 @@ def run(args: argparse.Namespace) -> int:
     print(f"wrote {path}")
     only_missing = bool(args.only) and any(n in missing for n in args.only)
     return 1 if failed or only_missing else 0
-
-
-def table(measurements: list[Measurement]) -> str:
-    """Fixed-width table: section, name, median, p95, p99, unit, samples, ratio to the baseline."""
-    head = ("section", "name", "median", "p95", "p99", "unit", "n", "× baseline")
-    rows = [head] + [
-        (
-            m.section,
-            m.name,
-            f"{m.median:.4g}",
-            f"{m.p95:.4g}",
-            "-" if m.p99 is None else f"{m.p99:.4g}",
-            m.unit,
-            str(m.samples),
-            "-" if m.ratio is None else f"{m.ratio:.3g} ({m.baseline})",
-        )
-        for m in measurements
-    ]
-    widths = [max(len(r[i]) for r in rows) for i in range(len(head))]
-    return "\n".join("  ".join(c.ljust(w) for c, w in zip(r, widths, strict=True)).rstrip() for r in rows)
 
 
 def write(

@@ -15,8 +15,8 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "bench": ("services.bench", "run the benchmarks; write DIR/bench.json"),
     "model": ("services.model.cli", "query a model server: list, info, predict, export, import, reset"),
     "run": ("services.coordinator.cli_run", "trace one stimulus end to end"),
-    "offline": ("services.coordinator.cli_offline", "the paper's offline test (Table I)"),
-    "paper": ("services.coordinator.cli_paper", "every experiment of the paper beside its figures"),
+    "offline": ("experiments.cli_offline", "the paper's offline test (Table I)"),
+    "paper": ("experiments.cli_paper", "every experiment of the paper beside its figures"),
 }
 
 

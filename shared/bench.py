@@ -64,3 +64,23 @@ def summarise(
         ratio=median / baseline.median if baseline and baseline.median > 0 else None,
         note=note,
     )
+
+
+def table(measurements: list[Measurement]) -> str:
+    """Fixed-width table: section, name, median, p95, p99, unit, samples, ratio to the baseline."""
+    head = ("section", "name", "median", "p95", "p99", "unit", "n", "× baseline")
+    rows = [head] + [
+        (
+            m.section,
+            m.name,
+            f"{m.median:.4g}",
+            f"{m.p95:.4g}",
+            "-" if m.p99 is None else f"{m.p99:.4g}",
+            m.unit,
+            str(m.samples),
+            "-" if m.ratio is None else f"{m.ratio:.3g} ({m.baseline})",
+        )
+        for m in measurements
+    ]
+    widths = [max(len(r[i]) for r in rows) for i in range(len(head))]
+    return "\n".join("  ".join(c.ljust(w) for c, w in zip(r, widths, strict=True)).rstrip() for r in rows)

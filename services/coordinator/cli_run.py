@@ -14,10 +14,10 @@ import sys
 from collections.abc import Callable, Iterator
 from pathlib import Path
 
-from services.coordinator.policy import Progress
+from services.coordinator.driver import Progress
+from services.coordinator.presets import DEFAULT_PRESET, PresetName, preset
 from services.coordinator.runner import RunOutcome, RunSpec, execute
 from services.coordinator.scoring import format_table
-from services.coordinator.settings import DEFAULT_PRESET, PRESETS, PolicySettings
 from shared.bus import Bus, BusConfig
 from shared.config import rig_name
 from shared.errors import EdgetraceError
@@ -33,9 +33,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--step", type=float, default=None, metavar="MM", help="exploration step (default 5 mm)")
     p.add_argument("--taps-per-line", type=int, default=None, metavar="N", help="taps per line (default 21)")
     p.add_argument("--seed", type=int, default=0, metavar="S", help="seed of the simulated noise")
-    p.add_argument("--preset", choices=PRESETS, default=DEFAULT_PRESET,
-                   help="'paper' = the policy as published; 'improved' (default) = with the documented "
-                        "departures (see services/coordinator/settings.py)")
+    p.add_argument("--preset", choices=[str(p) for p in PresetName], default=str(DEFAULT_PRESET),
+                   help="'paper' = the policy as published; 'improved' (default) = with the named rules "
+                        "of services/coordinator/rules.py")
     p.add_argument("--max-steps", type=int, default=None, metavar="N", help="step limit (default 300)")
     p.add_argument("--out", type=Path, default=Path("results/run"), metavar="DIR", help="output directory")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -59,14 +59,14 @@ def run(args: argparse.Namespace) -> int:
 def spec_from_args(args: argparse.Namespace) -> RunSpec:
     changes = {k: v for k, v in (("step_mm", args.step), ("taps_per_line", args.taps_per_line),
                                  ("max_steps", args.max_steps)) if v is not None}
-    settings = PolicySettings.preset(args.preset, **changes)
+    policy = preset(args.preset, **changes)
     stimulus_json = None
     if args.stimulus_file is not None:
         try:
             stimulus_json = args.stimulus_file.read_text()
         except OSError as exc:
             raise EdgetraceError(f"cannot read --stimulus-file {args.stimulus_file}: {exc}") from exc
-    return RunSpec(settings=settings, stimulus=args.stimulus, stimulus_json=stimulus_json, seed=args.seed,
+    return RunSpec(policy=policy, stimulus=args.stimulus, stimulus_json=stimulus_json, seed=args.seed,
                    rig=rig_name())
 
 

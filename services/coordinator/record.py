@@ -41,7 +41,7 @@ class TapRecord:
 
 
 @dataclass
-class LineRecord:
+class CollectedLine:
     """A line of taps along a direction, labelled by the dissimilarity minimum and offered to the model."""
 
     step: int
@@ -78,7 +78,7 @@ class RunRecord:
     model: str = ""
     start: tuple[float, float, float] = (0.0, 0.0, 0.0)
     taps: list[TapRecord] = field(default_factory=list)
-    lines: list[LineRecord] = field(default_factory=list)
+    lines: list[CollectedLine] = field(default_factory=list)
     edges: list[EdgeRecord] = field(default_factory=list)
     steps: int = 0
     completed: bool = False
@@ -145,7 +145,7 @@ class RunRecord:
             raise ValueError(f"taxels shape {taxels.shape} does not match {len(doc['taps'])} taps")
         taps = [TapRecord(**{**t, "commanded": tuple(t["commanded"]), "reached": tuple(t["reached"]),
                              "taxels": taxels[i]}) for i, t in enumerate(doc["taps"])]
-        lines = [LineRecord(**{**ln, "centre": tuple(ln["centre"]), "direction": tuple(ln["direction"])})
+        lines = [CollectedLine(**{**ln, "centre": tuple(ln["centre"]), "direction": tuple(ln["direction"])})
                  for ln in doc["lines"]]
         edges = [EdgeRecord(**e) for e in doc["edges"]]
         fields = {k: doc[k] for k in ("settings", "seed", "stimulus", "rig", "model", "steps", "completed",

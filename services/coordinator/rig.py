@@ -1,19 +1,19 @@
 """The two things the policy drives, as small interfaces, and their implementations.
 
 ``Rig.tap(pose)`` presses once and returns the tap's taxels; ``ZenohRig`` does it over the bus (the arm
-keys of the sim service or the ABB bridge, then the pins queryable), ``LocalRig`` in process with the
-simulator and the pin extractor (offline evaluation, quick experiments). The model is anything with the
-OnlineModel / ModelClient operations ``set_reference``, ``add_line`` and ``predict``.
+keys of the sim service or the ABB bridge, then the pins queryable); ``experiments.local.LocalRig`` does
+it in process. The model is anything with the OnlineModel / ModelClient operations ``set_reference``,
+``add_line``, ``label_line`` and ``predict``.
 """
 
 from __future__ import annotations
 
-import time
 from dataclasses import dataclass
-from typing import Any, Protocol
+from typing import Protocol
 
 import numpy as np
 
+from services.model.results import LineLabels, LineResult, Prediction
 from shared import keys
 from shared.bus import Bus
 from shared.errors import HardwareError
@@ -35,37 +35,20 @@ class TapSample:
 
 
 class Rig(Protocol):
+    """Presses once at a pose and returns what the pins did."""
+
     def tap(self, pose: Pose, depth_mm: float | None = None) -> TapSample: ...
 
 
-class Prediction(Protocol):
-    @property
-    def r_mm(self) -> float: ...
-    @property
-    def phi(self) -> float: ...
-    @property
-    def r_sd_mm(self) -> float: ...
-    @property
-    def revision(self) -> int: ...
-
-
-class LineResult(Protocol):
-    @property
-    def edge_mm(self) -> float: ...
-    @property
-    def phi(self) -> float: ...
-    @property
-    def bracketed(self) -> bool: ...
-    @property
-    def added(self) -> bool: ...
-    @property
-    def revision(self) -> int: ...
-
-
 class Model(Protocol):
-    def set_reference(self, taxels: np.ndarray) -> Any: ...
+    """What the driver asks of a model: OnlineModel in process, ModelClient over the bus."""
+
+    def set_reference(self, taxels: np.ndarray) -> object: ...
 
     def add_line(self, taxels: np.ndarray, positions_mm: np.ndarray) -> LineResult: ...
+
+    def label_line(self, taxels: np.ndarray, positions_mm: np.ndarray, *,
+                   predict_within_mm: float | None = None) -> LineLabels: ...
 
     def predict(self, taxels: np.ndarray) -> Prediction: ...
 
@@ -89,30 +72,6 @@ class ZenohRig:
         values = _taxels(taxels, reply.tap_id)
         return TapSample(reply.tap_id, pose, reply.pose, values, taxels.pins_found, reply.started_s,
                          reply.ended_s)
-
-
-class LocalRig:
-    """The simulated rig and the pin extractor in this process (no bus): same taps, no services."""
-
-    def __init__(self, sim_rig: Any, extractor_factory: Any | None = None) -> None:
-        if extractor_factory is None:
-            from services.pins.extract import TapExtractor
-
-            extractor_factory = TapExtractor
-        self.sim = sim_rig
-        self.extractor = extractor_factory(sim_rig.neutral().frames[0])
-        self._next_id = 0
-
-    def tap(self, pose: Pose, depth_mm: float | None = None) -> TapSample:
-        started = time.time()
-        sim_tap = self.sim.tap(pose, depth_mm)
-        result = self.extractor.extract(sim_tap.frames)
-        tap_id, self._next_id = self._next_id, self._next_id + 1
-        taxels = np.asarray(result.taxels, dtype=float)
-        if taxels.shape != (N_TAXELS,) or not np.all(np.isfinite(taxels)):
-            raise HardwareError(f"tap {tap_id}: the extractor gave taxels of shape {taxels.shape} "
-                                "or non-finite values")
-        return TapSample(tap_id, pose, sim_tap.pose, taxels, int(result.pins_found), started, time.time())
 
 
 def _taxels(msg: TapTaxels, tap_id: int) -> np.ndarray:

@@ -9,16 +9,16 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
+from services.coordinator.driver import ContourFollower, Progress
 from services.coordinator.plot import plot_run
-from services.coordinator.policy import ContourFollower, Progress
+from services.coordinator.presets import Policy
 from services.coordinator.record import RunRecord
 from services.coordinator.rig import ZenohRig
 from services.coordinator.scoring import Metrics, score
-from services.coordinator.settings import PolicySettings
+from services.model.client import ModelClient
 from shared import keys
 from shared.bus import Bus
 from shared.errors import ConfigError, NoResponder, NotFound, RemoteError, RequestTimeout
@@ -34,7 +34,7 @@ PLOT_PNG = "run.png"
 class RunSpec:
     """What to run: the stimulus to load in the simulator (none on a real rig), seed, settings, names."""
 
-    settings: PolicySettings
+    policy: Policy
     stimulus: str | None = None
     stimulus_json: str | None = None
     seed: int = 0
@@ -57,9 +57,9 @@ def execute(bus: Bus, spec: RunSpec, out_dir: str | Path,
     truth = prepare_rig(bus, spec)
     model = _model_client(bus, spec.model)
     model.reset()
-    record = RunRecord(settings=spec.settings.as_dict(), seed=spec.seed, rig=spec.rig, model=spec.model,
+    record = RunRecord(settings=spec.policy.as_dict(), seed=spec.seed, rig=spec.rig, model=spec.model,
                        stimulus=truth.name if truth is not None else spec.stimulus)
-    follower = ContourFollower(ZenohRig(bus, spec.rig), model, spec.settings, record=record,
+    follower = ContourFollower(ZenohRig(bus, spec.rig), model, spec.policy, record=record,
                                on_progress=on_progress)
     follower.run()
     outline = truth.outline_mm.numpy().astype(float) if truth is not None else None
@@ -116,29 +116,9 @@ def _recapture_neutral(bus: Bus, rig: str) -> None:
         log.info("pins: %s", exc.message)
 
 
-def _model_client(bus: Bus, name: str) -> Any:
-    from services.model.client import ModelClient
-
+def _model_client(bus: Bus, name: str) -> ModelClient:
     return ModelClient(bus, name)
 
 
 def run_id() -> str:
     return time.strftime("run-%Y%m%d-%H%M%S")
-
-
-def run_local(stimulus: str, settings: PolicySettings, seed: int, out_dir: str | Path, *,
-              extractor_factory: object = None, on_progress: Callable[[Progress], None] | None = None,
-              ) -> RunOutcome:
-    """The same run in this process (SimRig + TapExtractor + OnlineModel, no bus): for batch experiments."""
-    from services.coordinator.rig import LocalRig
-    from services.model.online import OnlineModel
-    from sim.rig import SimRig
-    from sim.stimuli import load
-
-    stim = load(stimulus)
-    with SimRig(stim, seed=seed) as sim_rig:
-        rig = LocalRig(sim_rig, extractor_factory)
-        record = RunRecord(settings=settings.as_dict(), seed=seed, stimulus=stim.name, rig="local",
-                           model="local")
-        ContourFollower(rig, OnlineModel(), settings, record=record, on_progress=on_progress).run()
-    return write_outputs(record, np.asarray(stim.outline_mm, dtype=float), out_dir)

@@ -14,9 +14,9 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
-from services.coordinator.policy import Progress
+from services.coordinator.driver import Progress
+from services.coordinator.presets import Policy, preset
 from services.coordinator.runner import RunSpec, execute, run_id
-from services.coordinator.settings import PolicySettings
 from shared import keys
 from shared.bus import Bus
 from shared.config import from_env, rig_name
@@ -70,8 +70,8 @@ class Coordinator:
         return self._status
 
     def _spec(self, req: RunRequest) -> RunSpec:
-        settings = PolicySettings.from_dict({**PolicySettings.preset(req.preset).as_dict(), **req.settings})
-        return RunSpec(settings=settings, stimulus=req.stimulus, stimulus_json=req.stimulus_json,
+        policy = Policy.from_dict({**preset(req.preset).as_dict(), **req.settings})
+        return RunSpec(policy=policy, stimulus=req.stimulus, stimulus_json=req.stimulus_json,
                        seed=req.seed, rig=self.rig, model=req.model or self.settings.model)
 
     def _on_progress(self, ident: str) -> Callable[[Progress], None]:

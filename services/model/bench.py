@@ -195,7 +195,7 @@ def _zenoh_rows(n: int, repeat: int) -> list[Measurement]:
 
 
 if __name__ == "__main__":
-    from services.bench import table
+    from shared.bench import table
 
     rows = run(quick="--quick" in sys.argv)
     print(table(rows))

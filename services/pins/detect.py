@@ -1,7 +1,7 @@
 """Pin detectors: image (uint8 H×W, bright pins on a dark background) → N×2 pin centres (x, y) in px.
 
 Two backends behind one call: ``ComponentsDetector`` (threshold + connected components, intensity-weighted
-sub-pixel centroids; the default, faster and more accurate in ``services.pins.bench``) and
+sub-pixel centroids; the default, faster and more accurate in ``experiments.bench_pins``) and
 ``BlobDetector`` (cv2.SimpleBlobDetector with ``blobColor=255``, the lab's original choice).
 """
 

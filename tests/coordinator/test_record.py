@@ -8,7 +8,8 @@ import math
 import numpy as np
 import pytest
 
-from services.coordinator.record import EdgeRecord, LineRecord, RunRecord, TapRecord
+from services.coordinator.presets import preset
+from services.coordinator.record import CollectedLine, EdgeRecord, RunRecord, TapRecord
 from services.coordinator.scoring import format_table, score
 from services.coordinator.settings import PolicySettings
 from shared.errors import ConfigError
@@ -17,20 +18,19 @@ from shared.errors import ConfigError
 def test_defaults_are_the_papers() -> None:
     s = PolicySettings()
     assert (s.step_mm, s.taps_per_line, s.line_half_width_mm, s.tolerance_mm) == (5.0, 21, 10.0, 2.0)
-    assert s.tap_spacing_mm == 1.0 and s.retake_unbracketed == 0 and s.tolerance_sd == 0.0
+    assert s.tap_spacing_mm == 1.0 and s.corrections == 1
     assert s.triangle_leg_mm == 1.0 and s.turn_sensor
 
 
-def test_improved_changes_only_the_documented_departures() -> None:
-    paper, better = PolicySettings().as_dict(), PolicySettings.improved().as_dict()
-    changed = {k for k in paper if paper[k] != better[k]}
-    assert changed == {"retake_unbracketed", "triangle_leg_mm", "tolerance_sd", "recover_turns",
-                       "corrections", "realign_start", "arc_turn_max_deg",
-                       "contact_checks", "contact_fraction", "skip_explained", "grazing_fraction"}
+def test_improved_changes_only_two_constants_besides_its_rules() -> None:
+    paper, better = preset("paper"), preset("improved")
+    before, after = paper.settings.as_dict(), better.settings.as_dict()
+    assert {k for k in before if before[k] != after[k]} == {"triangle_leg_mm", "corrections"}
+    assert paper.rules == () and len(better.rules) == 7
 
 
 @pytest.mark.parametrize("bad", [{"step_mm": 0.0}, {"step_mm": math.nan}, {"taps_per_line": 2},
-                                 {"tap_depth_mm": 11.0}, {"max_steps": 0}, {"tolerance_sd": -1.0}])
+                                 {"tap_depth_mm": 11.0}, {"max_steps": 0}, {"corrections": 0}])
 def test_bad_settings_say_which(bad: dict[str, float]) -> None:
     with pytest.raises(ConfigError, match=next(iter(bad)).split("_")[0]):
         PolicySettings().replace(**bad)
@@ -52,9 +52,9 @@ def _record() -> RunRecord:
         rec.taps.append(TapRecord(index=i, tap_id=10 + i, phase="line", step=1, commanded=(i, 0.0, 0.1),
                                   reached=(i + 0.01, 0.0, 0.1), taxels=rng.normal(size=254), pins_found=127,
                                   started_s=1.0 + i, ended_s=1.5 + i, r_mm=0.5 if i else None))
-    rec.lines.append(LineRecord(step=1, phase="line", taps=[1, 2, 3], centre=(1.0, 0.0), direction=(1.0, 0.0),
-                                positions_mm=[-1.0, 0.0, 1.0], edge_mm=0.2, phi=0.0, bracketed=True,
-                                added=True, revision=2))
+    rec.lines.append(CollectedLine(step=1, phase="line", taps=[1, 2, 3], centre=(1.0, 0.0),
+                                   direction=(1.0, 0.0), positions_mm=[-1.0, 0.0, 1.0], edge_mm=0.2, phi=0.0,
+                                   bracketed=True, added=True, revision=2))
     rec.edges = [EdgeRecord(step=0, x_mm=53.0, y_mm=0.0, source="line"),
                  EdgeRecord(step=1, x_mm=0.0, y_mm=54.0, source="prediction")]
     rec.completed, rec.reason, rec.started_s, rec.ended_s = True, "back", 1.0, 9.0

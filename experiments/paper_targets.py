@@ -1,4 +1,4 @@
-"""The paper's own numbers (Stone, Lepora, Barton; copied from notes/paper-targets.md), to print beside
+"""The paper's own numbers (Stone, Lepora, Barton), to print beside
 ours. These are THE PAPER'S figures, never results of this code."""
 
 from __future__ import annotations

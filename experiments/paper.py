@@ -15,16 +15,16 @@ from typing import Any
 
 import numpy as np
 
-from services.coordinator.offline import OfflineRow, OfflineSettings, evaluate
-from services.coordinator.paper_targets import (
+from experiments.offline import OfflineRow, OfflineSettings, evaluate
+from experiments.paper_targets import (
     PAPER_CIRCLE_STEPS,
     PAPER_CIRCLE_TAPS,
     PAPER_MAX_MODEL_TAPS,
     PAPER_OTHER,
     PAPER_TABLE_I,
 )
+from services.coordinator import presets
 from services.coordinator.scoring import TRACKED_MAX_ERROR_MM
-from services.coordinator.settings import PolicySettings
 
 
 @dataclass(frozen=True)
@@ -64,11 +64,11 @@ class RunResult:
 
 def run_one(config: Config, seed: int, preset: str, out_root: str) -> RunResult:
     """One online run (top level so worker processes can call it)."""
-    from services.coordinator.runner import run_local
+    from experiments.local import run_local
 
-    settings = PolicySettings.preset(preset, step_mm=config.step_mm, taps_per_line=config.taps_per_line)
+    policy = presets.preset(preset, step_mm=config.step_mm, taps_per_line=config.taps_per_line)
     out = Path(out_root) / "runs" / f"{config.label}_seed{seed}"
-    outcome = run_local(config.stimulus, settings, seed, out)
+    outcome = run_local(config.stimulus, policy, seed, out)
     return RunResult(config.label, config.stimulus, config.step_mm, config.taps_per_line, seed,
                      outcome.metrics.as_dict(), str(outcome.plot))
 
@@ -206,8 +206,8 @@ def _report_text(seeds: int, preset: str, table_i: list[dict[str, Any]], s: dict
                  results: list[RunResult], command: str) -> str:
     out = [f"# edgetrace against the paper ({seeds} seeds per configuration, policy preset '{preset}')", "",
            f"Produced by `{command}`. Figures in brackets are **the paper's** (Stone, Lepora, Barton), "
-           "copied from notes/paper-targets.md; everything else was measured by this run on the simulated "
-           "rig.", ""]
+           "copied from experiments/paper_targets.py; everything else was measured by this run on the "
+           "simulated rig.", ""]
     if table_i:
         out += ["## Table I — offline: model from N lines, tested over r −10…10 mm, angle −45…45°", "",
                 "| lines | r error mean (mm) | r SD | φ error mean | φ SD | anomalies r | anomalies φ |",

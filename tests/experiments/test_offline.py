@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from services.coordinator.offline import TestSet, fit_phi_map, score_predictions
+from experiments.offline import TestSet, fit_phi_map, score_predictions
 
 
 @dataclass
@@ -66,7 +66,7 @@ def test_known_labels_keep_the_given_r_and_still_search_phi() -> None:
 
 
 def test_unknown_labelling_is_refused() -> None:
-    from services.coordinator.offline import OfflineSettings
+    from experiments.offline import OfflineSettings
     from shared.errors import ConfigError
 
     with pytest.raises(ConfigError, match="labels"):
@@ -74,8 +74,8 @@ def test_unknown_labelling_is_refused() -> None:
 
 
 def test_report_says_how_lines_were_labelled_and_reloads_table_i(tmp_path: Path) -> None:
-    from services.coordinator.offline import OfflineRow
-    from services.coordinator.paper import load_offline, write_report
+    from experiments.offline import OfflineRow
+    from experiments.paper import load_offline, write_report
 
     def row(seed: int) -> OfflineRow:
         return OfflineRow(lines=3, train_taps=64, test_taps=147, r_error_mean_mm=0.2 + seed,

@@ -10,7 +10,7 @@ import sys
 import time
 from pathlib import Path
 
-from services.coordinator.paper import (
+from experiments.paper import (
     CONFIGS,
     RunResult,
     load_offline,
@@ -19,14 +19,14 @@ from services.coordinator.paper import (
     run_online,
     write_report,
 )
-from services.coordinator.settings import DEFAULT_PRESET, PRESETS
+from services.coordinator.presets import DEFAULT_PRESET, PresetName
 from shared.errors import EdgetraceError
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seeds", type=int, default=5, metavar="K", help="seeds per configuration (default 5)")
     p.add_argument("--out", type=Path, required=True, metavar="DIR", help="output directory")
-    p.add_argument("--preset", choices=PRESETS, default=DEFAULT_PRESET,
+    p.add_argument("--preset", choices=[str(p) for p in PresetName], default=str(DEFAULT_PRESET),
                    help="'paper' = the policy as published; 'improved' (default) = with the documented "
                         "departures")
     p.add_argument("--jobs", type=int, default=os.cpu_count() or 1, metavar="N",

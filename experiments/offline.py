@@ -25,8 +25,8 @@ from typing import Any
 
 import numpy as np
 
+from experiments.local import LocalRig
 from services.coordinator import geometry as geo
-from services.coordinator.rig import LocalRig
 from shared.errors import ConfigError
 from shared.rig_messages import Pose
 
@@ -106,14 +106,14 @@ class EdgeFrame:
         return Pose(x_mm=float(p[0]), y_mm=float(p[1]), theta_rad=math.radians(angle_deg))
 
 
-def evaluate(settings: OfflineSettings, *, model_factory: Any = None, extractor_factory: Any = None,
+def evaluate(settings: OfflineSettings, *, model_factory: Any = None,
              progress: Any = None) -> list[OfflineRow]:
     """Table I on the simulated rig: one row per number of training lines."""
     from sim.rig import SimRig
     from sim.stimuli import load
 
     stimulus = load(settings.stimulus)
-    rig = LocalRig(SimRig(stimulus, seed=settings.seed), extractor_factory)
+    rig = LocalRig(SimRig(stimulus, seed=settings.seed))
     frame = EdgeFrame(np.asarray(stimulus.outline_mm, dtype=float))
     reference = rig.tap(frame.pose(0.0, 0.0)).taxels
     angles = sorted({a for count in settings.line_counts for a in TRAIN_ANGLES_DEG[count]})

@@ -7,8 +7,8 @@ import json
 import sys
 from pathlib import Path
 
-from services.coordinator.offline import LABELS, OfflineRow, OfflineSettings, evaluate
-from services.coordinator.paper_targets import PAPER_TABLE_I
+from experiments.offline import LABELS, OfflineRow, OfflineSettings, evaluate
+from experiments.paper_targets import PAPER_TABLE_I
 from shared.errors import EdgetraceError
 
 

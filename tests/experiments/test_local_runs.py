@@ -6,11 +6,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from services.coordinator.policy import ContourFollower, Progress
+from experiments.local import LocalRig
+from services.coordinator.driver import ContourFollower, Progress
+from services.coordinator.presets import preset
 from services.coordinator.record import RunRecord
-from services.coordinator.rig import LocalRig, TapSample
+from services.coordinator.rig import TapSample
 from services.coordinator.runner import write_outputs
-from services.coordinator.settings import PolicySettings
 from shared.rig_messages import Pose
 
 sim_rig = pytest.importorskip("sim.rig")
@@ -36,20 +37,20 @@ class RemovingRig:
 
 def test_traces_the_circle_anticlockwise_and_closes_the_loop(tmp_path) -> None:
     stim = stimuli.load("circle")
-    settings = PolicySettings(step_mm=15.0, taps_per_line=11)
+    policy = preset("paper", step_mm=15.0, taps_per_line=11)
     seen: list[Progress] = []
     with sim_rig.SimRig(stim, seed=1) as sim:
-        record = ContourFollower(LocalRig(sim), online.OnlineModel(), settings, on_progress=seen.append).run()
+        record = ContourFollower(LocalRig(sim), online.OnlineModel(), policy, on_progress=seen.append).run()
     outline = np.asarray(stim.outline_mm, dtype=float)
     outcome = write_outputs(record, outline, tmp_path)
     assert record.completed, record.reason
     edges = record.edge_points()
-    assert np.hypot(*edges[-1]) <= settings.step_mm
+    assert np.hypot(*edges[-1]) <= policy.settings.step_mm
     # anticlockwise: the signed area of the traced polygon is positive
     x, y = edges[:, 0], edges[:, 1]
     assert 0.5 * float(np.sum(x * np.roll(y, -1) - np.roll(x, -1) * y)) > 0
     assert outcome.metrics.mean_error_mm is not None and outcome.metrics.mean_error_mm < 1.5
-    assert record.taps_in_model >= 1 + settings.taps_per_line
+    assert record.taps_in_model >= 1 + policy.settings.taps_per_line
     assert seen[-1].done and seen[-1].step == record.steps
     back = RunRecord.load(tmp_path)
     assert len(back.taps) == len(record.taps) and back.completed
@@ -57,20 +58,20 @@ def test_traces_the_circle_anticlockwise_and_closes_the_loop(tmp_path) -> None:
 
 
 def test_a_run_that_loses_the_stimulus_stops_at_the_step_limit(tmp_path) -> None:
-    settings = PolicySettings(step_mm=10.0, taps_per_line=6, max_steps=5)
+    policy = preset("paper", step_mm=10.0, taps_per_line=6, max_steps=5)
     with sim_rig.SimRig("circle", seed=2) as sim:
         rig = RemovingRig(sim, after=12)
-        record = ContourFollower(rig, online.OnlineModel(), settings).run()
+        record = ContourFollower(rig, online.OnlineModel(), policy).run()
     write_outputs(record, None, tmp_path)
     assert not record.completed
-    assert "step limit" in record.reason and record.steps == settings.max_steps
+    assert "step limit" in record.reason and record.steps == policy.settings.max_steps
     assert RunRecord.load(tmp_path).reason == record.reason
 
 
 def test_the_improved_policy_keeps_free_space_lines_out_of_the_model(tmp_path) -> None:
-    settings = PolicySettings.improved(step_mm=10.0, taps_per_line=6, max_steps=4)
+    policy = preset("improved", step_mm=10.0, taps_per_line=6, max_steps=4)
     with sim_rig.SimRig("circle", seed=4) as sim:
-        record = ContourFollower(RemovingRig(sim, after=12), online.OnlineModel(), settings).run()
+        record = ContourFollower(RemovingRig(sim, after=12), online.OnlineModel(), policy).run()
     assert not record.completed and "step limit" in record.reason
     blind = [line for line in record.lines if line.contact == "none"]
     assert blind and not any(line.added or line.revision >= 0 for line in blind)

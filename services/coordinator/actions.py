@@ -1,0 +1,131 @@
+"""What the decision core returns (actions for the driver to carry out) and the views it decides on.
+
+Actions are plain values: the driver matches on their type, carries them out against the rig and the
+model, and hands what it observed back to the core.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from services.coordinator.trace import Contact, EdgeSource, Frame, TraceState
+from shared.rig_messages import Pose
+
+
+@dataclass(frozen=True)
+class Correct:
+    """Localisation: tap again here (moved by the predicted r)."""
+
+    pose: Pose
+
+
+@dataclass(frozen=True)
+class AcceptEdge:
+    """An edge estimate to keep."""
+
+    point: np.ndarray
+    source: EdgeSource
+
+
+@dataclass(frozen=True)
+class CollectLine:
+    """The model is wrong here: collect a line of taps across the edge."""
+
+
+@dataclass(frozen=True)
+class Turn:
+    """Retry this step turned toward the object (the step overshot a corner)."""
+
+    reason: str
+
+
+@dataclass(frozen=True)
+class KeepOut:
+    """Keep the line in the record but not in the model; ``edge_mm`` is its end nearest the edge."""
+
+    edge_mm: float
+    contact: Contact
+
+
+@dataclass(frozen=True)
+class LabelLine:
+    """Ask the model to label the line without learning from it, predicting taps within this distance of
+    the edge, before deciding whether to add it."""
+
+    predict_within_mm: float
+
+
+@dataclass(frozen=True)
+class AddLine:
+    """Give the line to the model."""
+
+
+@dataclass(frozen=True)
+class Explained:
+    """The model already explains the line: use its edge, do not add it."""
+
+    edge_mm: float
+
+
+@dataclass(frozen=True)
+class Retake:
+    """Take the line again, centred ``centre_mm`` along its normal from the frame's point."""
+
+    centre_mm: float
+
+
+@dataclass(frozen=True)
+class Stop:
+    """End the run, with a reason for the record."""
+
+    reason: str
+    completed: bool = False
+
+
+@dataclass(frozen=True)
+class Explore:
+    """Localise next at this frame."""
+
+    state: TraceState
+    frame: Frame
+
+
+@dataclass(frozen=True)
+class LocalisationView:
+    """A finished localisation: the last tap's pin movement, whether its prediction was within tolerance,
+    and whether this is the step's last chance (no more turns)."""
+
+    state: TraceState
+    tap_norm: float
+    located: bool
+    final: bool
+
+
+@dataclass(frozen=True)
+class LineView:
+    """A line of taps before the model sees it: positions along the normal (mm) and ‖taxels‖ per tap."""
+
+    state: TraceState
+    positions_mm: np.ndarray
+    norms: np.ndarray
+    half_width_mm: float
+    tolerance_mm: float
+
+
+@dataclass(frozen=True)
+class LineOutcome:
+    """What became of a line: its edge (mm along the normal; the point in the plane), whether the edge was
+    bracketed, what it touched, and where the line was centred."""
+
+    frame: Frame
+    edge_mm: float
+    bracketed: bool
+    contact: Contact
+    centre_mm: float
+    half_width_mm: float
+
+    @property
+    def edge_point(self) -> np.ndarray:
+        return self.frame.point + self.edge_mm * self.frame.normal

@@ -1,0 +1,246 @@
+"""The decision core: Algorithms 1–4 of the paper as small functions of the trace state and what was
+just observed, each returning the next action. No I/O: the driver (``driver.py``) carries the actions out.
+
+Algorithm 4 (Bootstrap): ``triangle`` → ``bootstrap_line`` → ``orient`` → a line → ``first_localisation``
+→ ``after_bootstrap``. Algorithm 1: ``next_step`` (stop, or explore). Algorithm 2 (Exploration):
+``explore`` / ``turned``. Algorithm 3 (Localisation): ``after_prediction``; when it asks for a line,
+``judge_line`` → (``judge_labels``) → ``after_line``. Each decision point consults the policy's rules in
+order (``rules.py``); with no rule (the ``paper`` preset) the paper decides.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import numpy as np
+
+from services.coordinator import geometry as geo
+from services.coordinator.actions import (
+    AcceptEdge,
+    AddLine,
+    CollectLine,
+    Correct,
+    Explained,
+    Explore,
+    KeepOut,
+    LabelLine,
+    LineOutcome,
+    LineView,
+    LocalisationView,
+    Retake,
+    Stop,
+    Turn,
+)
+from services.coordinator.presets import Policy
+from services.coordinator.rules import TurnRecovery
+from services.coordinator.trace import Contact, EdgeSource, Frame, Levels, TraceState
+from shared.rig_messages import Pose
+
+
+def begin(policy: Policy, start: Pose | None = None) -> TraceState:
+    """The state before the reference tap (at the work origin unless ``start`` says otherwise)."""
+    return TraceState.at(start or Pose(x_mm=0.0, y_mm=0.0, theta_rad=policy.settings.start_theta_rad))
+
+
+def reference_pose(state: TraceState) -> Pose:
+    return state.start
+
+
+# Algorithm 4 -------------------------------------------------------------------------------------------
+def triangle(state: TraceState, policy: Policy) -> list[Pose]:
+    """The three taps whose dissimilarities to the reference give the bootstrap gradient."""
+    s = policy.settings
+    corners = geo.triangle(state.origin + np.asarray(s.triangle_offset_mm), s.triangle_leg_mm)
+    return [_pose(p, state.theta) for p in corners]
+
+
+def bootstrap_line(state: TraceState, policy: Policy, reference: np.ndarray,
+                   triangle_taxels: Sequence[np.ndarray]) -> tuple[np.ndarray, list[Pose]]:
+    """Steepest descent of dissimilarity over the triangle, and the line of taps along it from the start."""
+    s = policy.settings
+    corners = geo.triangle(state.origin + np.asarray(s.triangle_offset_mm), s.triangle_leg_mm)
+    dissim = [float(np.linalg.norm(t - reference)) for t in triangle_taxels]
+    descent = geo.steepest_descent(corners, dissim)
+    offsets = geo.line_positions(s.taps_per_line, s.line_half_width_mm)
+    return descent, [_pose(state.origin + o * descent, state.theta) for o in offsets]
+
+
+def orient(state: TraceState, descent: np.ndarray, norms: np.ndarray,
+           reference_norm: float) -> tuple[TraceState, Frame, bool]:
+    """Which end of the bootstrap line is over free space (the pins move less there): the outward normal,
+    the measured levels, and whether the line's taps must be reversed to run outward."""
+    k = max(1, len(norms) // 4)
+    inner, outer = float(np.mean(norms[:k])), float(np.mean(norms[-k:]))
+    levels = Levels(free=min(inner, outer), pressing=max(inner, outer), reference=reference_norm)
+    reverse = not outer < inner
+    normal = -descent if reverse else descent
+    return state.replace(levels=levels), Frame(state.origin, normal, state.theta), reverse
+
+
+def first_localisation(state: TraceState, policy: Policy, frame: Frame) -> tuple[TraceState, Frame]:
+    """After the bootstrap line's edge: the start's tangent, and the frame one step along it."""
+    tangent = geo.left_normal(frame.normal)
+    state = state.replace(tangent0=tangent, direction=tangent)
+    point = state.edges[-1] + policy.settings.step_mm * tangent
+    return state, Frame(point, frame.normal, state.theta)
+
+
+def after_bootstrap(state: TraceState, policy: Policy) -> TraceState:
+    for rule in policy.rules:
+        state = rule.after_bootstrap(state)
+    return state
+
+
+# Algorithm 1 -------------------------------------------------------------------------------------------
+def next_step(state: TraceState, policy: Policy) -> Explore | Stop:
+    """Stop when back within one step of the start (or at the step limit); else explore one step."""
+    s = policy.settings
+    if geo.loop_closed(state.edges, state.origin, s.step_mm, s.leave_start_steps):
+        return Stop(f"back within one step of the start after {state.steps} steps", completed=True)
+    if state.steps >= s.max_steps:
+        return Stop(f"step limit reached: {state.steps} steps without returning to the start")
+    return explore(state.replace(steps=state.steps + 1), policy)
+
+
+def tap_allowed(state: TraceState, policy: Policy) -> Stop | None:
+    if state.taps >= policy.settings.max_taps:
+        return Stop(f"tap limit reached: {state.taps} taps")
+    return None
+
+
+def step_attempts(policy: Policy) -> int:
+    """How many times a step may be tried: once, plus one per turn toward the object a rule allows."""
+    rule = policy.rule(TurnRecovery)
+    return 1 + (rule.turns if isinstance(rule, TurnRecovery) else 0)
+
+
+# Algorithm 2 -------------------------------------------------------------------------------------------
+def explore(state: TraceState, policy: Policy) -> Explore:
+    """One step beyond the last edge point, along the line through the last two (or a rule's curve)."""
+    step = policy.settings.step_mm
+    planned = next((p for rule in policy.rules if (p := rule.explore(state, step)) is not None), None)
+    point, direction = planned or geo.extrapolate(state.edges[-2], state.edges[-1], step)
+    return _along(state.replace(direction=direction), policy, point, direction)
+
+
+def turned(state: TraceState, policy: Policy, attempt: int) -> Explore:
+    """Half a step from the last edge point, the exploration direction turned toward the object."""
+    rule = policy.rule(TurnRecovery)
+    assert isinstance(rule, TurnRecovery), "only a turn-recovery rule turns a step"
+    direction = geo.rotate(state.direction, rule.turn_rad(attempt))
+    return _along(state, policy, state.edges[-1] + 0.5 * policy.settings.step_mm * direction, direction)
+
+
+def _along(state: TraceState, policy: Policy, point: np.ndarray, direction: np.ndarray) -> Explore:
+    """The frame at ``point`` facing out of ``direction``; the sensor turns with it (Algorithm 2)."""
+    theta = state.theta
+    if policy.settings.turn_sensor:
+        turn = geo.heading(direction) - geo.heading(state.tangent0)
+        theta = geo.unwrap_to(state.start.theta_rad + turn, state.theta)
+    state = state.replace(theta=theta)
+    return Explore(state, Frame(np.asarray(point, dtype=float), geo.right_normal(direction), theta))
+
+
+# Algorithm 3 -------------------------------------------------------------------------------------------
+def tolerance(policy: Policy, r_sd_mm: float) -> float:
+    value = policy.settings.tolerance_mm
+    for rule in policy.rules:
+        value = rule.tolerance(r_sd_mm, value)
+    return value
+
+
+def after_prediction(state: TraceState, policy: Policy, frame: Frame, reached: Pose, r_mm: float,
+                     r_sd_mm: float, tap_norm: float, corrections: int,
+                     final: bool) -> Correct | AcceptEdge | CollectLine | Turn:
+    """Localisation: move by the predicted r and tap again (always once, then while it is out of
+    tolerance, up to the settings' corrections); then accept the edge or ask for a line."""
+    s = policy.settings
+    located = abs(r_mm) <= tolerance(policy, r_sd_mm)
+    if corrections == 0 or (not located and corrections < s.corrections):
+        move = float(np.clip(r_mm, -s.max_move_mm, s.max_move_mm))
+        return Correct(_pose(_xy(reached) - move * frame.normal, frame.theta))
+    view = LocalisationView(state, tap_norm, located, final)
+    for rule in policy.rules:
+        verdict = rule.on_localised(view)
+        if verdict is not None:
+            return verdict
+    if not located:
+        return CollectLine()
+    edge = _xy(reached) - r_mm * frame.normal if s.refine_edge else _xy(reached)
+    return AcceptEdge(edge, EdgeSource.PREDICTION)
+
+
+def line_allowed(state: TraceState, policy: Policy, step: int) -> Stop | None:
+    if state.lines_offered >= policy.settings.max_lines:
+        return Stop(f"line limit reached: {state.lines_offered} lines offered to the model by step {step} "
+                    "(the model keeps failing: the edge is lost)")
+    return None
+
+
+def line_poses(policy: Policy, frame: Frame, centre_mm: float) -> list[Pose]:
+    s = policy.settings
+    return [frame.pose(o) for o in geo.line_positions(s.taps_per_line, s.line_half_width_mm, centre_mm)]
+
+
+def line_view(state: TraceState, policy: Policy, positions_mm: np.ndarray, taxels: np.ndarray) -> LineView:
+    s = policy.settings
+    return LineView(state, positions_mm, np.linalg.norm(taxels, axis=1), s.line_half_width_mm,
+                    s.tolerance_mm)
+
+
+def line_contact(policy: Policy, view: LineView) -> Contact:
+    """What a line touched, as the first rule that can tell says (unknown without one)."""
+    found = (c for rule in policy.rules if (c := rule.contact(view)) is not None)
+    return next(found, Contact.UNKNOWN)
+
+
+def judge_line(policy: Policy, view: LineView) -> KeepOut | LabelLine | AddLine:
+    """Before the model sees a line: keep it out, ask the model to label it first, or add it."""
+    for rule in policy.rules:
+        verdict = rule.on_line(view)
+        if verdict is not None:
+            return verdict
+    return AddLine()
+
+
+def judge_labels(policy: Policy, view: LineView, edge_mm: float, bracketed: bool, r_mm: np.ndarray,
+                 predicted_r_mm: np.ndarray) -> Explained | AddLine:
+    """After a dry-run labelling: the model already explains the line, or it is added."""
+    for rule in policy.rules:
+        verdict = rule.on_labels(view, edge_mm, bracketed, r_mm, predicted_r_mm)
+        if verdict is not None:
+            return verdict
+    return AddLine()
+
+
+def after_line(policy: Policy, outcome: LineOutcome, attempt: int, final: bool) -> AcceptEdge | Retake | Turn:
+    """After a line: accept its edge (the paper), or a rule retakes it or turns the step."""
+    for rule in policy.rules:
+        verdict = rule.after_line(outcome, attempt, final)
+        if verdict is not None:
+            return verdict
+    return AcceptEdge(outcome.edge_point, EdgeSource.LINE)
+
+
+def positions_along(frame: Frame, commanded: Sequence[Pose], reached: Sequence[Pose]) -> np.ndarray:
+    """Where each tap of a line was along its normal: the reached poses projected on it, or the commanded
+    ones if robot noise made the reached ones out of order."""
+    along = np.array([float(np.dot(_xy(p) - frame.point, frame.normal)) for p in reached])
+    if np.all(np.diff(along) > 0):
+        return along
+    return np.array([float(np.dot(_xy(p) - frame.point, frame.normal)) for p in commanded])
+
+
+def finite_prediction(r_mm: float, tap_index: int) -> Stop | None:
+    if not math.isfinite(r_mm):
+        return Stop(f"the model predicted a non-finite r at tap {tap_index}")
+    return None
+
+
+def _xy(pose: Pose) -> np.ndarray:
+    return np.array([pose.x_mm, pose.y_mm], dtype=float)
+
+
+def _pose(point: np.ndarray, theta: float) -> Pose:
+    return Pose(x_mm=float(point[0]), y_mm=float(point[1]), theta_rad=float(theta))

@@ -1,0 +1,273 @@
+"""The thin driver: carries out the decision core's actions against a Rig and a Model, fills the run
+record through the Recorder, and reports progress. Every decision is the core's (``core.py``)."""
+
+from __future__ import annotations
+
+import logging
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from services.coordinator import core
+from services.coordinator.actions import (
+    AcceptEdge,
+    AddLine,
+    CollectLine,
+    Correct,
+    Explained,
+    KeepOut,
+    LabelLine,
+    LineOutcome,
+    LineView,
+    Retake,
+    Stop,
+    Turn,
+)
+from services.coordinator.presets import Policy
+from services.coordinator.record import RunRecord, TapRecord
+from services.coordinator.recorder import Recorder
+from services.coordinator.rig import Model, Rig, TapSample
+from services.coordinator.trace import Contact, EdgeSource, Frame, Phase
+from services.model.results import Prediction
+from shared.errors import Conflict, EdgetraceError, RemoteError
+from shared.rig_messages import Pose
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class Progress:
+    """What a progress display needs after each step."""
+
+    step: int
+    taps: int
+    lines_added: int
+    edge: tuple[float, float] | None
+    phase: str
+    done: bool = False
+    reason: str = ""
+
+
+class RunStopped(Exception):
+    """Carries the core's Stop out of the driver's loops."""
+
+    def __init__(self, stop: Stop) -> None:
+        super().__init__(stop.reason)
+        self.stop = stop
+
+
+class ContourFollower:
+    """Runs a policy once on a rig with a model and fills a RunRecord as it goes."""
+
+    def __init__(self, rig: Rig, model: Model, policy: Policy, *, start: Pose | None = None,
+                 record: RunRecord | None = None,
+                 on_progress: Callable[[Progress], None] | None = None) -> None:
+        self.rig, self.model, self.policy = rig, model, policy
+        self.state = core.begin(policy, start)
+        self.record = record or RunRecord(settings={})
+        self.record.settings = policy.as_dict()
+        self.record.start = (self.state.start.x_mm, self.state.start.y_mm, self.state.start.theta_rad)
+        self.rec = Recorder(self.record)
+        self.on_progress = on_progress
+
+    def run(self) -> RunRecord:
+        """Trace the contour; always returns the record, with ``completed`` and ``reason`` set."""
+        rec = self.record
+        rec.started_s = time.time()
+        try:
+            self._bootstrap()
+            while True:
+                action = core.next_step(self.state, self.policy)
+                if isinstance(action, Stop):
+                    raise RunStopped(action)
+                self.state = action.state
+                rec.steps = self.state.steps
+                self._step(action.frame)
+        except RunStopped as stopped:
+            rec.completed, rec.reason = stopped.stop.completed, stopped.stop.reason
+        except RemoteError as exc:
+            rec.completed, rec.reason = False, f"the rig or model refused a request: {exc}"
+        except EdgetraceError as exc:
+            rec.completed, rec.reason = False, f"{type(exc).__name__}: {exc}"
+        rec.ended_s = time.time()
+        rec.timings_s["run"] = rec.wall_s
+        log.info("run ended: %s", rec.reason)
+        self._report("done", done=True)
+        return rec
+
+    # Algorithm 4 ---------------------------------------------------------------------------------------
+    def _bootstrap(self) -> None:
+        ref = self._tap(core.reference_pose(self.state), Phase.REFERENCE, 0)
+        self.model.set_reference(ref.taxels)
+        triangle = [self._tap(p, Phase.TRIANGLE, 0) for p in core.triangle(self.state, self.policy)]
+        seen = [t.taxels for t in triangle]
+        descent, poses = core.bootstrap_line(self.state, self.policy, ref.taxels, seen)
+        taps = [self._tap(p, Phase.BOOTSTRAP_LINE, 0) for p in poses]
+        norms = np.array([np.linalg.norm(t.taxels) for t in taps])
+        reference_norm = float(np.linalg.norm(ref.taxels))
+        self.state, frame, reverse = core.orient(self.state, descent, norms, reference_norm)
+        if reverse:
+            taps.reverse()
+        edge = self._line(frame, 0, Phase.BOOTSTRAP_LINE, final=True, taken=taps)
+        assert edge is not None, "a final line always gives an edge"
+        self._accept(edge, 0)
+        self._report("bootstrap")
+        self.state, first = core.first_localisation(self.state, self.policy, frame)
+        self._localise(first, 0, final=True)
+        self.state = core.after_bootstrap(self.state, self.policy)
+
+    # Algorithms 1 and 2 --------------------------------------------------------------------------------
+    def _step(self, frame: Frame) -> None:
+        """One Localisation at ``frame``, retried turned toward the object while a rule says so."""
+        attempts = core.step_attempts(self.policy)
+        for attempt in range(attempts):
+            if self._localise(frame, self.state.steps, final=attempt == attempts - 1):
+                return
+            turn = core.turned(self.state, self.policy, attempt)
+            self.state, frame = turn.state, turn.frame
+
+    # Algorithm 3 ---------------------------------------------------------------------------------------
+    def _localise(self, frame: Frame, step: int, *, final: bool) -> bool:
+        """Tap, correct, and accept an edge or collect a line; False if the step should turn instead."""
+        tap = self._tap(frame.pose(), Phase.LOCALISE, step)
+        pred = self._predict(tap)
+        corrections = 0
+        while True:
+            norm = float(np.linalg.norm(tap.taxels))
+            action = core.after_prediction(self.state, self.policy, frame, tap.reached, pred.r_mm,
+                                           pred.r_sd_mm, norm, corrections, final)
+            if isinstance(action, Correct):
+                tap = self._tap(action.pose, Phase.LOCALISE, step)
+                pred = self._predict(tap)
+                corrections += 1
+                continue
+            break
+        if isinstance(action, Turn):
+            log.info("step %d: %s; turning toward the object", step, action.reason)
+            return False
+        if isinstance(action, AcceptEdge):
+            self._accept(action.point, step, action.source)
+        else:
+            assert isinstance(action, CollectLine)
+            edge = self._line(frame, step, Phase.LINE, final=final)
+            if edge is None:
+                return False
+            self._accept(edge, step)
+        self._report("localise")
+        return True
+
+    def _line(self, frame: Frame, step: int, phase: Phase, *, final: bool,
+              taken: list[TapSample] | None = None) -> np.ndarray | None:
+        """Lines across the edge until the core accepts an edge (returned) or turns the step (None)."""
+        centre = 0.0
+        attempt = 0
+        while True:
+            stop = core.line_allowed(self.state, self.policy, step)
+            if stop is not None:
+                raise RunStopped(stop)
+            taps = taken if attempt == 0 and taken else [
+                self._tap(p, phase, step) for p in core.line_poses(self.policy, frame, centre)]
+            outcome = self._offer(frame, step, phase, taps, centre)
+            action = core.after_line(self.policy, outcome, attempt, final)
+            if isinstance(action, AcceptEdge):
+                return action.point
+            if isinstance(action, Turn):
+                log.info("step %d: %s; turning toward the object", step, action.reason)
+                return None
+            assert isinstance(action, Retake)
+            log.info("step %d: line edge at %.1f mm not bracketed (contact %s); retaking centred at %.1f mm",
+                     step, outcome.edge_mm, outcome.contact, action.centre_mm)
+            centre, attempt = action.centre_mm, attempt + 1
+
+    def _offer(self, frame: Frame, step: int, phase: Phase, taps: list[TapSample],
+               centre: float) -> LineOutcome:
+        """Show the line to the core (and, if it asks, to the model) and record what became of it."""
+        entries = [self._entry(t) for t in taps]
+        positions = core.positions_along(frame, [t.commanded for t in taps], [t.reached for t in taps])
+        taxels = np.stack([t.taxels for t in taps])
+        view = core.line_view(self.state, self.policy, positions, taxels)
+        verdict = core.judge_line(self.policy, view)
+        half = self.policy.settings.line_half_width_mm
+        if isinstance(verdict, KeepOut):
+            log.info("step %d: the line did not cross the edge (contact %s); not given to the model", step,
+                     verdict.contact)
+            self.rec.line(step, phase, entries, frame, positions, verdict.edge_mm, contact=verdict.contact)
+            return LineOutcome(frame, verdict.edge_mm, False, verdict.contact, centre, half)
+        contact = core.line_contact(self.policy, view)
+        if isinstance(verdict, LabelLine):
+            explained = self._explained(view, taxels, positions, verdict)
+            if explained is not None:
+                self.rec.line(step, phase, entries, frame, positions, explained.edge_mm, contact=contact,
+                              bracketed=True)
+                return LineOutcome(frame, explained.edge_mm, True, contact, centre, half)
+        return self._add(frame, step, phase, entries, taxels, positions, contact, centre)
+
+    def _explained(self, view: LineView, taxels: np.ndarray, positions: np.ndarray,
+                   ask: LabelLine) -> Explained | None:
+        with self.rec.timed("predict"):
+            labels = self.model.label_line(taxels, positions, predict_within_mm=ask.predict_within_mm)
+        verdict = core.judge_labels(self.policy, view, labels.edge_mm, labels.bracketed, labels.r_mm,
+                                    labels.predicted_r_mm)
+        if isinstance(verdict, Explained):
+            log.info("the model already explains the line (edge at %.1f mm); not added", verdict.edge_mm)
+            return verdict
+        assert isinstance(verdict, AddLine)
+        return None
+
+    def _add(self, frame: Frame, step: int, phase: Phase, entries: list[TapRecord], taxels: np.ndarray,
+             positions: np.ndarray, contact: Contact, centre: float) -> LineOutcome:
+        try:
+            with self.rec.timed("add_line"):
+                res = self.model.add_line(taxels, positions)
+        except (Conflict, RemoteError) as exc:
+            if isinstance(exc, RemoteError) and exc.code != Conflict.code:
+                raise
+            log.warning("step %d: the model refused the line: %s", step, exc)
+            labels = self.model.label_line(taxels, positions, predict_within_mm=None)
+            self.rec.line(step, phase, entries, frame, positions, labels.edge_mm, contact=contact)
+            return LineOutcome(frame, labels.edge_mm, False, contact, centre,
+                               self.policy.settings.line_half_width_mm)
+        self.state = self.state.replace(lines_offered=self.state.lines_offered + 1,
+                                        lines_added=self.state.lines_added + int(res.added))
+        self.rec.line(step, phase, entries, frame, positions, res.edge_mm, contact=contact,
+                      bracketed=bool(res.bracketed), added=bool(res.added), revision=int(res.revision),
+                      phi=float(res.phi))
+        return LineOutcome(frame, float(res.edge_mm), bool(res.bracketed), contact, centre,
+                           self.policy.settings.line_half_width_mm)
+
+    # carrying out ---------------------------------------------------------------------------------------
+    def _tap(self, pose: Pose, phase: Phase, step: int) -> TapSample:
+        stop = core.tap_allowed(self.state, self.policy)
+        if stop is not None:
+            raise RunStopped(stop)
+        with self.rec.timed("taps"):
+            sample = self.rig.tap(pose, self.policy.settings.tap_depth_mm)
+        self.rec.tap(sample, pose, phase, step)
+        self.state = self.state.replace(taps=self.state.taps + 1)
+        return sample
+
+    def _entry(self, sample: TapSample) -> TapRecord:
+        return next(t for t in reversed(self.record.taps) if t.tap_id == sample.tap_id)
+
+    def _predict(self, sample: TapSample) -> Prediction:
+        with self.rec.timed("predict"):
+            pred = self.model.predict(sample.taxels)
+        self.rec.prediction(pred.r_mm, pred.phi, pred.r_sd_mm, pred.revision)
+        stop = core.finite_prediction(pred.r_mm, len(self.record.taps) - 1)
+        if stop is not None:
+            raise RunStopped(stop)
+        return pred
+
+    def _accept(self, point: np.ndarray, step: int, source: EdgeSource = EdgeSource.LINE) -> None:
+        self.state = self.state.with_edge(point)
+        self.rec.edge(point, step, source)
+
+    def _report(self, phase: str, *, done: bool = False) -> None:
+        if self.on_progress is None:
+            return
+        edge = (float(self.state.edges[-1][0]), float(self.state.edges[-1][1])) if self.state.edges else None
+        self.on_progress(Progress(step=self.record.steps, taps=len(self.record.taps),
+                                  lines_added=self.record.lines_added, edge=edge, phase=phase, done=done,
+                                  reason=self.record.reason if done else ""))

@@ -1,0 +1,65 @@
+"""Fills a RunRecord as the driver goes: one place that turns taps, predictions, lines and edge estimates
+into the record's entries, and adds up where the time went."""
+
+from __future__ import annotations
+
+import contextlib
+import time
+from collections.abc import Iterator, Sequence
+
+import numpy as np
+
+from services.coordinator.record import CollectedLine, EdgeRecord, RunRecord, TapRecord, finite_or_none
+from services.coordinator.rig import TapSample
+from services.coordinator.trace import Contact, Frame, Phase
+from shared.rig_messages import Pose
+
+
+class Recorder:
+    """Appends to ``record``; tap indices are positions in ``record.taps``."""
+
+    def __init__(self, record: RunRecord) -> None:
+        self.record = record
+
+    def tap(self, sample: TapSample, commanded: Pose, phase: Phase, step: int) -> TapRecord:
+        entry = TapRecord(
+            index=len(self.record.taps), tap_id=sample.tap_id, phase=str(phase), step=step,
+            commanded=(commanded.x_mm, commanded.y_mm, commanded.theta_rad),
+            reached=(sample.reached.x_mm, sample.reached.y_mm, sample.reached.theta_rad),
+            taxels=sample.taxels, pins_found=sample.pins_found, started_s=sample.started_s,
+            ended_s=sample.ended_s)
+        self.record.taps.append(entry)
+        return entry
+
+    def prediction(self, r_mm: float, phi: float, r_sd_mm: float, revision: int) -> None:
+        """What the model said of the last tap."""
+        tap = self.record.taps[-1]
+        tap.r_mm, tap.phi = finite_or_none(r_mm), finite_or_none(phi)
+        tap.r_sd_mm, tap.revision = finite_or_none(r_sd_mm), int(revision)
+
+    def line(self, step: int, phase: Phase, taps: Sequence[TapRecord], frame: Frame, positions: np.ndarray,
+             edge_mm: float, *, contact: Contact, bracketed: bool = False, added: bool = False,
+             revision: int = -1, phi: float = 0.0) -> CollectedLine:
+        """A line of taps: given to the model (``revision`` ≥ 0) or kept in the record only (−1)."""
+        line = CollectedLine(step=step, phase=str(phase), taps=[t.index for t in taps],
+                             centre=(float(frame.point[0]), float(frame.point[1])),
+                             direction=(float(frame.normal[0]), float(frame.normal[1])),
+                             positions_mm=positions.tolist(), edge_mm=float(edge_mm),
+                             phi=finite_or_none(phi) or 0.0, bracketed=bracketed, added=added,
+                             revision=revision, contact=str(contact))
+        self.record.lines.append(line)
+        return line
+
+    def edge(self, point: np.ndarray, step: int, source: str) -> None:
+        self.record.edges.append(EdgeRecord(step=step, x_mm=float(point[0]), y_mm=float(point[1]),
+                                            source=str(source)))
+
+    @contextlib.contextmanager
+    def timed(self, what: str) -> Iterator[None]:
+        """Add the time spent in the block to the record's ``timings_s[what]``."""
+        started = time.perf_counter()
+        try:
+            yield
+        finally:
+            spent = time.perf_counter() - started
+            self.record.timings_s[what] = self.record.timings_s.get(what, 0.0) + spent

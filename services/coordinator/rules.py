@@ -1,0 +1,258 @@
+"""Named departures from the paper's policy, each a small rule configured on its own.
+
+The decision core (``core.py``) asks its rules, in order, at a few fixed decision points; the first rule
+with an opinion decides, and with none the paper's Algorithms 1–4 decide. A rule overrides only the
+hooks it cares about:
+
+    explore(state, step_mm)            → the next exploration point and direction, or None
+    tolerance(pred, tolerance_mm)      → the localisation tolerance for this prediction
+    after_bootstrap(state)             → the state the trace starts from
+    on_localised(view)                 → what to do with a finished localisation, or None
+    contact(view)                      → whether a line touched the object, if the rule can tell
+    on_line(view)                      → what to do with a line of taps before the model sees it, or None
+    on_labels(view, labels)            → whether the model already explains the line, or None
+    after_line(outcome, attempt, final)→ what follows a line: accept its edge, retake, turn; or None
+
+A new rule is a new class here and an entry in ``RULES``; no branch of the core changes.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, fields
+from typing import Any, ClassVar
+
+import numpy as np
+
+from services.coordinator import geometry as geo
+from services.coordinator.actions import (
+    AcceptEdge,
+    AddLine,
+    CollectLine,
+    Explained,
+    KeepOut,
+    LabelLine,
+    LineOutcome,
+    LineView,
+    LocalisationView,
+    Retake,
+    Turn,
+)
+from services.coordinator.trace import Contact, EdgeSource, TraceState
+from shared.errors import ConfigError
+
+
+class Rule:
+    """A departure from the paper; every hook's default is "no opinion"."""
+
+    name: ClassVar[str] = ""
+
+    def explore(self, state: TraceState, step_mm: float) -> tuple[np.ndarray, np.ndarray] | None:
+        return None
+
+    def tolerance(self, r_sd_mm: float, tolerance_mm: float) -> float:
+        return tolerance_mm
+
+    def after_bootstrap(self, state: TraceState) -> TraceState:
+        return state
+
+    def on_localised(self, view: LocalisationView) -> CollectLine | Turn | None:
+        return None
+
+    def contact(self, view: LineView) -> Contact | None:
+        return None
+
+    def on_line(self, view: LineView) -> KeepOut | LabelLine | None:
+        return None
+
+    def on_labels(self, view: LineView, edge_mm: float, bracketed: bool, r_mm: np.ndarray,
+                  predicted_r_mm: np.ndarray) -> Explained | AddLine | None:
+        return None
+
+    def after_line(self, outcome: LineOutcome, attempt: int,
+                   final: bool) -> AcceptEdge | Retake | Turn | None:
+        return None
+
+    def as_dict(self) -> dict[str, Any]:
+        return {"rule": self.name, **asdict(self)}  # type: ignore[call-overload]
+
+
+def _check(ok: bool, rule: str, what: str, value: object) -> None:
+    if not ok:
+        raise ConfigError(f"rule {rule}: {what}; got {value!r} instead")
+
+
+@dataclass(frozen=True)
+class ContactGate(Rule):
+    """Give the model only lines that cross the edge (some taps touching the object, some not): a line over
+    free space would teach it that free space is an edge. A localisation whose tap touched nothing is not
+    accepted. A tap touches from ``fraction`` of the way from free space to pressing (bootstrap levels)."""
+
+    name: ClassVar[str] = "contact_gate"
+    fraction: float = 0.1
+
+    def __post_init__(self) -> None:
+        _check(0 < self.fraction < 1, self.name, "fraction must be in (0, 1)", self.fraction)
+
+    def threshold(self, state: TraceState) -> float:
+        assert state.levels is not None, "levels are measured at bootstrap"
+        return state.levels.between_free_and_pressing(self.fraction)
+
+    def on_localised(self, view: LocalisationView) -> CollectLine | None:
+        if view.located and view.tap_norm <= self.threshold(view.state):
+            return CollectLine()
+        return None
+
+    def contact(self, view: LineView) -> Contact:
+        touching = view.norms > self.threshold(view.state)
+        return Contact.ALL if touching.all() else Contact.EDGE if touching.any() else Contact.NONE
+
+    def on_line(self, view: LineView) -> KeepOut | None:
+        contact = self.contact(view)
+        if contact is Contact.EDGE:
+            return None
+        end = float(view.positions_mm[0] if contact is Contact.NONE else view.positions_mm[-1])
+        return KeepOut(edge_mm=end, contact=contact)
+
+
+@dataclass(frozen=True)
+class TurnRecovery(Rule):
+    """A step whose line touched nothing, or whose failed localisation only grazed the object (below
+    ``grazing_fraction`` of the way from free space to the reference tap's movement), overshot a corner or
+    a petal tip: it is retried from the last edge point, turned toward the object by ``turn_deg`` more each
+    time, at most ``turns`` times (0 for ``grazing_fraction`` turns the grazing test off)."""
+
+    name: ClassVar[str] = "turn_recovery"
+    turns: int = 2
+    turn_deg: float = 45.0
+    grazing_fraction: float = 0.45
+
+    def __post_init__(self) -> None:
+        _check(self.turns >= 1, self.name, "turns must be >= 1", self.turns)
+        _check(0 < self.turn_deg <= 90, self.name, "turn_deg must be in (0, 90]", self.turn_deg)
+        _check(0 <= self.grazing_fraction < 1, self.name, "grazing_fraction must be in [0, 1)",
+               self.grazing_fraction)
+
+    def turn_rad(self, attempt: int) -> float:
+        return math.radians((attempt + 1) * self.turn_deg)
+
+    def on_localised(self, view: LocalisationView) -> Turn | None:
+        if view.located or view.final or self.grazing_fraction <= 0:
+            return None
+        assert view.state.levels is not None
+        if view.tap_norm < view.state.levels.between_free_and_reference(self.grazing_fraction):
+            return Turn(reason="the model failed on a tap that only grazes the object (overshot a corner)")
+        return None
+
+    def after_line(self, outcome: LineOutcome, attempt: int, final: bool) -> AcceptEdge | Turn | None:
+        if outcome.contact is not Contact.NONE:
+            return None
+        if final:
+            return AcceptEdge(outcome.edge_point, EdgeSource.LINE)
+        return Turn(reason="no contact along the line")
+
+
+@dataclass(frozen=True)
+class RetakeUnbracketed(Rule):
+    """A line whose edge is not bracketed (its dissimilarity minimum falls at an end, or it did not cross
+    the edge) is retaken up to ``times`` times, shifted one half width toward where the edge must be."""
+
+    name: ClassVar[str] = "retake_unbracketed"
+    times: int = 2
+
+    def __post_init__(self) -> None:
+        _check(self.times >= 1, self.name, "times must be >= 1", self.times)
+
+    def after_line(self, outcome: LineOutcome, attempt: int, final: bool) -> Retake | None:
+        if outcome.bracketed or attempt >= self.times:
+            return None
+        way = {Contact.NONE: -1.0, Contact.ALL: 1.0}.get(outcome.contact, outcome.edge_mm - outcome.centre_mm)
+        return Retake(centre_mm=outcome.centre_mm + math.copysign(outcome.half_width_mm, way))
+
+
+@dataclass(frozen=True)
+class SkipExplained(Rule):
+    """Before a line is added, the model labels it without learning (a dry run) and predicts its taps
+    within ±half the line width of the edge; if every one is within the tolerance of its label the model
+    already explains the line: its edge is used and it is not added (data efficiency)."""
+
+    name: ClassVar[str] = "skip_explained"
+
+    def on_line(self, view: LineView) -> LabelLine | None:
+        if view.state.lines_added == 0:
+            return None
+        return LabelLine(predict_within_mm=0.5 * view.half_width_mm)
+
+    def on_labels(self, view: LineView, edge_mm: float, bracketed: bool, r_mm: np.ndarray,
+                  predicted_r_mm: np.ndarray) -> Explained | AddLine:
+        if not bracketed:
+            return AddLine()
+        near = np.abs(r_mm) <= 0.5 * view.half_width_mm
+        errors = np.abs(predicted_r_mm[near] - r_mm[near])
+        if bool(np.all(errors <= view.tolerance_mm)):
+            return Explained(edge_mm=edge_mm)
+        return AddLine()
+
+
+@dataclass(frozen=True)
+class ArcExploration(Rule):
+    """Exploration follows the arc through the last three edge points: the next chord turns from the last
+    as the last turned from the one before, at most ``max_turn_deg``."""
+
+    name: ClassVar[str] = "arc_exploration"
+    max_turn_deg: float = 30.0
+
+    def __post_init__(self) -> None:
+        _check(0 < self.max_turn_deg <= 90, self.name, "max_turn_deg must be in (0, 90]", self.max_turn_deg)
+
+    def explore(self, state: TraceState, step_mm: float) -> tuple[np.ndarray, np.ndarray] | None:
+        if len(state.edges) < 3:
+            return None
+        return geo.extrapolate_arc(state.edges, step_mm, math.radians(self.max_turn_deg))
+
+
+@dataclass(frozen=True)
+class RealignStart(Rule):
+    """The sensor angle is referred to the edge direction through the first two edge points rather than
+    the bootstrap gradient, so later taps meet the edge at the reference tap's angle."""
+
+    name: ClassVar[str] = "realign_start"
+
+    def after_bootstrap(self, state: TraceState) -> TraceState:
+        return state.replace(tangent0=geo.unit(state.edges[-1] - state.edges[-2]))
+
+
+@dataclass(frozen=True)
+class AdaptiveTolerance(Rule):
+    """The localisation tolerance grows with the predicted r uncertainty: max(tolerance, ``sd`` × r SD)."""
+
+    name: ClassVar[str] = "adaptive_tolerance"
+    sd: float = 2.0
+
+    def __post_init__(self) -> None:
+        _check(math.isfinite(self.sd) and self.sd > 0, self.name, "sd must be a positive number", self.sd)
+
+    def tolerance(self, r_sd_mm: float, tolerance_mm: float) -> float:
+        return max(tolerance_mm, self.sd * r_sd_mm)
+
+
+RULES: dict[str, type[Rule]] = {cls.name: cls for cls in (
+    ContactGate, TurnRecovery, RetakeUnbracketed, SkipExplained, ArcExploration, RealignStart,
+    AdaptiveTolerance)}
+
+
+def rule_from_dict(values: dict[str, Any]) -> Rule:
+    """A rule from ``{"rule": name, **parameters}``; unknown names and parameters are errors."""
+    name = values.get("rule")
+    if name not in RULES:
+        raise ConfigError(f"rule must be one of {sorted(RULES)}; got {name!r} instead")
+    cls = RULES[name]
+    params = {k: v for k, v in values.items() if k != "rule"}
+    known = {f.name for f in fields(cls)}  # type: ignore[arg-type]
+    unknown = sorted(set(params) - known)
+    if unknown:
+        raise ConfigError(f"rule {name}: unknown parameters {unknown}; known: {sorted(known)}")
+    try:
+        return cls(**params)
+    except (TypeError, ValueError) as exc:
+        raise ConfigError(f"rule {name}: {exc}") from exc

@@ -1,0 +1,103 @@
+"""The explicit state of one trace, as the decision core reads and returns it: edge points so far, the
+start, the exploration direction, the sensor angle, and the pin-movement levels measured at bootstrap.
+
+Conventions: the trace goes anticlockwise, so the object is on the left of the exploration direction and
+every localisation line points outward (its right normal). ``r`` is the position along that line minus the
+edge's, so r > 0 is over free space and the corrective move is −r.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from enum import StrEnum
+
+import numpy as np
+
+from shared.rig_messages import Pose
+
+
+class Phase(StrEnum):
+    """Why a tap was taken (recorded with each tap and line)."""
+
+    REFERENCE = "reference"
+    TRIANGLE = "triangle"
+    BOOTSTRAP_LINE = "bootstrap_line"
+    LOCALISE = "localise"
+    LINE = "line"
+
+
+class Contact(StrEnum):
+    """Whether a line of taps touched the object: not at all, all along, or across the edge."""
+
+    NONE = "none"
+    ALL = "all"
+    EDGE = "edge"
+    UNKNOWN = ""
+
+
+class EdgeSource(StrEnum):
+    """How an edge estimate was found."""
+
+    LINE = "line"
+    PREDICTION = "prediction"
+
+
+@dataclass(frozen=True)
+class Frame:
+    """Where a localisation happens: a point on the exploration line, the outward normal, the sensor angle."""
+
+    point: np.ndarray
+    normal: np.ndarray
+    theta: float
+
+    def pose(self, offset_mm: float = 0.0) -> Pose:
+        """The pose ``offset_mm`` along the outward normal from the frame's point."""
+        at = self.point + offset_mm * self.normal
+        return Pose(x_mm=float(at[0]), y_mm=float(at[1]), theta_rad=float(self.theta))
+
+
+@dataclass(frozen=True)
+class Levels:
+    """Pin movement ‖taxels‖ measured at bootstrap: over free space, pressing on the object (the two ends
+    of the bootstrap line) and at the reference tap, taken on the edge. Rules set their thresholds from
+    these, so no threshold is a constant of one sensor."""
+
+    free: float
+    pressing: float
+    reference: float
+
+    def between_free_and_pressing(self, fraction: float) -> float:
+        return self.free + fraction * abs(self.pressing - self.free)
+
+    def between_free_and_reference(self, fraction: float) -> float:
+        return self.free + fraction * (self.reference - self.free)
+
+
+@dataclass(frozen=True)
+class TraceState:
+    """Everything the decisions depend on; changed only by returning a new state."""
+
+    start: Pose
+    origin: np.ndarray
+    tangent0: np.ndarray
+    direction: np.ndarray
+    theta: float
+    edges: tuple[np.ndarray, ...] = ()
+    levels: Levels | None = None
+    steps: int = 0
+    taps: int = 0
+    lines_offered: int = 0
+    lines_added: int = 0
+
+    @classmethod
+    def at(cls, start: Pose) -> TraceState:
+        """The state before the reference tap at ``start`` (the first step goes along +y)."""
+        return cls(start=start, origin=np.array([start.x_mm, start.y_mm], dtype=float),
+                   tangent0=np.array([0.0, 1.0]), direction=np.array([0.0, 1.0]), theta=start.theta_rad)
+
+    def with_edge(self, point: np.ndarray) -> TraceState:
+        return self.replace(edges=(*self.edges, np.asarray(point, dtype=float)))
+
+    def replace(self, **changes: object) -> TraceState:
+        return dataclasses.replace(self, **changes)  # type: ignore[arg-type]

@@ -1,0 +1,269 @@
+"""The decision core called directly: Algorithms 1–4 and each named rule as functions of a trace state
+and an observation, with no simulator, no bus and no model."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from services.coordinator import core
+from services.coordinator import rules as r
+from services.coordinator.actions import (
+    AcceptEdge,
+    AddLine,
+    CollectLine,
+    Correct,
+    Explained,
+    Explore,
+    KeepOut,
+    LabelLine,
+    LineOutcome,
+    Retake,
+    Stop,
+    Turn,
+)
+from services.coordinator.presets import Policy, preset
+from services.coordinator.settings import PolicySettings
+from services.coordinator.trace import Contact, EdgeSource, Frame, Levels, TraceState
+from shared.rig_messages import Pose
+
+PAPER = preset("paper")
+IMPROVED = preset("improved")
+OUT = np.array([1.0, 0.0])  # outward normal of a frame whose exploration goes along +y
+LEVELS = Levels(free=10.0, pressing=110.0, reference=60.0)
+
+
+def _state(*edges: tuple[float, float], **changes: object) -> TraceState:
+    state = TraceState.at(Pose(x_mm=0.0, y_mm=0.0, theta_rad=0.0))
+    for e in edges:
+        state = state.with_edge(np.array(e, dtype=float))
+    return state.replace(levels=LEVELS, **changes)
+
+
+def _frame(x: float = 0.0, y: float = 5.0) -> Frame:
+    return Frame(np.array([x, y]), OUT, 0.0)
+
+
+def _predicted(policy: Policy, r_mm: float, *, sd: float = 0.1, norm: float = 60.0, corrections: int = 1,
+               final: bool = False, state: TraceState | None = None) -> object:
+    reached = Pose(x_mm=1.0, y_mm=5.0, theta_rad=0.0)
+    return core.after_prediction(state or _state((0, 0)), policy, _frame(), reached, r_mm, sd, norm,
+                                 corrections, final)
+
+
+def _outcome(edge_mm: float, *, bracketed: bool, contact: Contact = Contact.EDGE,
+             centre: float = 0.0) -> LineOutcome:
+    return LineOutcome(_frame(), edge_mm, bracketed, contact, centre, 10.0)
+
+
+# Algorithm 1 and 2 ---------------------------------------------------------------------------------------
+def test_the_trace_stops_completed_once_back_within_a_step_of_the_start() -> None:
+    round_trip = _state((0, 0), (0, 20), (-20, 20), (-20, 0), (-3, 0), steps=4)
+    action = core.next_step(round_trip, PAPER)
+    assert isinstance(action, Stop) and action.completed and "4 steps" in action.reason
+
+
+def test_the_trace_stops_uncompleted_at_the_step_limit() -> None:
+    policy = PAPER.replace(max_steps=3)
+    action = core.next_step(_state((0, 0), (0, 5), steps=3), policy)
+    assert isinstance(action, Stop) and not action.completed and "step limit" in action.reason
+
+
+def test_exploration_steps_along_the_line_through_the_last_two_edges_and_turns_the_sensor() -> None:
+    action = core.next_step(_state((0, 0), (-5, 5), steps=1), PAPER)
+    assert isinstance(action, Explore) and action.state.steps == 2
+    step = 5.0 / math.sqrt(2)
+    np.testing.assert_allclose(action.frame.point, [-5 - step, 5 + step])
+    np.testing.assert_allclose(action.frame.normal, [math.sqrt(0.5), math.sqrt(0.5)])  # right of travel
+    assert action.frame.theta == pytest.approx(math.pi / 4)  # 45° left of the start's +y
+    assert action.state.theta == action.frame.theta
+
+
+def test_arc_exploration_turns_the_step_as_the_last_one_turned_but_no_more_than_its_limit() -> None:
+    state = _state((0, 0), (0, 5), (-1, 10))
+    straight = core.explore(state, PAPER)
+    arc = core.explore(state, Policy(PolicySettings(), (r.ArcExploration(max_turn_deg=30.0),)))
+    sharp = core.explore(state, Policy(PolicySettings(), (r.ArcExploration(max_turn_deg=5.0),)))
+    turn = math.atan2(1, 5)
+
+    def heading(e: Explore) -> float:
+        return math.atan2(*(e.state.direction[::-1]))
+
+    assert heading(arc) - heading(straight) == pytest.approx(turn)
+    assert heading(sharp) - heading(straight) == pytest.approx(math.radians(5.0))
+
+
+def test_a_turned_retry_starts_half_a_step_from_the_last_edge_turned_toward_the_object() -> None:
+    state = _state((0, 0), (0, 5), direction=np.array([0.0, 1.0]))
+    turned = core.turned(state, IMPROVED, 0)
+    np.testing.assert_allclose(turned.frame.point, [-2.5 / math.sqrt(2), 5 + 2.5 / math.sqrt(2)])
+    assert core.step_attempts(IMPROVED) == 3 and core.step_attempts(PAPER) == 1
+
+
+# Algorithm 3 -------------------------------------------------------------------------------------------
+def test_the_first_prediction_always_moves_the_sensor_by_minus_r_clipped() -> None:
+    small, large = _predicted(PAPER, 0.5, corrections=0), _predicted(PAPER, 40.0, corrections=0)
+    assert isinstance(small, Correct) and small.pose.x_mm == pytest.approx(0.5)
+    assert isinstance(large, Correct) and large.pose.x_mm == pytest.approx(1.0 - 15.0)
+
+
+def test_a_second_prediction_within_tolerance_gives_the_refined_edge() -> None:
+    action = _predicted(PAPER, 1.5)
+    assert isinstance(action, AcceptEdge) and action.source is EdgeSource.PREDICTION
+    np.testing.assert_allclose(action.point, [1.0 - 1.5, 5.0])
+
+
+def test_a_second_prediction_out_of_tolerance_asks_for_a_line_in_the_paper() -> None:
+    assert isinstance(_predicted(PAPER, 2.5), CollectLine)
+
+
+def test_improved_corrects_twice_and_its_tolerance_grows_with_the_uncertainty() -> None:
+    assert isinstance(_predicted(IMPROVED, 2.5, corrections=1), Correct)
+    assert isinstance(_predicted(IMPROVED, 2.5, sd=1.5, corrections=2), AcceptEdge)  # 2 × 1.5 mm
+    assert isinstance(_predicted(IMPROVED, 2.5, sd=0.5, corrections=2), CollectLine)
+    assert core.tolerance(IMPROVED, 3.0) == 6.0 and core.tolerance(PAPER, 3.0) == 2.0
+
+
+def test_the_contact_gate_refuses_a_located_tap_that_touched_nothing() -> None:
+    gate = Policy(PolicySettings(), (r.ContactGate(fraction=0.1),))
+    assert isinstance(_predicted(gate, 0.5, norm=19.0), CollectLine)  # below 10 + 0.1 × 100
+    assert isinstance(_predicted(gate, 0.5, norm=21.0), AcceptEdge)
+
+
+def test_a_failed_localisation_that_only_grazes_turns_unless_it_is_the_last_try() -> None:
+    grazing = 0.3 * (60.0 - 10.0) + 10.0  # below 0.45 of the way from free space to the reference
+    assert isinstance(_predicted(IMPROVED, 5.0, norm=grazing, corrections=2), Turn)
+    assert isinstance(_predicted(IMPROVED, 5.0, norm=grazing, corrections=2, final=True), CollectLine)
+    assert isinstance(_predicted(IMPROVED, 5.0, norm=50.0, corrections=2), CollectLine)
+
+
+# lines -------------------------------------------------------------------------------------------------
+def _view(norms: list[float], policy: Policy = IMPROVED, **state: object) -> object:
+    positions = np.linspace(-10, 10, len(norms))
+    taxels = np.array([[n, 0.0] for n in norms])
+    return core.line_view(_state((0, 0), **state), policy, positions, taxels)
+
+
+def test_the_paper_gives_every_line_to_the_model() -> None:
+    view = _view([1.0, 1.0, 1.0], PAPER)
+    assert isinstance(core.judge_line(PAPER, view), AddLine)
+    assert core.line_contact(PAPER, view) is Contact.UNKNOWN
+
+
+def test_the_contact_gate_keeps_lines_that_do_not_cross_the_edge_out_of_the_model() -> None:
+    none, pressing = _view([12.0, 15.0, 18.0]), _view([40.0, 60.0, 90.0])
+    kept_none, kept_all = core.judge_line(IMPROVED, none), core.judge_line(IMPROVED, pressing)
+    assert isinstance(kept_none, KeepOut) and kept_none.contact is Contact.NONE and kept_none.edge_mm == -10
+    assert isinstance(kept_all, KeepOut) and kept_all.contact is Contact.ALL and kept_all.edge_mm == 10
+    assert core.line_contact(IMPROVED, _view([90.0, 50.0, 12.0])) is Contact.EDGE
+
+
+def test_skip_explained_asks_the_model_only_once_it_has_learnt_a_line() -> None:
+    crossing = [90.0, 50.0, 12.0]
+    assert isinstance(core.judge_line(IMPROVED, _view(crossing)), AddLine)
+    ask = core.judge_line(IMPROVED, _view(crossing, lines_added=1))
+    assert isinstance(ask, LabelLine) and ask.predict_within_mm == 5.0
+
+
+def test_a_line_whose_labels_the_model_predicts_within_tolerance_is_explained() -> None:
+    view = _view([90.0, 80.0, 50.0, 20.0, 12.0], lines_added=1)
+    labels = np.array([-10.0, -5.0, 0.0, 5.0, 10.0])
+    close = np.array([np.nan, -4.0, 0.5, 6.9, np.nan])
+    far = np.array([np.nan, -4.0, 0.5, 7.1, np.nan])
+    explained = core.judge_labels(IMPROVED, view, 0.3, True, labels, close)
+    assert isinstance(explained, Explained) and explained.edge_mm == 0.3
+    assert isinstance(core.judge_labels(IMPROVED, view, 0.3, True, labels, far), AddLine)
+    assert isinstance(core.judge_labels(IMPROVED, view, 0.3, False, labels, close), AddLine)
+    assert isinstance(core.judge_labels(PAPER, view, 0.3, True, labels, close), AddLine)
+
+
+def test_the_paper_accepts_a_lines_edge_bracketed_or_not() -> None:
+    action = core.after_line(PAPER, _outcome(9.5, bracketed=False), 0, False)
+    assert isinstance(action, AcceptEdge) and action.source is EdgeSource.LINE
+    np.testing.assert_allclose(action.point, [9.5, 5.0])
+
+
+def test_an_unbracketed_line_is_retaken_toward_the_edge_until_its_retakes_are_used() -> None:
+    outward = core.after_line(IMPROVED, _outcome(9.5, bracketed=False), 0, False)
+    pressing = core.after_line(IMPROVED, _outcome(10.0, bracketed=False, contact=Contact.ALL), 1, False)
+    assert isinstance(outward, Retake) and outward.centre_mm == 10.0
+    assert isinstance(pressing, Retake) and pressing.centre_mm == 10.0
+    assert isinstance(core.after_line(IMPROVED, _outcome(9.5, bracketed=False), 2, False), AcceptEdge)
+
+
+def test_a_line_that_touched_nothing_turns_the_step_before_any_retake() -> None:
+    blind = _outcome(-10.0, bracketed=False, contact=Contact.NONE)
+    assert isinstance(core.after_line(IMPROVED, blind, 0, False), Turn)
+    assert isinstance(core.after_line(IMPROVED, blind, 0, True), AcceptEdge)
+    inward = core.after_line(Policy(PolicySettings(), (r.RetakeUnbracketed(times=1),)), blind, 0, False)
+    assert isinstance(inward, Retake) and inward.centre_mm == -10.0
+
+
+def test_the_line_limit_and_the_tap_limit_stop_the_run() -> None:
+    policy = PAPER.replace(max_lines=2, max_taps=10)
+    assert core.line_allowed(_state((0, 0), lines_offered=1), policy, 3) is None
+    stop = core.line_allowed(_state((0, 0), lines_offered=2), policy, 3)
+    assert isinstance(stop, Stop) and "line limit" in stop.reason and not stop.completed
+    assert isinstance(core.tap_allowed(_state(taps=10), policy), Stop)
+
+
+# Algorithm 4 -------------------------------------------------------------------------------------------
+def test_the_bootstrap_line_runs_down_the_dissimilarity_gradient_of_the_triangle() -> None:
+    state = _state()
+    corners = core.triangle(state, PAPER)
+    assert [(p.x_mm, p.y_mm) for p in corners] == [(-3.0, 0.0), (-2.0, 0.0), (-3.0, 1.0)]
+    reference = np.zeros(2)
+    taxels = [np.array([4.0, 0.0]), np.array([3.0, 0.0]), np.array([4.0, 0.0])]  # falls along +x
+    descent, poses = core.bootstrap_line(state, PAPER, reference, taxels)
+    np.testing.assert_allclose(descent, [1.0, 0.0])
+    assert len(poses) == 21 and poses[0].x_mm == -10.0 and poses[-1].x_mm == 10.0
+
+
+def test_orient_points_the_line_outward_and_measures_the_levels() -> None:
+    state, descent = _state(), np.array([1.0, 0.0])
+    inward_first = np.array([100.0, 90, 50, 12, 10, 10, 10, 10])
+    oriented, frame, reverse = core.orient(state, descent, inward_first, 55.0)
+    assert not reverse and np.allclose(frame.normal, descent)
+    assert oriented.levels == Levels(free=10.0, pressing=95.0, reference=55.0)
+    _, flipped, reverse = core.orient(state, descent, inward_first[::-1].copy(), 55.0)
+    assert reverse and np.allclose(flipped.normal, -descent)
+
+
+def test_realign_start_takes_the_tangent_from_the_first_two_edges() -> None:
+    state = _state((0, 0), (3, 4))
+    assert np.allclose(core.after_bootstrap(state, IMPROVED).tangent0, [0.6, 0.8])
+    assert np.allclose(core.after_bootstrap(state, PAPER).tangent0, [0.0, 1.0])
+
+
+# presets -----------------------------------------------------------------------------------------------
+def test_the_paper_preset_is_the_default_settings_with_no_rules() -> None:
+    assert PAPER.rules == () and PAPER.settings == PolicySettings()
+    assert [rule.name for rule in IMPROVED.rules] == [
+        "contact_gate", "turn_recovery", "retake_unbracketed", "skip_explained", "arc_exploration",
+        "realign_start", "adaptive_tolerance"]
+
+
+def test_a_policy_survives_its_record_and_names_what_is_wrong() -> None:
+    from shared.errors import ConfigError
+
+    changed = IMPROVED.replace(step_mm=10.0)
+    assert Policy.from_dict(changed.as_dict()) == changed
+    assert Policy.from_dict({"preset": "improved", "taps_per_line": 11}).rules == IMPROVED.rules
+    with pytest.raises(ConfigError, match="rule must be one of"):
+        Policy.from_dict({"rules": [{"rule": "teleport"}]})
+    with pytest.raises(ConfigError, match="contact_gate: fraction"):
+        Policy.from_dict({"rules": [{"rule": "contact_gate", "fraction": 2.0}]})
+    with pytest.raises(ConfigError, match="unknown parameters"):
+        Policy.from_dict({"rules": [{"rule": "contact_gate", "level": 2.0}]})
+    with pytest.raises(ConfigError, match="preset must be one of"):
+        preset("fast")
+
+
+def test_a_new_policy_is_composed_from_rules_without_touching_the_core() -> None:
+    cautious = Policy(PolicySettings(tolerance_mm=1.0), (r.AdaptiveTolerance(sd=4.0), r.ContactGate(0.5)),
+                      "cautious")
+    assert core.tolerance(cautious, 0.5) == 2.0
+    assert isinstance(_predicted(cautious, 1.5, sd=0.5, norm=70.0), AcceptEdge)
+    assert isinstance(_predicted(cautious, 1.5, sd=0.5, norm=50.0), CollectLine)  # below 10 + 0.5 × 100

@@ -1,0 +1,127 @@
+"""The layers stay apart: every module's imports (read with ast, including imports inside functions)
+against the rules of the architecture.
+
+    shared        imports no service, no sim, no experiments
+    sim           imports shared only (no service, no experiments)
+    services/X    imports shared, itself, and only the documented client modules of another service;
+                  never sim or experiments (the pins service and the arm bridge run on the real rig)
+    experiments   may import anything (in-process runs of sim + pins + model + the policy)
+"""
+
+from __future__ import annotations
+
+import ast
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[2]
+PACKAGES = ("shared", "sim", "services", "experiments")
+CLIENT_MODULES = {
+    "services.model.client": "the model server's client",
+    "services.model.results": "what the model's client returns",
+    "services.launcher.stack": "starting a local stack for a CLI run",
+}
+
+
+def _modules() -> Iterator[tuple[str, Path]]:
+    for package in PACKAGES:
+        for path in sorted((ROOT / package).rglob("*.py")):
+            parts = path.relative_to(ROOT).with_suffix("").parts
+            yield ".".join(p for p in parts if p != "__init__"), path
+
+
+def imports_of(path: Path) -> set[str]:
+    """Every module name ``path`` imports, absolute (relative imports resolved), at any depth."""
+    return imports_in(path.read_text(), ".".join(path.relative_to(ROOT).parts[:-1]), str(path))
+
+
+def imports_in(source: str, package: str, filename: str = "<source>") -> set[str]:
+    tree = ast.parse(source, filename=filename)
+    found: set[str] = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            found.update(alias.name for alias in node.names)
+        elif isinstance(node, ast.ImportFrom):
+            base = node.module or ""
+            if node.level:
+                up = package.split(".")[: len(package.split(".")) - node.level + 1]
+                base = ".".join([*up, base] if base else up)
+            found.add(base)
+            found.update(f"{base}.{alias.name}" for alias in node.names)
+    return found
+
+
+def _owner(module: str) -> str:
+    """The layer, or for services the service package (``services.model``); top-level tool modules of
+    ``services`` (the CLI, the bench harness) count as their own owners."""
+    parts = module.split(".")
+    if parts[0] == "services" and len(parts) > 2:
+        return ".".join(parts[:2])
+    return module if parts[0] == "services" else parts[0]
+
+
+def _is_client(imported: str) -> bool:
+    """A client module, or a name imported from one."""
+    return any(imported == c or imported.startswith(c + ".") for c in CLIENT_MODULES)
+
+
+def violation(module: str, imported: str) -> str | None:
+    """Why ``module`` may not import ``imported``, or None if it may."""
+    top = imported.split(".")[0]
+    if top not in PACKAGES:
+        return None
+    layer = module.split(".")[0]
+    if layer == "experiments":
+        return None
+    if layer == "shared":
+        return None if top == "shared" else "shared must not import services, sim or experiments"
+    if layer == "sim":
+        return None if top in ("shared", "sim") else "sim may import only shared"
+    if top in ("sim", "experiments"):
+        return "a service runs on the real rig: it must not import sim or experiments"
+    mine, theirs = _owner(module), _owner(imported)
+    if top == "shared" or theirs == mine or len(module.split(".")) == 2:
+        return None
+    if theirs == "services" or _is_client(imported):
+        return None
+    if any(c.startswith(imported + ".") for c in CLIENT_MODULES):
+        return None  # "from services.model import client"-style parents of a client module
+    return f"{theirs} internals are not a documented client module ({sorted(CLIENT_MODULES)})"
+
+
+def test_every_module_keeps_to_its_layer() -> None:
+    broken = [f"{module} imports {imported}: {why}"
+              for module, path in _modules() for imported in sorted(imports_of(path))
+              if (why := violation(module, imported)) is not None]
+    assert not broken, "\n".join(broken)
+
+
+def test_the_coordinator_service_reaches_the_model_only_through_its_client() -> None:
+    seen = {imported for module, path in _modules() if module.startswith("services.coordinator")
+            for imported in imports_of(path) if imported.startswith("services.model")}
+    assert all(_is_client(i) or i == "services.model" for i in seen), sorted(seen)
+
+
+@pytest.mark.parametrize(("module", "imported", "allowed"), [
+    ("shared.bus", "services.model.online", False),
+    ("shared.bus", "sim.rig", False),
+    ("sim.rig", "services.pins.extract", False),
+    ("sim.rig", "shared.rig_messages", True),
+    ("services.pins.server", "sim.rig", False),
+    ("services.arm.bridge", "sim.sim_arm", False),
+    ("services.coordinator.runner", "services.model.online", False),
+    ("services.coordinator.runner", "services.pins.extract", False),
+    ("services.coordinator.runner", "services.model.client", True),
+    ("services.coordinator.runner", "experiments.local", False),
+    ("experiments.local", "sim.rig", True),
+    ("services.cli", "services.model.cli", True),
+])
+def test_the_rules_themselves(module: str, imported: str, allowed: bool) -> None:
+    assert (violation(module, imported) is None) is allowed
+
+
+def test_relative_and_nested_imports_are_seen() -> None:
+    source = "def f():\n    from ..model import online\n    import sim.rig\n"
+    assert {"services.model.online", "sim.rig"} <= imports_in(source, "services.coordinator")
