@@ -3,7 +3,10 @@
 Changes to one model (set_reference, add_line, import, reset) are serialised by a per-model lock and
 written to the store before the reply; predict, info and export read the model's current revision,
 an immutable value, so a predict during an add_line sees the old or the new revision. A store file that
-failed to load blocks its name (every request on it is refused with the reason) until it is moved or fixed.
+failed to load (checksum, decoding, a non-finite or absurd value, another model's file, not a regular
+file: see store) is logged, listed in ``models/list`` under ``problems`` with the reason, left in place,
+and blocks its name (every request on it is refused with the reason) until it is moved or fixed; every
+other model serves.
 """
 
 from __future__ import annotations
@@ -17,10 +20,10 @@ import numpy as np
 
 from services.model.online import OnlineModel
 from services.model.settings import ModelSettings
-from services.model.store import SUFFIX, ModelStore
+from services.model.store import ModelStore, Unreadable, unwrap
 from shared import keys
 from shared.bus import Bus
-from shared.errors import Conflict, EdgetraceError, NotFound
+from shared.errors import Conflict, EdgetraceError, MessageError, NotFound
 from shared.keys import ModelOp
 from shared.messages import Array, Message
 from shared.model_messages import (
@@ -50,23 +53,34 @@ class ModelServer:
         self.settings = settings or ModelSettings.from_env()
         self.store = ModelStore(self.settings.store_dir)
         self._models: dict[str, OnlineModel] = {}
-        self._problems: dict[str, StoreProblem] = {}
+        self._unreadable: dict[str, Unreadable] = {}
         self._locks: dict[str, threading.Lock] = {}
         self._registry = threading.Lock()
         self._load_all()
 
     def _load_all(self) -> None:
-        for path in sorted(self.store.folder.glob(f"*{SUFFIX}")):
-            name = path.name[: -len(SUFFIX)]
+        for name, path in self.store.entries():
             try:
-                keys.check_name(name, "model file name")
-                self._models[name] = OnlineModel.from_document(
-                    path.read_bytes(), self.settings, name=name, persist=self.store.save)
-            except (OSError, EdgetraceError) as exc:
-                self._problems[name] = StoreProblem(file=str(path), error=str(exc))
-                log.error("model file %s could not be loaded and is left in place: %s", path, exc)
+                self._models[name] = self._load(name)
+            except Exception as exc:  # one bad file must never stop the others loading
+                self._report(Unreadable(name, path, _reason(exc)), exc)
         log.info("loaded %d models from %s (%d unreadable)", len(self._models), self.store.folder,
-                 len(self._problems))
+                 len(self._unreadable))
+
+    def _load(self, name: str) -> OnlineModel:
+        """The model of one store file, checked: its checksum, its values, and that it is that model."""
+        keys.check_name(name, "model file name")
+        model = OnlineModel.from_document(self.store.load(name), self.settings, persist=self.store.save)
+        if model.name != name:
+            raise MessageError(f"{self.store.path(name)} holds model {model.name!r}, not {name!r} (renamed "
+                               f"or copied?): rename it back, or import it under this name")
+        return model
+
+    def _report(self, bad: Unreadable, exc: Exception) -> None:
+        self._unreadable[bad.name] = bad
+        expected = isinstance(exc, OSError | EdgetraceError)
+        log.error("model file %s could not be loaded and is left in place: %s", bad.path, bad.reason,
+                  exc_info=None if expected else exc)
 
     def lock(self, name: str) -> threading.Lock:
         with self._registry:
@@ -81,10 +95,10 @@ class ModelServer:
         return model
 
     def _check_loadable(self, name: str) -> None:
-        problem = self._problems.get(name)
-        if problem is not None:
-            raise Conflict(f"store file {problem.file} of model {name!r} could not be loaded "
-                           f"({problem.error}); it was left in place: move or repair it, then restart",
+        bad = self._unreadable.get(name)
+        if bad is not None:
+            raise Conflict(f"store file {bad.path} of model {name!r} could not be loaded "
+                           f"({bad.reason}); it was left in place: move or repair it, then restart",
                            field="name")
 
     def set_reference(self, name: str, req: SetReferenceRequest) -> ModelInfo:
@@ -92,6 +106,7 @@ class ModelServer:
             self._check_loadable(name)
             if name in self._models:
                 raise Conflict(f"model {name!r} already has a reference; reset it first", field="name")
+            self._check_no_stray_file(name)
             model = OnlineModel(self.settings, name=name, persist=self.store.save)
             model.set_reference(req.taxels.numpy(), req.sigma_n)
             self._models[name] = model
@@ -125,16 +140,31 @@ class ModelServer:
         return ExportReply(document=self.model(name).to_document())
 
     def import_(self, name: str, req: ImportRequest) -> ModelInfo:
+        """Load a ModelDocument, or a store file (its checksum checked), as model ``name``. An existing
+        model is replaced only if the request asks to, and its file is then kept as the backup."""
         with self.lock(name):
             self._check_loadable(name)
-            model = OnlineModel.from_document(req.document, self.settings, name=name, persist=self.store.save)
-            if name in self._models and not req.replace:
-                raise Conflict(f"model {name!r} exists; import with replace to overwrite it", field="name")
-            self.store.save(name, model.to_document())
+            document, _ = unwrap(req.document)
+            model = OnlineModel.from_document(document, self.settings, name=name, persist=self.store.save)
+            current = self._models.get(name)
+            if current is not None and not req.replace:
+                raise Conflict(f"model {name!r} exists at revision {current.revision} (the document is "
+                               f"revision {model.revision}); import with replace to overwrite it (its "
+                               f"file is then kept as {self.store.backup_path(name).name})", field="name")
+            if current is None:
+                self._check_no_stray_file(name)
+            self.store.save(name, model.to_document(), backup=current is not None)
             self._models[name] = model
             return model.info()
 
+    def _check_no_stray_file(self, name: str) -> None:
+        """Refuse to create a model over a file that appeared after start-up (never overwrite it unread)."""
+        if self.store.exists(name):
+            raise Conflict(f"{self.store.path(name)} appeared after the server started and was never "
+                           f"loaded; restart the server to load it, or move it away", field="name")
+
     def reset(self, name: str, _req: Empty) -> ResetReply:
+        """Remove the model; its file is kept as the model's backup (see store)."""
         with self.lock(name):
             self._check_loadable(name)
             existed = self._models.pop(name, None) is not None
@@ -143,7 +173,9 @@ class ModelServer:
 
     def list(self, _req: Empty) -> ModelList:
         models = [m.info() for _, m in sorted(self._models.items())]
-        return ModelList(models=models, problems=[p for _, p in sorted(self._problems.items())])
+        problems = [StoreProblem(file=str(bad.path), error=bad.reason)
+                    for _, bad in sorted(self._unreadable.items())]
+        return ModelList(models=models, problems=problems)
 
     def declare(self, bus: Bus) -> None:
         """One queryable per operation, for every model name, plus the list."""
@@ -165,6 +197,13 @@ class ModelServer:
 def _by_name(handler: Callable[[str, Any], Message]) -> Callable[[str, Any], Message]:
     """Adapt ``handler(name, request)`` to a queryable handler of ``(key, request)``."""
     return lambda key, req: handler(keys.parse_model(key).name, req)
+
+
+def _reason(exc: Exception) -> str:
+    """Why a file failed, as one line: the error's own words (with its type when it is unexpected)."""
+    if isinstance(exc, EdgetraceError | OSError):
+        return str(exc)
+    return f"{type(exc).__name__}: {exc}"
 
 
 def setup(bus: Bus) -> None:
