@@ -92,14 +92,14 @@ def unwrap(data: bytes) -> tuple[bytes, bool]:
     except (msgspec.ValidationError, msgspec.DecodeError) as exc:
         if _is_bare_document(data):
             return data, False
-        raise MessageError(f"not a {FILE_FORMAT} file: {exc}") from exc
+        raise MessageError(f"neither a store file ({FILE_FORMAT}) nor a ModelDocument: {exc}") from exc
     if (file.format, file.version) != (FILE_FORMAT, FILE_VERSION):
         raise MessageError(f"store file must be {FILE_FORMAT} version {FILE_VERSION}; "
                            f"got {file.format!r} version {file.version} instead")
     digest = hashlib.sha256(file.document).hexdigest()
     if file.sha256.hex() != digest:
-        raise MessageError(f"checksum mismatch: the file says sha256 {file.sha256.hex()[:16]}…, "
-                           f"its document has {digest[:16]}… (the file was changed or damaged)")
+        raise MessageError(f"checksum mismatch: the file says sha256 {file.sha256.hex()}, its document "
+                           f"has {digest} (the file was changed or damaged)")
     return file.document, True
 
 
@@ -169,10 +169,7 @@ class ModelStore:
     def load(self, name: str) -> bytes:
         """The model's document, its checksum verified; StoreError, MessageError or OSError say why not."""
         path = self.path(name)
-        try:
-            document, checksummed = unwrap(read_regular(path))
-        except MessageError as exc:
-            raise MessageError(f"{path}: {exc.message}") from exc
+        document, checksummed = unwrap(read_regular(path))
         if not checksummed:
             log.warning("model file %s has no checksum (written before checksums); loading it after the "
                         "document's checks: its next change writes it with one", path)
