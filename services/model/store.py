@@ -86,7 +86,7 @@ def unwrap(data: bytes) -> tuple[bytes, bool]:
     """(document, checksummed) from a store file, or from a bare ModelDocument (checksummed False);
     MessageError if it is neither, or its checksum does not match."""
     if not data:
-        raise MessageError("the file is empty")
+        raise MessageError("it is empty (0 bytes)")
     try:
         file = msgspec.msgpack.decode(data, type=StoreFile)
     except (msgspec.ValidationError, msgspec.DecodeError) as exc:
