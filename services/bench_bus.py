@@ -14,8 +14,9 @@ import numpy as np
 
 from shared import keys
 from shared.bench import Measurement, summarise, time_calls
+from shared.bench_messages import TaxelsEcho
 from shared.bus import Bus, BusConfig
-from shared.messages import Array, Message, decode, encode, finite_array
+from shared.messages import Array, decode, encode
 from shared.rig_messages import N_TAXELS
 from shared.router import free_port
 from shared.service import run_service
@@ -24,16 +25,6 @@ SECTION = "bus"
 SERVICE = "bench-echo"
 REQUESTS = 2000
 QUICK_REQUESTS = 200
-
-
-class TaxelsEcho(Message):
-    """254 float64 taxels: what one tap costs on the wire."""
-
-    taxels: Array
-
-    def __post_init__(self) -> None:
-        super().__post_init__()
-        finite_array(self.taxels, "taxels", shape=(N_TAXELS,))
 
 
 def handle(req: TaxelsEcho) -> TaxelsEcho:

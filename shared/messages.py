@@ -3,13 +3,17 @@
 Every message is a ``Message`` (a msgspec Struct) with a schema version ``v``; arrays travel as
 ``Array`` = dtype + shape + raw little-endian bytes. ``decode`` validates types, shapes and finiteness
 at the boundary and raises MessageError naming the offending field, so code inside can trust its inputs.
+
+Compatibility (docs/protocol.md, "Versions"): within one schema version fields are only ever added, as
+optional ones, so unknown fields are ignored (a newer peer's extra field does not break an older one);
+a message of another version ``v`` is refused with an error naming both versions.
 """
 
 from __future__ import annotations
 
 import math
 import re
-from typing import Any, TypeVar
+from typing import Annotated, Any, TypeVar
 
 import msgspec
 import numpy as np
@@ -23,19 +27,34 @@ _UNKNOWN = re.compile(r"(?:unknown|missing required) field `(?P<name>[^`]+)`")
 _NAMED = re.compile(r"^(?P<name>[A-Za-z_][A-Za-z0-9_]*) must\b")
 
 M = TypeVar("M", bound="Message")
+Version = Annotated[int, msgspec.Meta(
+    description="schema version; a message of another version is refused (docs/protocol.md, Versions)",
+    extra_json_schema={"const": SCHEMA_VERSION})]
 
 
-class Message(msgspec.Struct, kw_only=True, forbid_unknown_fields=True):
-    """Base of every message: a msgpack map with a schema version."""
+def version_problem(v: object) -> str:
+    """The refusal of a message of schema version ``v``, naming both versions."""
+    return (f"v must be {SCHEMA_VERSION}: the message is schema version {v!r}, this side speaks version "
+            f"{SCHEMA_VERSION} only")
 
-    v: int = SCHEMA_VERSION
+
+class Message(msgspec.Struct, kw_only=True):
+    """Base of every message: a msgpack map with a schema version; unknown fields are ignored."""
+
+    v: Version = SCHEMA_VERSION
 
     def __post_init__(self) -> None:
         if self.v != SCHEMA_VERSION:
-            raise ValueError(f"v must be {SCHEMA_VERSION} (the schema version); got {self.v}")
+            raise ValueError(version_problem(self.v))
 
 
-class Array(msgspec.Struct, forbid_unknown_fields=True):
+class _Versioned(msgspec.Struct):
+    """Just the ``v`` of a message, read when a decode fails (a newer version explains the failure)."""
+
+    v: Any = SCHEMA_VERSION
+
+
+class Array(msgspec.Struct):
     """A numpy array on the wire: dtype name, shape, C-order little-endian bytes."""
 
     dtype: str
@@ -110,10 +129,21 @@ def decode(data: bytes | bytearray | memoryview, kind: type[M]) -> M:
     try:
         return msgspec.msgpack.decode(bytes(data), type=kind)
     except msgspec.ValidationError as exc:
+        version = _version_of(data)
+        if version != SCHEMA_VERSION:
+            raise MessageError(f"invalid {kind.__name__}: {version_problem(version)}", field="v") from exc
         problem, field = _locate(str(exc))
         raise MessageError(f"invalid {kind.__name__}: {problem}", field=field) from exc
     except msgspec.DecodeError as exc:
         raise MessageError(f"{kind.__name__} is not valid msgpack: {exc}") from exc
+
+
+def _version_of(data: bytes | bytearray | memoryview) -> object:
+    """The top-level ``v`` of a msgpack map (the current version if absent or unreadable)."""
+    try:
+        return msgspec.msgpack.decode(bytes(data), type=_Versioned).v
+    except msgspec.MsgspecError:
+        return SCHEMA_VERSION
 
 
 def _locate(text: str) -> tuple[str, str | None]:

@@ -90,7 +90,7 @@ class PredictionBatchReply(Message):
     revision: int
 
 
-class LineRecord(msgspec.Struct, forbid_unknown_fields=True):
+class LineRecord(msgspec.Struct):
     """One line in a model: its φ, the edge position found along it, and when it was added."""
 
     phi: float
@@ -134,7 +134,7 @@ class ResetReply(Message):
     removed: bool
 
 
-class StoreProblem(msgspec.Struct, forbid_unknown_fields=True):
+class StoreProblem(msgspec.Struct):
     """A store file that could not be loaded (left in place)."""
 
     file: str

@@ -105,7 +105,6 @@ BAD_REQUESTS: list[tuple[str, dict[str, Any], str, str]] = [
     ("tap", {"pose": {"x_mm": "far", "y_mm": 0.0}}, "bad_message", "Expected `float`, got `str`"),
     ("move", {"pose": [0.0, 0.0]}, "bad_message", "Expected `object`, got `array`"),
     ("tap", {"pose": {"x_mm": 0.0}}, "bad_message", "missing required field `y_mm`"),
-    ("tap", {"pose": {"x_mm": 0.0, "y_mm": 0.0}, "speed": 9}, "bad_message", "unknown field `speed`"),
     ("tap", {"pose": {"x_mm": 0.0, "y_mm": 0.0}, "depth_mm": 12.0}, "bad_message",
      "depth_mm must be in (0, 10]"),
     ("tap", {"pose": {"x_mm": 80.0, "y_mm": 0.0}}, "unsafe", "x_max_mm = 50"),

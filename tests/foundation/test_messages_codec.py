@@ -48,7 +48,6 @@ def _raw(doc: object) -> bytes:
         (_raw({"pose": {"x_mm": "a", "y_mm": 1.0}}), "pose.x_mm", "Expected `float`"),
         (_raw({"pose": {"x_mm": math.nan, "y_mm": 1.0}}), "pose.x_mm", "must be finite"),
         (_raw({"pose": {"x_mm": 1.0, "y_mm": 1.0}, "depth_mm": 50.0}), "depth_mm", "must be in (0, 10]"),
-        (_raw({"pose": {"x_mm": 1.0, "y_mm": 1.0}, "speed": 3}), "speed", "unknown field"),
         (_raw({"depth_mm": 1.0}), "pose", "missing required field"),
         (_raw({"v": 2, "pose": {"x_mm": 1.0, "y_mm": 1.0}}), "v", "schema version"),
     ],

@@ -77,7 +77,6 @@ def _bad_requests() -> dict[str, tuple[str, str, bytes, type]]:
         "NaN": ("a", "predict", _raw(taxels=Array.of(nan)), PredictRequest),
         "line of inf": ("a", "add_line", _line(np.full((3, 254), np.inf), POSITIONS[:3]), AddLineRequest),
         "not msgpack": ("a", "predict", b"\xc1\xc1", PredictRequest),
-        "unknown field": ("a", "predict", _raw(taxels=ok, extra=1), PredictRequest),
         "empty line": ("a", "add_line", _line(np.zeros((0, 254)), np.zeros(0)), AddLineRequest),
         "1-tap line": ("a", "add_line", _line(np.zeros((1, 254)), np.zeros(1)), AddLineRequest),
         "positions not increasing": ("a", "add_line", _line(z3, np.array([2.0, 1.0, 0.0])), AddLineRequest),
