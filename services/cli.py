@@ -17,6 +17,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "run": ("services.coordinator.cli_run", "trace one stimulus end to end"),
     "offline": ("services.coordinator.cli_offline", "the paper's offline test (Table I)"),
     "paper": ("services.coordinator.cli_paper", "every experiment of the paper beside its figures"),
+    "schema": ("services.cli_schema", "regenerate docs/schema/*.json and docs/protocol.md's tables"),
 }
 
 

@@ -1,0 +1,206 @@
+"""The wire protocol described once, as data: every key expression, who serves it, its request and reply
+types, its side effects and its errors. docs/protocol.md's tables and docs/schema/*.json are generated
+from this description (shared/schema.py), and tests check it covers every builder of shared/keys.py.
+"""
+
+from __future__ import annotations
+
+import inspect
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Literal
+
+from shared import keys
+from shared.bench_messages import TaxelsEcho
+from shared.coordinator_messages import RunProgress, RunReply, RunRequest, RunStatus
+from shared.messages import ErrorReply, Message
+from shared.model_messages import (
+    AddLineRequest,
+    ExportReply,
+    ImportRequest,
+    LineReply,
+    ModelDocument,
+    ModelInfo,
+    ModelList,
+    PredictBatchRequest,
+    PredictionBatchReply,
+    PredictionReply,
+    PredictRequest,
+    ResetReply,
+    SetReferenceRequest,
+)
+from shared.rig_messages import (
+    Empty,
+    Frame,
+    MoveRequest,
+    NeutralReply,
+    PoseReply,
+    StopRequest,
+    TapEvent,
+    TapReply,
+    TapRequest,
+    TapTaxels,
+    TaxelsRequest,
+    Truth,
+)
+from shared.sim_messages import SetStimulus
+
+Kind = Literal["queryable", "publication", "liveliness"]
+
+ARM = "sim (`python -m sim`) or ABB bridge (`python -m services.arm`)"
+MODEL = "model server (`python -m services.model`)"
+PINS = "pins (`python -m services.pins`)"
+SIM = "sim (`python -m sim`)"
+COORDINATOR = "coordinator (`python -m services.coordinator`)"
+MODEL_NAME = ("not_found", "no model of that name (set_reference or import creates one)")
+MODEL_FILE = ("conflict", "the model's store file failed to load at start (the message names the file)")
+
+
+@dataclass(frozen=True)
+class Endpoint:
+    """One key expression of the protocol.
+
+    ``builder`` is the shared.keys function that builds it and ``fixed`` its arguments that are constant
+    here (an operation); the others are the key's variable segments. ``reply`` is what a publication
+    carries. ``keyed`` names the variable segment the server reads from the query's key (one model, one
+    tap), so a wildcard there is refused. ``errors`` are (code, when) beyond a malformed request.
+    """
+
+    builder: Callable[..., str]
+    kind: Kind
+    server: str
+    summary: str
+    request: type[Message] | None = None
+    reply: type[Message] | None = None
+    side_effect: str = ""
+    fixed: dict[str, str] = field(default_factory=dict)
+    keyed: str = ""
+    errors: tuple[tuple[str, str], ...] = ()
+
+    def variables(self) -> list[str]:
+        """The builder's parameters that are segments of the key (not fixed here)."""
+        return [p for p in inspect.signature(self.builder).parameters if p not in self.fixed]
+
+    def pattern(self) -> str:
+        """The key with ``{name}`` for each variable segment, built by the real builder."""
+        samples = {p: _sample(i) for i, p in enumerate(self.variables())}
+        key = self.builder(**self.fixed, **samples)
+        for name, sample in samples.items():
+            key = key.replace(str(sample), "{" + name + "}")
+        return key
+
+
+def _sample(index: int) -> str:
+    """A value no key contains otherwise, valid both as a name and as a tap id."""
+    return str(987654320 + index)
+
+
+def _arm(op: keys.ArmOp, request: type[Message], side_effect: str, summary: str,
+         errors: tuple[tuple[str, str], ...]) -> Endpoint:
+    return Endpoint(keys.arm, "queryable", ARM, summary, request, PoseReply if op != "tap" else TapReply,
+                    side_effect, {"op": op.value}, errors=errors)
+
+
+def _model(op: keys.ModelOp, request: type[Message], reply: type[Message], summary: str,
+           side_effect: str = "", errors: tuple[tuple[str, str], ...] = ()) -> Endpoint:
+    return Endpoint(keys.model, "queryable", MODEL, summary, request, reply, side_effect, {"op": op.value},
+                    keyed="name", errors=(MODEL_NAME, MODEL_FILE, *errors))
+
+
+_UNSAFE = ("unsafe", "the pose is outside the rig's safety limits, or a stop is in force (field `stopped`)")
+_HARDWARE = ("hardware", "the controller or simulator failed (the message says how)")
+
+ENDPOINTS: tuple[Endpoint, ...] = (
+    _arm(keys.ArmOp.MOVE, MoveRequest, "moves the arm", "move the sensor to a pose above the work surface",
+         (_UNSAFE, _HARDWARE)),
+    _arm(keys.ArmOp.TAP, TapRequest, "moves the arm down and back; publishes tap events (and frames)",
+         "tap: move above the pose, press to the depth, retract; the reply gives the tap's id",
+         (_UNSAFE, _HARDWARE)),
+    _arm(keys.ArmOp.POSE, Empty, "", "the pose the arm holds", (_HARDWARE,)),
+    _arm(keys.ArmOp.STOP, StopRequest, "latches a stop: every later motion is refused until clear",
+         "stop the arm now", (("hardware", "the stop is in force but the pose is not known yet"),)),
+    _arm(keys.ArmOp.CLEAR, Empty, "clears the stop latch", "allow motion again after a stop", (_HARDWARE,)),
+    Endpoint(keys.tap_events, "publication", ARM, "a tap's start, end or failure (lossless)",
+             reply=TapEvent),
+    Endpoint(keys.frames, "publication", SIM, "every camera frame of a tap, between its start and end "
+             "events (lossless; a real rig's camera is read by the pins service directly)", reply=Frame),
+    Endpoint(keys.tap_taxels, "queryable", PINS, "the taxels of one tap, waiting (at most `timeout_s`) "
+             "until the tap is complete", TaxelsRequest, TapTaxels, keyed="tap_id", errors=(
+                 ("invalid_name", "the last segment is not a non-negative integer"),
+                 ("not_found", "no start event was seen for that tap, or it is no longer kept"),
+                 ("timeout", "the tap did not complete within `timeout_s`"),
+                 ("conflict", "the tap could not be extracted (no neutral, no frame 0)"),
+                 ("no_frames", "the tap ended without a single frame"),
+                 ("bad_frame", "a frame of the tap had the wrong size or dtype, or was blank"),
+                 ("too_few_pins", "a frame of the tap showed too few pins to track"))),
+    Endpoint(keys.neutral, "queryable", PINS, "recapture the neutral (no-contact) frame", Empty,
+             NeutralReply, "replaces the neutral frame every later tap is measured against", errors=(
+                 ("not_found", "no frame seen yet: the next tap's frame 0 becomes the neutral"),
+                 ("too_few_pins", "the frame shows too few pins"))),
+    Endpoint(keys.sim_truth, "queryable", SIM, "the stimulus outline, for scoring only", Empty, Truth),
+    Endpoint(keys.sim_stimulus, "queryable", SIM, "load a stimulus (and reseed the sim)", SetStimulus, Truth,
+             "replaces the simulated world and restarts its random draws", errors=(
+                 ("bad_config", "not a built-in name, a valid JSON stimulus, or 'none'"),)),
+    Endpoint(keys.coordinator, "queryable", COORDINATOR, "trace one contour; replies when the run ends "
+             "(seconds to minutes: use a long query timeout)", RunRequest, RunReply,
+             "drives the arm, resets and trains the model it names, writes a run record",
+             {"op": keys.CoordinatorOp.RUN.value}, errors=(
+                 ("conflict", "a run is already going on this rig"),
+                 ("bad_config", "a settings field is wrong, or a stimulus was named on a rig with no sim"),
+                 ("hardware", "the arm or sim failed (any error of a service the run drives ends the "
+                  "run and is replied with that service's code)"))),
+    Endpoint(keys.coordinator, "queryable", COORDINATOR, "whether a run is going, and its last step",
+             Empty, RunStatus, fixed={"op": keys.CoordinatorOp.STATUS.value}),
+    Endpoint(keys.coordinator, "publication", COORDINATOR, "one per step of a run, and one at its end",
+             reply=RunProgress, fixed={"op": keys.CoordinatorOp.PROGRESS.value}),
+    _model(keys.ModelOp.SET_REFERENCE, SetReferenceRequest, ModelInfo,
+           "create a model from its reference tap (r = 0, φ = 0)", "creates the model and its store file",
+           (("conflict", "the model exists (reset it first)"),)),
+    _model(keys.ModelOp.ADD_LINE, AddLineRequest, LineReply,
+           "label a line of taps by dissimilarity and add it if it brackets the edge",
+           "adds the line, refits, writes the store file (revision + 1)",
+           (("conflict", "the model has no reference tap"),
+            ("bad_message", "positions not strictly increasing, or fewer than 2 taps"),
+            ("numerical", "the covariance stayed singular (the model is unchanged)"),
+            ("store", "the store file could not be written (the model is unchanged)"))),
+    _model(keys.ModelOp.PREDICT, PredictRequest, PredictionReply, "(r, φ) of one tap, with r's uncertainty",
+           errors=(("conflict", "the model has no line yet (a reference alone cannot predict)"),)),
+    _model(keys.ModelOp.PREDICT_BATCH, PredictBatchRequest, PredictionBatchReply,
+           "predict k taps at once: one array per quantity, row i for tap i",
+           errors=(("conflict", "the model has no line yet"),)),
+    _model(keys.ModelOp.INFO, Empty, ModelInfo, "size, hyperparameters, revision and lines of a model"),
+    _model(keys.ModelOp.EXPORT, Empty, ExportReply, "the whole model as one ModelDocument "
+           "(msgpack bytes inside the msgpack reply)"),
+    _model(keys.ModelOp.IMPORT, ImportRequest, ModelInfo, "load a ModelDocument under this name",
+           "creates or (with replace) overwrites the model and its store file",
+           (("conflict", "the model exists and replace is false"),
+            ("bad_message", "the document is not a valid ModelDocument"),
+            ("store", "the store file could not be written"))),
+    _model(keys.ModelOp.RESET, Empty, ResetReply, "delete a model (removed = whether there was one)",
+           "deletes the model and its store file"),
+    Endpoint(keys.models_list, "queryable", MODEL, "every model the server holds, and store files it could "
+             "not load", Empty, ModelList),
+    Endpoint(keys.bench, "queryable", "`edgetrace bench` (`python -m services.bench_bus`, only while the "
+             "bench runs)", "echo 254 taxels back negated (bus round-trip benchmark)", TaxelsEcho, TaxelsEcho,
+             fixed={"name": "echo"}),
+    Endpoint(keys.alive, "liveliness", "every service, under its service name", "liveliness token: present "
+             "while the process runs (service names: router, model, pins, sim, arm, coordinator, bench-echo; "
+             "instance: host-pid unless EDGETRACE_INSTANCE is set)"),
+)
+
+SELECTORS: dict[Callable[[], str], str] = {
+    keys.alive_all: "every liveliness token (`session.liveliness().get` or a liveliness subscriber)",
+}
+
+# Messages that travel inside others or in files rather than as a key's request or reply.
+CARRIED: tuple[type[Message], ...] = (ErrorReply, ModelDocument)
+
+
+def message_types() -> list[type[Message]]:
+    """Every top-level message of the protocol, in document order, each once."""
+    found: list[type[Message]] = []
+    for endpoint in ENDPOINTS:
+        for kind in (endpoint.request, endpoint.reply):
+            if kind is not None and kind not in found:
+                found.append(kind)
+    return found + [k for k in CARRIED if k not in found]
