@@ -37,7 +37,8 @@ def array(values: np.ndarray) -> dict:
 
 def numpy(value: dict) -> np.ndarray:
     """The protocol's {dtype, shape, data} as a numpy array."""
-    return np.frombuffer(value["data"], dtype=np.dtype(value["dtype"]).newbyteorder("<")).reshape(value["shape"])
+    dtype = np.dtype(value["dtype"]).newbyteorder("<")
+    return np.frombuffer(value["data"], dtype=dtype).reshape(value["shape"])
 
 
 def query(session: zenoh.Session, key: str, payload: bytes, timeout_s: float = 10.0) -> dict:
@@ -48,6 +49,8 @@ def query(session: zenoh.Session, key: str, payload: bytes, timeout_s: float = 1
     reply = replies[0]
     if reply.ok is not None:
         return msgpack.unpackb(reply.ok.payload.to_bytes())
+    if reply.err is None:
+        raise ConnectionError(f"{key}: a reply with neither a result nor an error")
     raw = reply.err.payload.to_bytes()
     try:
         error = msgpack.unpackb(raw)
