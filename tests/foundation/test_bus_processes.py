@@ -109,7 +109,8 @@ def test_a_malformed_message_gets_an_error_reply_and_the_service_keeps_serving(e
     assert garbage.code == "bad_message" and "not valid msgpack" in garbage.message
 
     wrong_type = _raw_query(bus, key("alpha", "echo"), encode(Pose(x_mm=1.0, y_mm=2.0)))
-    assert (wrong_type.code, wrong_type.field) == ("bad_message", "x_mm")
+    assert (wrong_type.code, wrong_type.field) == ("bad_message", "values")  # unknown fields are ignored
+    assert "missing required field" in wrong_type.message
 
     nan = struct.pack("<2d", 1.0, math.nan)
     not_finite = msgpack.packb({"values": {"dtype": "float64", "shape": [2], "data": nan}})

@@ -136,12 +136,15 @@ def test_every_array_field_has_its_shape_documented() -> None:
 
 
 def _codes() -> set[str]:
+    """Codes of every error the services can reply with (defined in ERROR_MODULES, whatever else is
+    imported: the launcher's own errors never travel), and the bus's fallback."""
     for module in ERROR_MODULES:
         importlib.import_module(module)
     found, todo = set(), [EdgetraceError]
     while todo:
         cls = todo.pop()
-        found.add(cls.code)
+        if cls.__module__ in ERROR_MODULES:
+            found.add(cls.code)
         todo.extend(cls.__subclasses__())
     return found | {"internal"}
 
