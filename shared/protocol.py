@@ -52,6 +52,7 @@ MODEL = "model server (`python -m services.model`)"
 PINS = "pins (`python -m services.pins`)"
 SIM = "sim (`python -m sim`)"
 COORDINATOR = "coordinator (`python -m services.coordinator`)"
+MODEL_KEY = ("invalid_name", "the name segment is not a valid name, or is a wildcard")
 MODEL_NAME = ("not_found", "no model of that name (set_reference or import creates one)")
 MODEL_FILE = ("conflict", "the model's store file failed to load at start (the message names the file)")
 
@@ -62,8 +63,8 @@ class Endpoint:
 
     ``builder`` is the shared.keys function that builds it and ``fixed`` its arguments that are constant
     here (an operation); the others are the key's variable segments. ``reply`` is what a publication
-    carries. ``keyed`` names the variable segment the server reads from the query's key (one model, one
-    tap), so a wildcard there is refused. ``errors`` are (code, when) beyond a malformed request.
+    carries. ``keyed`` says what the server reads from the query's key ("model", "tap"): the key must
+    name exactly one, so a wildcard there is refused. ``errors`` are (code, when) beyond a malformed request.
     """
 
     builder: Callable[..., str]
@@ -103,8 +104,10 @@ def _arm(op: keys.ArmOp, request: type[Message], side_effect: str, summary: str,
 
 def _model(op: keys.ModelOp, request: type[Message], reply: type[Message], summary: str,
            side_effect: str = "", errors: tuple[tuple[str, str], ...] = ()) -> Endpoint:
+    needs_model = op not in (keys.ModelOp.SET_REFERENCE, keys.ModelOp.IMPORT, keys.ModelOp.RESET)
+    known = (MODEL_NAME,) if needs_model else ()
     return Endpoint(keys.model, "queryable", MODEL, summary, request, reply, side_effect, {"op": op.value},
-                    keyed="name", errors=(MODEL_NAME, MODEL_FILE, *errors))
+                    keyed="model", errors=(MODEL_KEY, *known, MODEL_FILE, *errors))
 
 
 _UNSAFE = ("unsafe", "the pose is outside the rig's safety limits, or a stop is in force (field `stopped`)")
@@ -125,10 +128,10 @@ ENDPOINTS: tuple[Endpoint, ...] = (
     Endpoint(keys.frames, "publication", SIM, "every camera frame of a tap, between its start and end "
              "events (lossless; a real rig's camera is read by the pins service directly)", reply=Frame),
     Endpoint(keys.tap_taxels, "queryable", PINS, "the taxels of one tap, waiting (at most `timeout_s`) "
-             "until the tap is complete", TaxelsRequest, TapTaxels, keyed="tap_id", errors=(
+             "until the tap is complete", TaxelsRequest, TapTaxels, keyed="tap", errors=(
                  ("invalid_name", "the last segment is not a non-negative integer"),
-                 ("not_found", "no start event was seen for that tap, or it is no longer kept"),
-                 ("timeout", "the tap did not complete within `timeout_s`"),
+                 ("not_found", "the tap is no longer kept (the pins service keeps the last `keep_taps`)"),
+                 ("timeout", "the tap did not complete within `timeout_s` (or was never seen)"),
                  ("conflict", "the tap could not be extracted (no neutral, no frame 0)"),
                  ("no_frames", "the tap ended without a single frame"),
                  ("bad_frame", "a frame of the tap had the wrong size or dtype, or was blank"),

@@ -174,15 +174,15 @@ def _wildcard(e: Endpoint) -> str:
     assert e.request is not None
     default = _default_request(e.request)
     if e.keyed:
-        return f"a wildcard: `invalid_name` (the key must name one `{e.keyed}`); no payload: {default}"
-    return f"answered as an exact query; no payload: {default}"
+        return f"a wildcard: `invalid_name` (the key must name one {e.keyed}); no payload: {default}"
+    return f"answered by every server the expression reaches; no payload: {default}"
 
 
 def _default_request(kind: type[Message]) -> str:
     required = [f.name for f in mi.type_info(kind).fields if f.required]  # type: ignore[attr-defined]
     if required:
         return f"`bad_message` (field `{required[0]}`)"
-    return f"the default {kind.__name__}"
+    return f"the same as {kind.__name__} with its defaults"
 
 
 def _endpoints() -> str:
