@@ -273,3 +273,8 @@ def test_bytes_travel_as_msgpack_bin_and_validate_as_base64() -> None:
     _validator(ExportReply).validate(schema.to_json_form(wire))
     with pytest.raises(jsonschema.ValidationError):
         _validator(ExportReply).validate({"v": 1, "document": 5})
+
+
+def test_the_empty_request_is_the_four_bytes_the_document_gives() -> None:
+    assert encode(Empty()) == bytes.fromhex("81a17601")
+    assert "`81 a1 76 01`" in DOC.read_text()
