@@ -1,5 +1,10 @@
-"""Serves one rig's arm keys (move, tap, pose, stop, clear) and publishes its tap events from any Arm
-backend, so the ABB bridge and the sim service answer with the same keys, messages and errors.
+"""Serves one rig's arm keys (move, tap, unwind, pose, stop, clear, lease, release) and publishes its tap
+events from any Arm backend, so the ABB bridge and the sim service answer with the same keys, messages and
+errors.
+
+The rig lease (``shared.lease``) is arbitrated here: while it is held, move, tap, unwind and clear need its
+lease_id (Conflict naming the holder otherwise); stop and pose are served to anyone. A hardware error
+during a motion latches in the arm: every motion is refused (``unsafe``, field ``fault``) until clear.
 
 A tap gets its id when it starts (above the pose, before the press): ``start`` is published then,
 ``end`` after the retract (with the number of frames the backend published), or ``failed`` if anything
@@ -19,16 +24,22 @@ from shared import keys
 from shared.arm import Arm
 from shared.bus import Bus
 from shared.errors import EdgetraceError, HardwareError
+from shared.lease import LeaseTable
 from shared.messages import Message
 from shared.rig_messages import (
+    ClearRequest,
     Empty,
+    LeaseReply,
+    LeaseRequest,
     MoveRequest,
     Pose,
     PoseReply,
+    ReleaseRequest,
     StopRequest,
     TapEvent,
     TapReply,
     TapRequest,
+    UnwindRequest,
 )
 
 log = logging.getLogger(__name__)
@@ -38,43 +49,67 @@ class ArmServer:
     """The arm keys of one rig, served from ``arm``; events go to ``publish``."""
 
     def __init__(self, arm: Arm, publish: Callable[[Message], None], *,
-                 clock: Callable[[], float] = time.time) -> None:
+                 clock: Callable[[], float] = time.time, leases: LeaseTable | None = None) -> None:
         self.arm = arm
         self.publish = publish
         self.clock = clock
+        self.leases = leases or LeaseTable()
         self._ids = itertools.count(1)
         self._ids_lock = threading.Lock()
 
     def declare(self, bus: Bus, rig: str) -> None:
-        """Declare the five queryables of ``rig``."""
+        """Declare the eight queryables of ``rig`` and watch liveliness for the lease."""
+        bus.watch_alive(self.leases.on_alive)
         bus.serve(keys.arm(rig, keys.ArmOp.MOVE), MoveRequest, self.move)
         bus.serve(keys.arm(rig, keys.ArmOp.TAP), TapRequest, self.tap)
+        bus.serve(keys.arm(rig, keys.ArmOp.UNWIND), UnwindRequest, self.unwind)
         bus.serve(keys.arm(rig, keys.ArmOp.POSE), Empty, self.pose)
         bus.serve(keys.arm(rig, keys.ArmOp.STOP), StopRequest, self.stop)
-        bus.serve(keys.arm(rig, keys.ArmOp.CLEAR), Empty, self.clear)
+        bus.serve(keys.arm(rig, keys.ArmOp.CLEAR), ClearRequest, self.clear)
+        bus.serve(keys.arm(rig, keys.ArmOp.LEASE), LeaseRequest, self.lease)
+        bus.serve(keys.arm(rig, keys.ArmOp.RELEASE), ReleaseRequest, self.release)
+
+    def _reply(self, pose: Pose) -> PoseReply:
+        return PoseReply(pose=pose, stopped=self.arm.stopped, fault=self.arm.fault, holder=self.leases.holder)
 
     def move(self, request: MoveRequest) -> PoseReply:
-        return PoseReply(pose=self.arm.move(request.pose), stopped=self.arm.stopped)
+        self.leases.check(request.lease_id, "move")
+        return self._reply(self.arm.move(request.pose))
+
+    def unwind(self, request: UnwindRequest) -> PoseReply:
+        self.leases.check(request.lease_id, "unwind")
+        return self._reply(self.arm.unwind(request.turns))
 
     def pose(self, _request: Empty) -> PoseReply:
-        return PoseReply(pose=self.arm.pose(), stopped=self.arm.stopped)
+        return self._reply(self.arm.pose())
 
     def stop(self, request: StopRequest) -> PoseReply:
         """Latch the stop first (no I/O, so a tap in progress cannot hold it up), then reply with the
-        last pose known."""
+        last pose known. Served to anyone, lease or not."""
         self.arm.stop(request.reason)
         log.warning("stop requested%s", f": {request.reason}" if request.reason else "")
         known = self.arm.known_pose()
         if known is None:
             raise HardwareError("the stop is in force, but the arm's pose is not known yet (no controller)")
-        return PoseReply(pose=known, stopped=True)
+        return self._reply(known)
 
-    def clear(self, _request: Empty) -> PoseReply:
+    def clear(self, request: ClearRequest) -> PoseReply:
+        self.leases.check(request.lease_id, "clear")
+        fault = self.arm.fault
         self.arm.clear()
-        log.info("stop cleared")
-        return PoseReply(pose=self.arm.pose(), stopped=False)
+        log.info("stop cleared%s", f" (it held a hardware fault: {fault})" if fault else "")
+        return self._reply(self.arm.pose())
+
+    def lease(self, request: LeaseRequest) -> LeaseReply:
+        granted = self.leases.acquire(request.holder, request.alive_key)
+        return LeaseReply(lease_id=granted.lease_id, holder=granted.holder)
+
+    def release(self, request: ReleaseRequest) -> LeaseReply:
+        released = self.leases.release(request.lease_id)
+        return LeaseReply(lease_id=released.lease_id, holder=released.holder)
 
     def tap(self, request: TapRequest) -> TapReply:
+        self.leases.check(request.lease_id, "tap")
         started: list[tuple[int, float]] = []
 
         def on_press(above: Pose) -> int:

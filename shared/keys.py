@@ -3,6 +3,7 @@
 Layout (``{prefix}`` is ``edgetrace/@v1``):
 
     {prefix}/rig/{rig}/arm/{move|tap|pose|stop|clear}   queryables of the arm bridge or the sim
+    {prefix}/rig/{rig}/arm/{unwind|lease|release}        queryables of the same: unwind, the rig lease
     {prefix}/rig/{rig}/arm/tap_event                     publications: tap start / end
     {prefix}/rig/{rig}/camera/frames                     publications: rendered or captured frames
     {prefix}/rig/{rig}/tactip/taps/{tap_id}              queryable: the 254 taxels of one tap
@@ -37,6 +38,9 @@ class ArmOp(StrEnum):
     POSE = "pose"
     STOP = "stop"
     CLEAR = "clear"
+    UNWIND = "unwind"
+    LEASE = "lease"
+    RELEASE = "release"
 
 
 class ModelOp(StrEnum):

@@ -6,6 +6,9 @@ from __future__ import annotations
 import math
 from typing import Literal
 
+from shared import keys
+from shared.errors import EdgetraceError
+from shared.limits import check_tap_depth, check_unwind_turns
 from shared.messages import Array, Message, check_finite
 
 N_PINS = 127
@@ -24,20 +27,87 @@ class Pose(Message):
         check_finite(x_mm=self.x_mm, y_mm=self.y_mm, theta_rad=self.theta_rad)
 
 
+def _check_lease_id(lease_id: str | None) -> None:
+    if lease_id is not None and not 0 < len(lease_id) <= 64:
+        raise ValueError(f"lease_id must be 1-64 characters, or absent; got {lease_id!r}")
+
+
 class MoveRequest(Message):
-    pose: Pose
-
-
-class TapRequest(Message):
-    """Move above ``pose``, press to the tap depth (the rig's setting unless given) and back."""
+    """Move to ``pose`` at the approach height. ``lease_id``: the rig's lease, required while one is held."""
 
     pose: Pose
-    depth_mm: float | None = None
+    lease_id: str | None = None
 
     def __post_init__(self) -> None:
         super().__post_init__()
-        if self.depth_mm is not None and not (math.isfinite(self.depth_mm) and 0.0 < self.depth_mm <= 10.0):
-            raise ValueError(f"depth_mm must be in (0, 10] mm; got {self.depth_mm}")
+        _check_lease_id(self.lease_id)
+
+
+class TapRequest(Message):
+    """Move above ``pose``, press to the tap depth (the rig's setting unless given) and back.
+    ``lease_id``: the rig's lease, required while one is held."""
+
+    pose: Pose
+    depth_mm: float | None = None
+    lease_id: str | None = None
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if self.depth_mm is not None:
+            check_tap_depth(self.depth_mm)
+        _check_lease_id(self.lease_id)
+
+
+class UnwindRequest(Message):
+    """Lift, turn the sensor by ``turns`` whole turns (θ += 2π·turns) in legs within the per-move limit,
+    and come back down at the same x, y. ``lease_id``: the rig's lease, required while one is held."""
+
+    turns: int
+    lease_id: str | None = None
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        check_unwind_turns(self.turns)
+        _check_lease_id(self.lease_id)
+
+
+class ClearRequest(Message):
+    """Lift a stop or a latched hardware fault. ``lease_id``: the rig's lease, required while one is held."""
+
+    lease_id: str | None = None
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        _check_lease_id(self.lease_id)
+
+
+class LeaseRequest(Message):
+    """Acquire the rig's lease for ``holder`` (a name for people: "coordinator@host pid 123"), freed when
+    the liveliness token at ``alive_key`` (the holder's own) goes."""
+
+    holder: str
+    alive_key: str
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if not 0 < len(self.holder) <= 120 or not self.holder.isprintable():
+            raise ValueError(f"holder must be 1-120 printable characters; got {self.holder[:130]!r}")
+        try:
+            keys.parse_alive(self.alive_key)
+        except EdgetraceError as exc:
+            shape = keys.alive("service", "instance")
+            raise ValueError(f"alive_key must be a liveliness token key ({shape}); {exc}") from None
+
+
+class LeaseReply(Message):
+    """The lease granted (or released): its id, to carry in every motion request, and its holder."""
+
+    lease_id: str
+    holder: str
+
+
+class ReleaseRequest(Message):
+    lease_id: str
 
 
 class Empty(Message):
@@ -49,10 +119,14 @@ class StopRequest(Message):
 
 
 class PoseReply(Message):
-    """The pose the arm reached (or holds); ``stopped`` is true while a stop is in force."""
+    """The pose the arm reached (or holds), θ unwrapped; ``stopped`` is true while motion is held (a stop,
+    or a latched hardware fault, whose message ``fault`` gives) until arm/clear; ``holder`` names the
+    lease's holder ("" when no lease is held)."""
 
     pose: Pose
     stopped: bool = False
+    fault: str = ""
+    holder: str = ""
 
 
 class TapReply(Message):

@@ -13,6 +13,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from collections.abc import Mapping
+from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -20,6 +21,7 @@ import numpy as np
 
 from shared.config import from_env
 from shared.errors import SafetyError
+from shared.limits import TAP_DEPTH_TEXT, check_tap_depth, is_tap_depth
 from shared.messages import Array
 from shared.rig_messages import Pose, Truth
 from sim import stimuli
@@ -60,7 +62,7 @@ class SimSettings:
             ("width", 64 <= self.width <= 640, "in [64, 640] px"),
             ("height", 64 <= self.height <= 480, "in [64, 480] px"),
             ("frames_per_tap", 5 <= self.frames_per_tap <= 60, "in [5, 60]"),
-            ("depth_mm", 0 < self.depth_mm <= 10, "in (0, 10] mm"),
+            ("depth_mm", is_tap_depth(self.depth_mm), TAP_DEPTH_TEXT),
             ("clearance_mm", 0.2 <= self.clearance_mm <= 20, "in [0.2, 20] mm"),
             ("noise_scale", 0 <= self.noise_scale <= 10, "in [0, 10]"),
             ("pin_noise_px", 0 <= self.pin_noise_px <= 10, "in [0, 10] px"),
@@ -191,8 +193,7 @@ class SimRig:
         check_pose(pose)
         reached = self._reached(pose)
         depth = s.depth_mm if depth_mm is None else float(depth_mm)
-        if not (math.isfinite(depth) and 0 < depth <= 10):
-            raise SafetyError(f"tap depth must be in (0, 10] mm; got {depth}", field="depth_mm")
+        check_tap_depth(depth, "tap depth", partial(SafetyError, field="depth_mm"))
         if s.noise_scale > 0:
             depth += float(self._robot_rng.normal(0.0, s.depth_jitter_mm * s.noise_scale))
         # the press goes down and up through the same heights: the mechanics of each height once

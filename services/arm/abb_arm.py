@@ -2,13 +2,19 @@
 
 Every motion is planned as straight legs and the whole plan is checked against the limits before the
 first byte is sent. A leg that fails (socket lost, timeout, refused) is never resent: the pose becomes
-unknown, the arm reconnects and reads it, and any later motion starts from the pose read (retracting to
-the approach height first, if the failed leg left the sensor pressed in).
+unknown, the arm reconnects and reads it, and the fault latches (every motion refused until clear);
+after clear, the next motion starts from the pose read (retracting to the approach height first, if the
+failed leg left the sensor pressed in).
+
+θ is tracked unwrapped: the controller's quaternions cannot tell turns apart, so each pose read is taken
+as the θ nearest the last one tracked. At the first connect that is the θ in (−180°, 180°] — the bridge
+assumes axis 6 is not wound by a turn when it starts (unwind it on the pendant if it is).
 """
 
 from __future__ import annotations
 
 import logging
+import math
 import threading
 import time
 from dataclasses import dataclass
@@ -20,6 +26,7 @@ from services.arm.errors import ConnectionLost, ControllerUnreachable
 from services.arm.settings import ArmSettings
 from shared.arm import Arm, OnPress, Tapped
 from shared.errors import HardwareError
+from shared.limits import check_unwind_turns, unwind_angles
 from shared.rig_messages import Pose
 
 log = logging.getLogger(__name__)
@@ -29,11 +36,13 @@ Z_TOLERANCE_MM = 0.05  # a pose this close to the approach height needs no retra
 
 @dataclass(frozen=True)
 class Leg:
-    """One straight MoveL of a plan; ``retract`` legs run even while a stop is in force."""
+    """One straight MoveL of a plan, ending at unwrapped ``theta_rad``; ``retract`` legs run even while a
+    stop is in force."""
 
     name: str
     target: CartesianPose
     speed_mm_s: float
+    theta_rad: float
     retract: bool = False
 
 
@@ -49,6 +58,7 @@ class AbbArm(Arm):
         self._lock = threading.RLock()
         self._current: CartesianPose | None = None  # None: unknown, read it before moving
         self._known: Pose | None = None
+        self._theta: float | None = None  # unwrapped θ of the sensor, None until first read
         self._speed: tuple[float, float] | None = None
 
     @property
@@ -79,26 +89,54 @@ class AbbArm(Arm):
             current = self._ready()
             legs = self._travel(current, pose)
             self._check_plan(current, legs)
-            self._run(legs, "move")
-            return self._read_pose()
+            with self.latching("move"):
+                self._run(legs, "move")
+                return self._read_pose()
 
     def tap(self, pose: Pose, depth_mm: float | None = None, *, on_press: OnPress | None = None) -> Tapped:
         depth = self.settings.tap_depth_mm if depth_mm is None else depth_mm
+        s = self.settings
         with self._lock:
             self.latch.check()
             current = self._ready()
             travel = self._travel(current, pose)
-            above = frames.to_controller(pose, self.settings.approach_z_mm)
-            press = [Leg("tap press", frames.to_controller(pose, self.settings.approach_z_mm + depth),
-                         self.settings.tap_speed_mm_s),
-                     Leg("tap retract", above, self.settings.tap_speed_mm_s, retract=True)]
+            above = frames.to_controller(pose, s.approach_z_mm)
+            press = [Leg("tap press", frames.to_controller(pose, s.approach_z_mm + depth), s.tap_speed_mm_s,
+                         pose.theta_rad),
+                     Leg("tap retract", above, s.tap_speed_mm_s, pose.theta_rad, retract=True)]
             self._check_plan(current, [*travel, *press])
-            self._run(travel, "tap approach")
-            reached = self._read_pose()
-            if on_press is not None:
-                on_press(reached)
-            self._run(press, "tap")
-            return Tapped(self._read_pose())
+            with self.latching("tap"):
+                self._run(travel, "tap approach")
+                reached = self._read_pose()
+                if on_press is not None:
+                    on_press(reached)
+                self._run(press, "tap")
+                return Tapped(self._read_pose())
+
+    def unwind(self, turns: int) -> Pose:
+        """Lift ``unwind_lift_mm`` above the approach height, turn in legs within max_rotation_deg, come
+        back down; the whole plan is checked before anything is sent."""
+        check_unwind_turns(turns)
+        s = self.settings
+        with self._lock:
+            self.latch.check()
+            current = self._ready()
+            theta = self._tracked()
+            x, y = current.x, current.y
+            self.limits.check_theta(theta, theta + 2 * math.pi * turns)  # before planning its legs
+            high = s.approach_z_mm - s.unwind_lift_mm
+            pressed = current.z - s.approach_z_mm > Z_TOLERANCE_MM
+            lift = CartesianPose(x, y, high, current.qw, current.qx, current.qy, current.qz)
+            legs = [Leg("lift to the unwind height", lift, s.tap_speed_mm_s, theta, retract=pressed)]
+            angles = unwind_angles(theta, turns, self.limits.max_rotation_deg)
+            legs += [Leg(f"unwind turn {i + 1}/{len(angles)}", frames.to_controller(Pose(x_mm=x, y_mm=y,
+                         theta_rad=a), high), s.move_speed_mm_s, a) for i, a in enumerate(angles)]
+            down = frames.to_controller(Pose(x_mm=x, y_mm=y, theta_rad=angles[-1]), s.approach_z_mm)
+            legs.append(Leg("down to the approach height", down, s.tap_speed_mm_s, angles[-1]))
+            self._check_plan(current, legs)
+            with self.latching("unwind"):
+                self._run(legs, "unwind")
+                return self._read_pose()
 
     def _travel(self, current: CartesianPose, pose: Pose) -> list[Leg]:
         """Legs to ``pose`` at the approach height: straight up (or down) to it first if not there."""
@@ -106,18 +144,25 @@ class AbbArm(Arm):
         legs = []
         if abs(current.z - z) > Z_TOLERANCE_MM:
             up = CartesianPose(current.x, current.y, z, current.qw, current.qx, current.qy, current.qz)
-            legs.append(Leg("retract to the approach height", up, self.settings.tap_speed_mm_s, retract=True))
-        legs.append(Leg("travel", frames.to_controller(pose, z), self.settings.move_speed_mm_s))
+            legs.append(Leg("retract to the approach height", up, self.settings.tap_speed_mm_s,
+                            self._tracked(), retract=True))
+        legs.append(Leg("travel", frames.to_controller(pose, z), self.settings.move_speed_mm_s,
+                        pose.theta_rad))
         return legs
 
     def _check_plan(self, current: CartesianPose, legs: list[Leg]) -> None:
         """Check every leg (SafetyError names the limit) before anything is sent."""
         self.limits.check_speed(self.settings.move_speed_mm_s, self.settings.angular_speed_deg_s)
         self.limits.check_speed(self.settings.tap_speed_mm_s, self.settings.angular_speed_deg_s)
-        start = current
+        start, theta = current, self._tracked()
         for leg in legs:
+            self.limits.check_theta(theta, leg.theta_rad)
             self.limits.check_move(start, leg.target)
-            start = leg.target
+            start, theta = leg.target, leg.theta_rad
+
+    def _tracked(self) -> float:
+        assert self._theta is not None, "θ is read with the pose before any plan"
+        return self._theta
 
     def _run(self, legs: list[Leg], what: str) -> None:
         for leg in legs:
@@ -140,6 +185,7 @@ class AbbArm(Arm):
         timeout = self.settings.reply_timeout_s + self.settings.move_timeout_factor * duration
         self._client.move_linear(leg.target, timeout_s=timeout)
         self._current = leg.target
+        self._theta = leg.theta_rad
 
     def _recover(self, exc: HardwareError, during: str) -> HardwareError:
         """After a failed leg: forget the pose and read it again (reconnecting if the socket is gone);
@@ -212,7 +258,12 @@ class AbbArm(Arm):
         return self._pose_of(cp)
 
     def _pose_of(self, cp: CartesianPose | None) -> Pose:
+        """The planar pose of ``cp`` with θ unwrapped: the turn nearest the θ tracked (if any)."""
         assert cp is not None
         pose, _z = frames.from_controller(cp)
+        if self._theta is not None:
+            theta = self._theta + frames.wrap_angle(pose.theta_rad - self._theta)
+            pose = Pose(x_mm=pose.x_mm, y_mm=pose.y_mm, theta_rad=theta)
+        self._theta = pose.theta_rad
         self._known = pose
         return pose

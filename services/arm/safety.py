@@ -1,5 +1,6 @@
 """What the bridge checks before anything reaches the controller: a workspace box and a z floor in the
-work frame, a maximum rotation per move, speed limits, and a stop latch. A refused request raises
+work frame, a maximum rotation per move and a cumulative one (θ unwrapped, from the work frame's 0),
+speed limits, and a stop latch. A refused request raises
 SafetyError naming the limit; the controller is sent nothing. (The RAPID side can add world zones,
 ``WZBoxDef``, that the controller enforces on its own: these checks do not replace them.)
 """
@@ -12,6 +13,7 @@ from dataclasses import dataclass
 from services.arm import frames
 from services.arm.abb_protocol import CartesianPose
 from shared.errors import SafetyError
+from shared.limits import MAX_ROTATION_DEG, MAX_TOTAL_ROTATION_DEG, check_rotation, check_total_rotation_limit
 
 
 @dataclass(frozen=True)
@@ -24,7 +26,8 @@ class Limits:
     y_max_mm: float = 100.0
     z_min_mm: float = -50.0
     z_floor_mm: float = 8.0
-    max_rotation_deg: float = 90.0
+    max_rotation_deg: float = MAX_ROTATION_DEG
+    max_total_rotation_deg: float = MAX_TOTAL_ROTATION_DEG
     max_tilt_deg: float = 1.0
     max_linear_speed_mm_s: float = 50.0
     max_angular_speed_deg_s: float = 90.0
@@ -33,12 +36,11 @@ class Limits:
         for lo, hi in (("x_min_mm", "x_max_mm"), ("y_min_mm", "y_max_mm"), ("z_min_mm", "z_floor_mm")):
             if not getattr(self, lo) < getattr(self, hi):
                 raise ValueError(f"{lo} must be below {hi}; got {getattr(self, lo)} and {getattr(self, hi)}")
-        for name in ("max_rotation_deg", "max_tilt_deg", "max_linear_speed_mm_s", "max_angular_speed_deg_s"):
+        for name in ("max_tilt_deg", "max_linear_speed_mm_s", "max_angular_speed_deg_s"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
                 raise ValueError(f"{name} must be positive; got {value} instead")
-        if self.max_rotation_deg > 180.0:
-            raise ValueError(f"max_rotation_deg must be at most 180; got {self.max_rotation_deg} instead")
+        check_total_rotation_limit(self.max_rotation_deg, self.max_total_rotation_deg)
 
     def check_position(self, x: float, y: float, z: float, what: str = "target",
                        prefix: str = "pose.") -> None:
@@ -74,6 +76,12 @@ class Limits:
         if turn > self.max_rotation_deg:
             raise SafetyError(f"the move turns the sensor by {turn:.1f}°, more than max_rotation_deg ="
                               f" {self.max_rotation_deg:g}", field="pose.theta_rad")
+
+    def check_theta(self, current_rad: float, target_rad: float) -> None:
+        """Raise SafetyError if the unwrapped θ turns more than max_rotation_deg or ends beyond
+        ±max_total_rotation_deg (the quaternions of check_move cannot tell turns apart)."""
+        check_rotation(current_rad, target_rad, max_rotation_deg=self.max_rotation_deg,
+                       max_total_rotation_deg=self.max_total_rotation_deg)
 
     def check_speed(self, linear_mm_s: float, angular_deg_s: float) -> None:
         if not (math.isfinite(linear_mm_s) and 0 < linear_mm_s <= self.max_linear_speed_mm_s):

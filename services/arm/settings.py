@@ -14,6 +14,7 @@ from typing import Any
 
 from services.arm.safety import Limits
 from shared.config import from_env
+from shared.limits import check_tap_depth
 
 ENV_PREFIX = "EDGETRACE_ARM_"
 
@@ -35,6 +36,7 @@ class ArmSettings:
     angular_speed_deg_s: float = 30.0
     approach_z_mm: float = 0.0  # work-frame z between taps; a tap presses to approach_z_mm + depth
     tap_depth_mm: float = 5.0
+    unwind_lift_mm: float = 10.0  # an unwind turns the sensor this far above the approach height
     limits: Limits = field(default_factory=Limits)
     """The safety envelope; its fields share this prefix (``EDGETRACE_ARM_X_MAX_MM`` …)."""
 
@@ -48,7 +50,8 @@ class ArmSettings:
             if len(value) != 6 or not all(math.isfinite(v) for v in value):
                 raise ValueError(f"{ENV_PREFIX}{name.upper()} must be six finite numbers x,y,z,rx,ry,rz;"
                                  f" got {value} instead")
-        for name in ("connect_timeout_s", "reply_timeout_s", "reconnect_timeout_s", "tap_depth_mm"):
+        check_tap_depth(self.tap_depth_mm, f"{ENV_PREFIX}TAP_DEPTH_MM")
+        for name in ("connect_timeout_s", "reply_timeout_s", "reconnect_timeout_s", "unwind_lift_mm"):
             if not (math.isfinite(getattr(self, name)) and getattr(self, name) > 0):
                 raise ValueError(f"{ENV_PREFIX}{name.upper()} must be positive;"
                                  f" got {getattr(self, name)} instead")
@@ -72,6 +75,10 @@ class ArmSettings:
             raise ValueError(f"{ENV_PREFIX}APPROACH_Z_MM + TAP_DEPTH_MM must stay within z_min_mm..z_floor_mm"
                              f" ({limits.z_min_mm:g}..{limits.z_floor_mm:g}); got {self.approach_z_mm:g}"
                              f" + {self.tap_depth_mm:g}")
+        if self.approach_z_mm - self.unwind_lift_mm < limits.z_min_mm:
+            raise ValueError(f"{ENV_PREFIX}APPROACH_Z_MM - UNWIND_LIFT_MM must not rise above z_min_mm"
+                             f" ({limits.z_min_mm:g}; z points down); got {self.approach_z_mm:g}"
+                             f" - {self.unwind_lift_mm:g}")
 
     @classmethod
     def from_env(cls, env: Mapping[str, str] | None = None, **overrides: Any) -> ArmSettings:

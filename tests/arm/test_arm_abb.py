@@ -143,6 +143,15 @@ def test_socket_dropped_mid_tap_fails_clearly_then_the_arm_recovers(fake, arm):
                                                    Command.SET_ZONE, Command.GET_POSE]
     assert zs(fake) == [0.0, 5.0, 0.0, 0.0, 5.0]  # the press was not resent
 
+    # the fault latched: the next tap is refused with nothing sent, until clear
+    sent = len(fake.received)
+    with pytest.raises(SafetyError, match=r"a hardware error is latched \(tap: the tap press leg") as refused:
+        arm.tap(Pose(x_mm=-14.0, y_mm=1.0))
+    assert refused.value.field == "fault" and "send arm/clear" in str(refused.value)
+    assert arm.stopped and "lost the connection" in arm.fault
+    assert len(fake.received) == sent
+    arm.clear()
+    assert not arm.stopped and arm.fault == ""
     arm.tap(Pose(x_mm=-14.0, y_mm=1.0))
     # the next tap starts by lifting the sensor straight out of the object, then travels
     new = fake.moves[5:]
@@ -155,6 +164,9 @@ def test_a_controller_that_goes_away_is_reached_again_on_the_next_request(settin
         first.drop_during_move(1)
         with pytest.raises(ConnectionLost):
             arm.move(Pose(x_mm=-1.0, y_mm=0.0))
+        with pytest.raises(SafetyError, match="hardware error is latched"):
+            arm.move(Pose(x_mm=-2.0, y_mm=0.0))
+        arm.clear()
         assert arm.move(Pose(x_mm=-2.0, y_mm=0.0)).x_mm == pytest.approx(-2.0)
 
 
@@ -178,4 +190,5 @@ def test_a_move_the_controller_refuses_keeps_the_connection_and_rereads_the_pose
         assert "the travel leg of the move failed" in str(info.value)
         assert "read the pose at x=0.00, y=0.00, z=0.00 mm; nothing was resent" in str(info.value)
         assert fake.connections == 1 and len(fake.moves) == 1
+        arm.clear()
         assert arm.move(Pose(x_mm=-40.0, y_mm=0.0)).x_mm == pytest.approx(-40.0)

@@ -127,7 +127,7 @@ def test_bad_and_unsafe_requests_are_refused_and_nothing_reaches_the_controller(
     assert len(fake.moves) == 3  # and the bridge still serves good requests
 
 
-def test_the_socket_dropped_mid_tap_fails_the_tap_then_the_bridge_serves_again(router, bus, bridge):
+def test_the_socket_dropped_mid_tap_fails_the_tap_and_latches_until_clear(router, bus, bridge):
     fake = bridge
     events = Events(bus, RIG)
     fake.drop_during_move(2)  # halfway through the press
@@ -139,6 +139,16 @@ def test_the_socket_dropped_mid_tap_fails_the_tap_then_the_bridge_serves_again(r
     failed = events.wait(2)
     assert [e.phase for e in failed] == ["start", "failed"] and failed[0].tap_id == failed[1].tap_id
     assert fake.connections == 2
+
+    moves = len(fake.moves)
+    with pytest.raises(RemoteError, match="a hardware error is latched") as refused:
+        bus.request(keys.arm(RIG, "tap"), TapRequest(pose=Pose(x_mm=-9.0, y_mm=0.0)), TapReply)
+    assert (refused.value.code, refused.value.field) == ("unsafe", "fault")
+    held = bus.request(keys.arm(RIG, "pose"), Empty(), PoseReply)
+    assert held.stopped and "tap press leg of the tap failed" in held.fault
+    assert len(fake.moves) == moves
+    cleared = bus.request(keys.arm(RIG, "clear"), Empty(), PoseReply)
+    assert (cleared.stopped, cleared.fault) == (False, "")
 
     again = bus.request(keys.arm(RIG, "tap"), TapRequest(pose=Pose(x_mm=-9.0, y_mm=0.0)), TapReply)
     assert again.tap_id == failed[0].tap_id + 1
