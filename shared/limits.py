@@ -84,5 +84,5 @@ def unwind_angles(current_rad: float, turns: int, max_rotation_deg: float) -> li
     check_unwind_turns(turns)
     total = 2.0 * math.pi * turns
     step = math.radians(min(max_rotation_deg, 179.0))
-    legs = math.floor(abs(total) / step) + 1
+    legs = math.floor(abs(total) / step + 1e-9) + 1  # strictly more legs than the ratio, even at a tie
     return [current_rad + total * (i + 1) / legs for i in range(legs - 1)] + [current_rad + total]

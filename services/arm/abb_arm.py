@@ -123,7 +123,7 @@ class AbbArm(Arm):
             current = self._ready()
             theta = self._tracked()
             x, y = current.x, current.y
-            self.limits.check_theta(theta, theta + 2 * math.pi * turns)  # before planning its legs
+            self.limits.check_theta(theta, theta + 2 * math.pi * turns, per_move=False)  # before its legs
             high = s.approach_z_mm - s.unwind_lift_mm
             pressed = current.z - s.approach_z_mm > Z_TOLERANCE_MM
             lift = CartesianPose(x, y, high, current.qw, current.qx, current.qy, current.qz)

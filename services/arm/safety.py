@@ -77,10 +77,12 @@ class Limits:
             raise SafetyError(f"the move turns the sensor by {turn:.1f}°, more than max_rotation_deg ="
                               f" {self.max_rotation_deg:g}", field="pose.theta_rad")
 
-    def check_theta(self, current_rad: float, target_rad: float) -> None:
-        """Raise SafetyError if the unwrapped θ turns more than max_rotation_deg or ends beyond
-        ±max_total_rotation_deg (the quaternions of check_move cannot tell turns apart)."""
-        check_rotation(current_rad, target_rad, max_rotation_deg=self.max_rotation_deg,
+    def check_theta(self, current_rad: float, target_rad: float, *, per_move: bool = True) -> None:
+        """Raise SafetyError if the unwrapped θ turns more than max_rotation_deg (unless not ``per_move``:
+        the whole of an unwind) or ends beyond ±max_total_rotation_deg (the quaternions of check_move
+        cannot tell turns apart)."""
+        check_rotation(current_rad, target_rad,
+                       max_rotation_deg=self.max_rotation_deg if per_move else math.inf,
                        max_total_rotation_deg=self.max_total_rotation_deg)
 
     def check_speed(self, linear_mm_s: float, angular_deg_s: float) -> None:

@@ -190,5 +190,9 @@ def test_a_move_the_controller_refuses_keeps_the_connection_and_rereads_the_pose
         assert "the travel leg of the move failed" in str(info.value)
         assert "read the pose at x=0.00, y=0.00, z=0.00 mm; nothing was resent" in str(info.value)
         assert fake.connections == 1 and len(fake.moves) == 1
+        assert arm.stopped and "the travel leg of the move failed" in arm.fault  # a refused leg latches too
+        with pytest.raises(SafetyError, match="hardware error is latched"):
+            arm.move(Pose(x_mm=-40.0, y_mm=0.0))
+        assert len(fake.moves) == 1
         arm.clear()
         assert arm.move(Pose(x_mm=-40.0, y_mm=0.0)).x_mm == pytest.approx(-40.0)
