@@ -4,6 +4,7 @@ limit and comes down, after which the trace goes on a turn lower."""
 
 from __future__ import annotations
 
+import itertools
 import math
 
 import pytest
@@ -45,7 +46,8 @@ def test_ten_taps_in_45_degree_steps_are_refused_past_270_with_nothing_sent(fake
         reached = arm.tap(at(45.0 * k))
         assert math.degrees(reached.pose.theta_rad) == pytest.approx(45.0 * k, abs=1e-3)  # unwrapped
     before = len(fake.received)
-    with pytest.raises(SafetyError, match=r"θ = 315\.0° is beyond the cumulative rotation limit ±270°") as info:
+    with pytest.raises(SafetyError, match=r"θ = 315\.0° is beyond the cumulative rotation limit ±270°") \
+            as info:
         arm.tap(at(315.0))
     assert info.value.field == "pose.theta_rad" and "arm/unwind with turns=-1" in info.value.message
     assert len(fake.received) == before and len(fake.moves) == 21
@@ -57,7 +59,7 @@ def test_ten_taps_in_45_degree_steps_are_refused_past_270_with_nothing_sent(fake
 def test_unwind_lifts_turns_back_in_legs_and_comes_down_then_the_next_tap_goes_on(fake, arm):
     turn_to(arm, 250.0)
     assert math.degrees(arm.pose().theta_rad) == pytest.approx(250.0, abs=1e-3)  # not the -110° it reads
-    with pytest.raises(SafetyError, match="then aim at -80.0°"):
+    with pytest.raises(SafetyError, match=r"then aim at -80\.0°"):
         arm.tap(at(280.0))
     first = len(fake.moves)
 
@@ -68,7 +70,7 @@ def test_unwind_lifts_turns_back_in_legs_and_comes_down_then_the_next_tap_goes_o
     legs = sent(fake)[first - 1:]  # from the pose before the unwind
     assert [round(p.z, 3) for p in legs] == [0.0, -10.0] + [-10.0] * 5 + [0.0]  # lift, 5 turns, down
     assert all((p.x, p.y) == pytest.approx((-5.0, 0.0), abs=1e-6) for p in legs)
-    turns = [frames.rotation_deg(a, b) for a, b in zip(legs[1:-2], legs[2:-1], strict=True)]
+    turns = [frames.rotation_deg(a, b) for a, b in itertools.pairwise(legs[1:-1])]
     assert turns == pytest.approx([72.0] * 5, abs=1e-3)  # float32 on the wire
     assert frames.rotation_deg(legs[0], legs[1]) == pytest.approx(0.0, abs=1e-3)  # lift first, then turn
 
@@ -128,7 +130,7 @@ def test_theta_stays_unwrapped_across_a_reconnect(fake, arm):
     arm.disconnect()
     arm.connect()
     assert math.degrees(arm.pose().theta_rad) == pytest.approx(240.0, abs=1e-3)
-    with pytest.raises(SafetyError, match="θ = 300.0° is beyond"):
+    with pytest.raises(SafetyError, match=r"θ = 300\.0° is beyond"):
         arm.move(at(300.0))
 
 

@@ -57,7 +57,7 @@ def test_release_needs_the_lease_and_a_released_id_is_refused_afterwards(table):
     assert table.release(lease.lease_id) == lease and table.held is None
     with pytest.raises(NotFound, match="no lease is held"):
         table.release(lease.lease_id)
-    with pytest.raises(Conflict, match="lease 'lease-1' is not held .* acquire a new one"):
+    with pytest.raises(Conflict, match=r"lease 'lease-1' is not held .* acquire a new one"):
         table.check(lease.lease_id, "unwind")
     assert table.acquire("edgetrace run@host pid 101", key(RUN)).lease_id == "lease-2"
 
