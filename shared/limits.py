@@ -56,17 +56,26 @@ def check_rotation(current_rad: float, target_rad: float, *, max_rotation_deg: f
 
 
 def check_total_rotation_limit(max_rotation_deg: float, max_total_rotation_deg: float) -> None:
-    """Raise ValueError unless the limits are positive and the total allows a whole turn back from
-    anywhere beyond ±180° (so an unwind is always possible before the limit is reached)."""
+    """Raise ValueError unless the limits are positive and the total is at least 180° + the turn per
+    move: then a whole turn back is always possible before any move to a θ beyond ±180°
+    (``turns_to_unwind``), so a trace never has to be refused at the limit."""
     for name, value in (("max_rotation_deg", max_rotation_deg),
                         ("max_total_rotation_deg", max_total_rotation_deg)):
         if not (math.isfinite(value) and value > 0):
             raise ValueError(f"{name} must be positive; got {value} instead")
     if max_rotation_deg > 180.0:
         raise ValueError(f"max_rotation_deg must be at most 180; got {max_rotation_deg} instead")
-    if max_total_rotation_deg < 180.0:
-        raise ValueError(f"max_total_rotation_deg must be at least 180 (a whole turn back must fit);"
+    if max_total_rotation_deg < 180.0 + max_rotation_deg:
+        raise ValueError(f"max_total_rotation_deg must be at least 180 + max_rotation_deg"
+                         f" ({180.0 + max_rotation_deg:g}: a whole turn back must fit before the limit);"
                          f" got {max_total_rotation_deg} instead")
+
+
+def turns_to_unwind(target_rad: float) -> int:
+    """The whole turns to unwind (``arm/unwind`` turns) before a move to ``target_rad`` so that it lies
+    within ±180°: −1 past +180°, +1 past −180°, 0 within. After the unwind the target is
+    ``target_rad + 2π·turns``; with the limits above the unwind and that move are always allowed."""
+    return -round(target_rad / (2.0 * math.pi))
 
 
 def check_unwind_turns(turns: int) -> int:

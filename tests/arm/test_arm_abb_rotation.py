@@ -135,10 +135,10 @@ def test_theta_stays_unwrapped_across_a_reconnect(fake, arm):
 
 
 def test_the_cumulative_limit_and_unwind_height_are_settings():
-    with FakeController() as fake, AbbArm(fast_settings(fake.port, max_total_rotation_deg=200.0,
+    with FakeController() as fake, AbbArm(fast_settings(fake.port, max_total_rotation_deg=300.0,
                                                          unwind_lift_mm=20.0)) as arm:
-        turn_to(arm, 190.0)
-        with pytest.raises(SafetyError, match="±200°"):
-            arm.move(at(201.0))
+        turn_to(arm, 290.0)
+        with pytest.raises(SafetyError, match="±300°"):
+            arm.move(at(301.0))
         arm.unwind(-1)
         assert min(round(p.z, 3) for p in sent(fake)) == -20.0

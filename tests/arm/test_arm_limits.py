@@ -16,6 +16,7 @@ from shared.limits import (
     check_tap_depth,
     check_total_rotation_limit,
     is_tap_depth,
+    turns_to_unwind,
     unwind_angles,
 )
 from shared.messages import decode, encode
@@ -84,7 +85,7 @@ def test_unwind_turns_are_bounded_whole_turns(turns):
 
 
 @pytest.mark.parametrize(("per_move", "total", "says"), [
-    (90.0, 170.0, "max_total_rotation_deg must be at least 180"),
+    (90.0, 269.0, r"max_total_rotation_deg must be at least 180 \+ max_rotation_deg \(270"),
     (200.0, 270.0, "max_rotation_deg must be at most 180"),
     (0.0, 270.0, "max_rotation_deg must be positive"),
     (90.0, math.nan, "max_total_rotation_deg must be positive"),
@@ -103,3 +104,22 @@ def test_bad_rotation_limits_are_refused(per_move, total, says):
 def test_a_lease_request_checks_its_holder_and_token_key(holder, alive_key, field):
     with pytest.raises(ValueError, match=f"{field} must be"):
         LeaseRequest(holder=holder, alive_key=alive_key)
+
+
+@pytest.mark.parametrize(("target_deg", "turns"), [(0.0, 0), (180.0, 0), (-180.0, 0), (180.5, -1),
+                                                   (270.0, -1), (-200.0, 1), (545.0, -2)])
+def test_turns_to_unwind_bring_the_target_within_half_a_turn(target_deg, turns):
+    assert turns_to_unwind(math.radians(target_deg)) == turns
+    assert abs(target_deg + 360.0 * turns) <= 180.0
+
+
+@pytest.mark.parametrize("current_deg", [91.0, 135.0, 180.0, 269.0])
+def test_unwinding_before_a_move_past_half_a_turn_always_fits_the_limits(current_deg):
+    """The policy's rule: before a move to θ beyond ±180°, unwind; from any θ a move could come from."""
+    target = math.radians(current_deg + 89.0)
+    turns = turns_to_unwind(target)
+    if turns:
+        current = math.radians(current_deg)
+        check_rotation(current, current + 2 * math.pi * turns, max_rotation_deg=math.inf,
+                       max_total_rotation_deg=270.0)
+        check_rotation(current + 2 * math.pi * turns, target + 2 * math.pi * turns, **LIMITS)

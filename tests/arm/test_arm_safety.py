@@ -24,7 +24,7 @@ def at(x: float, y: float, z: float = 0.0, theta_deg: float = 0.0) -> CartesianP
 
 def test_the_defaults_are_the_labs_box():
     assert (LIMITS.x_min_mm, LIMITS.x_max_mm, LIMITS.y_min_mm, LIMITS.y_max_mm) == (-150, 50, -100, 100)
-    assert LIMITS.max_rotation_deg == 90
+    assert (LIMITS.max_rotation_deg, LIMITS.max_total_rotation_deg) == (90, 270)
 
 
 @pytest.mark.parametrize(("target", "limit", "field"), [
@@ -110,6 +110,10 @@ def test_settings_read_the_environment():
     ({"EDGETRACE_ARM_MOVE_SPEED_MM_S": "80"}, "EDGETRACE_ARM_MOVE_SPEED_MM_S must be in"),
     ({"EDGETRACE_ARM_TAP_DEPTH_MM": "9"}, "APPROACH_Z_MM \\+ TAP_DEPTH_MM must stay within"),
     ({"EDGETRACE_ARM_X_MIN_MM": "60"}, "x_min_mm must be below x_max_mm"),
+    ({"EDGETRACE_ARM_MAX_TOTAL_ROTATION_DEG": "200"},
+     r"max_total_rotation_deg must be at least 180 \+ max_rotation_deg \(270"),
+    ({"EDGETRACE_ARM_UNWIND_LIFT_MM": "60"}, "APPROACH_Z_MM - UNWIND_LIFT_MM must not rise above z_min_mm"),
+    ({"EDGETRACE_ARM_TAP_DEPTH_MM": "11"}, r"EDGETRACE_ARM_TAP_DEPTH_MM must be in \(0, 10\] mm"),
 ])
 def test_bad_settings_name_the_variable(env, message):
     with pytest.raises(ConfigError, match=message):
