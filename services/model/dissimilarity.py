@@ -12,11 +12,12 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy import linalg, optimize
+from scipy import optimize
 
 from services.model.dataset import REFERENCE_LINE, Dataset
-from services.model.kernel import Hyper, cross
-from services.model.objective import cholesky, log_marginal_likelihood
+from services.model.kernel import Hyper
+from services.model.objective import log_marginal_likelihood
+from services.model.posterior import Posterior
 
 _GRID = 64
 
@@ -53,14 +54,12 @@ def locate_edge(taxels: np.ndarray, positions_mm: np.ndarray, reference: np.ndar
 
 @dataclass(frozen=True)
 class ProfileGP:
-    """A 1-D GP regression of a standardised dissimilarity profile over position."""
+    """A 1-D GP regression of a standardised dissimilarity profile over position (φ held at 0)."""
 
-    hyper: Hyper
-    x: np.ndarray
-    alpha: np.ndarray
+    posterior: Posterior
 
     def mean(self, points: np.ndarray) -> np.ndarray:
-        return cross(self.hyper, np.column_stack([points, np.zeros_like(points)]), self.x) @ self.alpha
+        return self.posterior.mean(np.column_stack([points, np.zeros_like(points)]))
 
 
 def fit_profile(p: np.ndarray, d: np.ndarray) -> ProfileGP:
@@ -80,8 +79,4 @@ def fit_profile(p: np.ndarray, d: np.ndarray) -> ProfileGP:
               (math.log(1e-3), math.log(1.0))]
     start = np.array([0.0, math.log(max(span / 4, spacing)), math.log(0.1)])
     res = optimize.minimize(negative, start, jac=True, method="L-BFGS-B", bounds=bounds)
-    hyper, sigma_n = Hyper(res.x[0], res.x[1]), math.exp(res.x[2])
-    k = cross(hyper, x, x)
-    k[np.diag_indices_from(k)] += sigma_n**2
-    chol, _ = cholesky(k)
-    return ProfileGP(hyper, x, linalg.cho_solve((chol, True), z[:, 0], check_finite=False))
+    return ProfileGP(Posterior.of(Hyper(res.x[0], res.x[1]), math.exp(res.x[2]), x, z[:, 0]))

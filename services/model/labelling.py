@@ -23,7 +23,8 @@ from services.model import gplvm
 from services.model.dataset import Dataset
 from services.model.dissimilarity import EdgeEstimate
 from services.model.kernel import Hyper, cross
-from services.model.objective import NumericalError, cholesky, covariance, inverse_from_cholesky
+from services.model.objective import NumericalError, cholesky, covariance
+from services.model.posterior import Posterior
 from services.model.predict import Predictor
 
 PHI_GRID = 25
@@ -32,31 +33,26 @@ PHI_REACH = 3.0
 
 @dataclass(frozen=True)
 class Conditional:
-    """The current model, factorised once, for evaluating new lines against it: α = K⁻¹Y and K⁻¹
-    (taken from the live revision's Predictor, so nothing is refactored)."""
+    """The current model's GP posterior (α = K⁻¹Y, K⁻¹), for evaluating new lines against it; taken from
+    the live revision's Predictor when it is of the same θ and taps, so nothing is refactored."""
 
-    hyper: Hyper
-    sigma_n: float
-    x: np.ndarray
-    k_inv: np.ndarray
-    alpha: np.ndarray
+    posterior: Posterior
 
     @classmethod
     def of(cls, hyper: Hyper, sigma_n: float, data: Dataset) -> Conditional:
-        chol, _ = cholesky(covariance(hyper, sigma_n, data.x))
-        alpha = linalg.cho_solve((chol, True), data.y, check_finite=False)
-        return cls(hyper, sigma_n, data.x, inverse_from_cholesky(chol), alpha)
+        return cls(Posterior.of(hyper, sigma_n, data.x, data.y))
 
     @classmethod
     def of_predictor(cls, predictor: Predictor) -> Conditional:
-        return cls(predictor.hyper, predictor.sigma_n, predictor.x, predictor.k_inv, predictor.alpha)
+        return cls(predictor.posterior)
 
     def line_log_density(self, r_mm: np.ndarray, y: np.ndarray, psi: float) -> float:
         """log p(Y_new | X_new = (r, ψ), X, Y): the joint predictive density of a whole line (direct)."""
+        post = self.posterior
         xn = np.column_stack([r_mm, np.full(len(r_mm), psi)])
-        p = cross(self.hyper, self.x, xn)
-        cov = covariance(self.hyper, self.sigma_n, xn) - p.T @ (self.k_inv @ p)
-        resid = y - p.T @ self.alpha
+        p = cross(post.hyper, post.x, xn)
+        cov = covariance(post.hyper, post.sigma_n, xn) - p.T @ (post.k_inv @ p)
+        resid = y - p.T @ post.alpha
         return _gaussian(cov, resid @ resid.T, y.shape[1])
 
     def line(self, r_mm: np.ndarray, y: np.ndarray) -> LineDensity:
@@ -83,16 +79,17 @@ class LineDensity:
 
     @classmethod
     def of(cls, cond: Conditional, r_mm: np.ndarray, y: np.ndarray) -> LineDensity:
-        phi, group = np.unique(cond.x[:, 1], return_inverse=True)
+        post = cond.posterior
+        phi, group = np.unique(post.x[:, 1], return_inverse=True)
         order = np.argsort(group, kind="stable")
         bounds = np.searchsorted(group[order], np.arange(len(phi) + 1))
         spans = [slice(int(lo), int(hi)) for lo, hi in itertools.pairwise(bounds)]
         xn = np.column_stack([r_mm, np.zeros_like(r_mm)])
-        a = cross(cond.hyper, np.column_stack([cond.x[order, 0], np.zeros(len(order))]), xn)
-        k_inv = cond.k_inv[np.ix_(order, order)]
+        a = cross(post.hyper, np.column_stack([post.x[order, 0], np.zeros(len(order))]), xn)
+        k_inv = post.k_inv[np.ix_(order, order)]
         k_inv_a = np.hstack([k_inv[:, s] @ a[s] for s in spans])          # n × Gk: K⁻¹ Â
         quad = np.vstack([a[s].T @ k_inv_a[s] for s in spans])            # Gk × Gk: Âᵀ K⁻¹ Â
-        means = np.vstack([a[s].T @ cond.alpha[order[s]] for s in spans])  # Gk × D: Âᵀ α
+        means = np.vstack([a[s].T @ post.alpha[order[s]] for s in spans])  # Gk × D: Âᵀ α
         g, k = len(phi), len(r_mm)
 
         def by_pair(m: np.ndarray) -> np.ndarray:  # Gk × Gk → k² × G² (row (i, j), column (g, h))
@@ -100,7 +97,7 @@ class LineDensity:
 
         forms = np.vstack([by_pair(quad), by_pair(means @ means.T)])
         cross_mean = (y @ means.T).reshape(k, g, k).transpose(0, 2, 1).reshape(k * k, g)
-        return cls(y.shape[1], phi, cond.hyper.l_phi, covariance(cond.hyper, cond.sigma_n, xn), y @ y.T,
+        return cls(y.shape[1], phi, post.hyper.l_phi, covariance(post.hyper, post.sigma_n, xn), y @ y.T,
                    forms, cross_mean)
 
     def __call__(self, psi: float) -> float:
@@ -139,7 +136,6 @@ class LabelledLine:
     """A labelled line merged into the model: the new data and the refit."""
 
     r_mm: np.ndarray
-    phi_searched: float
     data: Dataset
     fit: gplvm.Fit
 
@@ -156,7 +152,7 @@ def add_line(
     seen = gplvm.tap_phi(data.line, line_phi)
     lo = 0.0 if first else max(float(seen.min()) - PHI_REACH, -gplvm.PHI_BOUND)
     hi = min(float(seen.max()) + PHI_REACH, gplvm.PHI_BOUND)
-    if predictor is not None and predictor.hyper == start and predictor.x is data.x:
+    if predictor is not None and predictor.hyper == start and predictor.posterior.x is data.x:
         cond = Conditional.of_predictor(predictor)
     else:
         cond = Conditional.of(start, sigma_n, data)
@@ -164,4 +160,4 @@ def add_line(
     line_id = np.full(len(r_mm), len(line_phi), dtype=np.int64)
     grown = data.appended(np.column_stack([r_mm, np.full(len(r_mm), psi)]), taxels, line_id)
     refit = gplvm.refit(grown, sigma_n, start, np.append(line_phi, psi))
-    return LabelledLine(r_mm, psi, grown.with_phi(gplvm.tap_phi(grown.line, refit.line_phi)), refit)
+    return LabelledLine(r_mm, grown.with_phi(gplvm.tap_phi(grown.line, refit.line_phi)), refit)

@@ -68,20 +68,31 @@ def inverse_from_cholesky(chol: np.ndarray) -> np.ndarray:
 
 def covariance(hyper: Hyper, sigma_n: float, x: np.ndarray) -> np.ndarray:
     """K = K_f(x, x) + σn² I."""
-    k = cross(hyper, x, x)
+    return _with_noise(cross(hyper, x, x), sigma_n)
+
+
+def _with_noise(kf: np.ndarray, sigma_n: float) -> np.ndarray:
+    """K_f + σn² I (a new array; ``kf`` is left as it is)."""
+    k = kf.copy()
     k[np.diag_indices_from(k)] += sigma_n**2
     return k
 
 
+def _factorised(
+    hyper: Hyper, sigma_n: float, x: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """What the likelihood and the information both start from: K_f, the scaled squared distances
+    (Δr²/l_r², Δφ²/l_φ²), the Cholesky factor of K = K_f + σn² I, and K⁻¹."""
+    r2, phi2 = scaled_sq_dists(hyper, x, x)
+    kf = hyper.sigma_f**2 * np.exp(-0.5 * (r2 + phi2))
+    chol, _ = cholesky(_with_noise(kf, sigma_n))
+    return kf, r2, phi2, chol, inverse_from_cholesky(chol)
+
+
 def log_marginal_likelihood(hyper: Hyper, sigma_n: float, data: Dataset) -> Evaluation:
     """L(θ, σn, X; Y) of eq. 1 with every analytic gradient."""
-    r2, phi2 = scaled_sq_dists(hyper, data.x, data.x)
-    kf = hyper.sigma_f**2 * np.exp(-0.5 * (r2 + phi2))
-    k = kf.copy()
-    k[np.diag_indices_from(k)] += sigma_n**2
-    chol, _ = cholesky(k)
+    kf, r2, phi2, chol, k_inv = _factorised(hyper, sigma_n, data.x)
     n, d = data.n, data.d
-    k_inv = inverse_from_cholesky(chol)
     if data.s is not None:
         m = k_inv @ data.s
         quad = float(np.trace(m))
@@ -119,12 +130,7 @@ def fisher_information(hyper: Hyper, sigma_n: float, data: Dataset, groups: np.n
     group's rows), which gives F_ψψ' = D Σ_{i∈g, j∈g'} [(EM)_ij (EM)_ji + M_ij (EMEᵀ)_ij] and
     F_ψθ = D Σ_{i∈g} Σ_j E_ij (M ∂_θK M)_ij; and M K_f M = M − σn² M² for θ = log σf. Five n³ products.
     """
-    r2, phi2 = scaled_sq_dists(hyper, data.x, data.x)
-    kf = hyper.sigma_f**2 * np.exp(-0.5 * (r2 + phi2))
-    k = kf.copy()
-    k[np.diag_indices_from(k)] += sigma_n**2
-    chol, _ = cholesky(k)
-    inv = inverse_from_cholesky(chol)
+    kf, r2, _, _, inv = _factorised(hyper, sigma_n, data.x)
     d_sigma = 2.0 * (inv - sigma_n**2 * (inv @ inv))           # M (∂K/∂log σf) M
     d_len = inv @ ((kf * r2) @ inv)                              # M (∂K/∂log l_r) M
     e = -kf * np.subtract.outer(data.x[:, 1], data.x[:, 1]) / hyper.l_phi**2

@@ -13,11 +13,11 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy import linalg, optimize
+from scipy import optimize
 
 from services.model.dataset import Dataset
 from services.model.kernel import Hyper, cross, cross_vector
-from services.model.objective import cholesky, covariance, inverse_from_cholesky
+from services.model.posterior import Posterior
 
 GRID_R_STEP_MM = 1.0
 GRID_PHI = 9
@@ -37,13 +37,10 @@ class Estimate:
 
 @dataclass(frozen=True)
 class Predictor:
-    """What prediction needs from one model revision, computed once (immutable, shared by threads)."""
+    """What prediction needs from one model revision, computed once (immutable, shared by threads): the
+    revision's GP posterior and the starting grid's predictive mean and variance."""
 
-    hyper: Hyper
-    sigma_n: float
-    x: np.ndarray
-    alpha: np.ndarray
-    k_inv: np.ndarray
+    posterior: Posterior
     bounds: tuple[tuple[float, float], tuple[float, float]]
     grid: np.ndarray
     grid_mu: np.ndarray
@@ -52,30 +49,35 @@ class Predictor:
 
     @classmethod
     def build(cls, hyper: Hyper, sigma_n: float, data: Dataset, r_range_mm: float) -> Predictor:
-        chol, _ = cholesky(covariance(hyper, sigma_n, data.x))
-        alpha = linalg.cho_solve((chol, True), data.y, check_finite=False)
+        post = Posterior.of(hyper, sigma_n, data.x, data.y)
         lo, hi = float(data.x[:, 1].min()) - PHI_MARGIN, float(data.x[:, 1].max()) + PHI_MARGIN
         bounds = ((-r_range_mm, r_range_mm), (lo, hi))
         steps = round(2 * r_range_mm / GRID_R_STEP_MM) + 1
         rr, pp = np.meshgrid(np.linspace(-r_range_mm, r_range_mm, steps), np.linspace(lo, hi, GRID_PHI))
         grid = np.column_stack([rr.ravel(), pp.ravel()])
         kg = cross(hyper, grid, data.x)
-        v = linalg.solve_triangular(chol, kg.T, lower=True, check_finite=False)
-        grid_mu = kg @ alpha
+        v = post.whitened(kg)
+        grid_mu = kg @ post.alpha
         grid_s2 = hyper.sigma_f**2 + sigma_n**2 - np.sum(v * v, axis=0)
-        return cls(hyper, sigma_n, data.x, alpha, inverse_from_cholesky(chol), bounds, grid, grid_mu,
-                   np.sum(grid_mu * grid_mu, axis=1), np.maximum(grid_s2, sigma_n**2))
+        return cls(post, bounds, grid, grid_mu, np.sum(grid_mu * grid_mu, axis=1),
+                   np.maximum(grid_s2, sigma_n**2))
+
+    @property
+    def hyper(self) -> Hyper:
+        return self.posterior.hyper
 
     def log_density(self, point: np.ndarray, y: np.ndarray) -> tuple[float, np.ndarray]:
         """log p(y | x* = point) and its gradient in (r, φ)."""
-        k = cross_vector(self.hyper, self.x, point)
-        dk = k[:, None] * (self.x - point) / np.array([self.hyper.l_r, self.hyper.l_phi]) ** 2
-        resid = y - k @ self.alpha
-        v = self.k_inv @ k
-        s2 = max(self.hyper.sigma_f**2 + self.sigma_n**2 - float(k @ v), self.sigma_n**2)
+        post = self.posterior
+        hyper, x, alpha, sigma_n = post.hyper, post.x, post.alpha, post.sigma_n
+        k = cross_vector(hyper, x, point)
+        dk = k[:, None] * (x - point) / np.array([hyper.l_r, hyper.l_phi]) ** 2
+        resid = y - k @ alpha
+        v = post.k_inv @ k
+        s2 = max(hyper.sigma_f**2 + sigma_n**2 - float(k @ v), sigma_n**2)
         q = float(resid @ resid)
         ds2 = -2.0 * (v @ dk)
-        dq = -2.0 * ((self.alpha @ resid) @ dk)
+        dq = -2.0 * ((alpha @ resid) @ dk)
         d = y.shape[0]
         value = -0.5 * d * math.log(2 * math.pi * s2) - 0.5 * q / s2
         grad = -0.5 * d * ds2 / s2 - 0.5 * dq / s2 + 0.5 * q * ds2 / s2**2
