@@ -44,6 +44,7 @@ class ModelOp(StrEnum):
 
     SET_REFERENCE = "set_reference"
     ADD_LINE = "add_line"
+    LABEL_LINE = "label_line"
     PREDICT = "predict"
     PREDICT_BATCH = "predict_batch"
     INFO = "info"

@@ -1,7 +1,9 @@
 """Messages of the model server (``edgetrace/@v1/model/{name}/{op}``) and its one export document.
 
 Requests check shapes and finiteness on decode (a bad request is refused before it reaches a model);
-the server checks what depends on state (a reference exists, positions increase).
+the server checks what depends on state (a reference exists, positions increase, taps have the taxel count
+of the model's reference tap). Taxels are [dx, dy] of every pin, so D = 2 × pins: any even count (254 for
+the 127-pin TacTip); a model is built for its reference tap's count and refuses taps of another.
 """
 
 from __future__ import annotations
@@ -9,12 +11,22 @@ from __future__ import annotations
 import math
 
 import msgspec
+import numpy as np
 
 from shared.messages import Array, Message, check_finite, finite_array
-from shared.rig_messages import N_TAXELS
 
 DOCUMENT_FORMAT = "edgetrace-gplvm"
 DOCUMENT_VERSION = 1
+
+
+def _taxel_array(arr: Array, name: str, *, rows: bool) -> np.ndarray:
+    """``arr`` checked as finite taxels: one tap (D) or k taps (k×D), D even and ≥ 2 (dx, dy per pin)."""
+    values = finite_array(arr, name, shape=(None, None) if rows else (None,))
+    width = values.shape[-1]
+    if width < 2 or width % 2:
+        raise ValueError(f"{name} must have an even number of values per tap (dx, dy of each pin), at least "
+                         f"2; got {width}")
+    return values
 
 
 class SetReferenceRequest(Message):
@@ -25,21 +37,39 @@ class SetReferenceRequest(Message):
 
     def __post_init__(self) -> None:
         super().__post_init__()
-        finite_array(self.taxels, "taxels", shape=(N_TAXELS,))
+        _taxel_array(self.taxels, "taxels", rows=False)
         if self.sigma_n is not None and not (math.isfinite(self.sigma_n) and self.sigma_n > 0):
             raise ValueError(f"sigma_n must be a positive number; got {self.sigma_n} instead")
 
 
 class AddLineRequest(Message):
-    """A line of k taps (k×254) at increasing positions along the line (k, mm)."""
+    """A line of k taps (k×D) at increasing positions along the line (k, mm)."""
 
     taxels: Array
     positions_mm: Array
 
     def __post_init__(self) -> None:
         super().__post_init__()
-        finite_array(self.taxels, "taxels", shape=(None, N_TAXELS))
+        _taxel_array(self.taxels, "taxels", rows=True)
         finite_array(self.positions_mm, "positions_mm", shape=(None,))
+
+
+class LabelLineRequest(Message):
+    """Label a line of k taps (k×D) at increasing positions (k, mm) without adding it; predict the r of
+    every tap whose |label| ≤ ``predict_within_mm`` (None: predict none)."""
+
+    taxels: Array
+    positions_mm: Array
+    predict_within_mm: float | None = None
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        _taxel_array(self.taxels, "taxels", rows=True)
+        finite_array(self.positions_mm, "positions_mm", shape=(None,))
+        if self.predict_within_mm is not None and not (
+                math.isfinite(self.predict_within_mm) and self.predict_within_mm >= 0):
+            raise ValueError("predict_within_mm must be a finite distance ≥ 0 mm; "
+                             f"got {self.predict_within_mm}")
 
 
 class LineReply(Message):
@@ -56,12 +86,25 @@ class LineReply(Message):
     dissimilarity: Array
 
 
+class LabelsReply(Message):
+    """How a line would be labelled (the model unchanged): edge position along it, whether the line
+    brackets it, each tap's r and dissimilarity to the reference, the predicted r of the taps within the
+    requested distance (NaN elsewhere), and the revision used."""
+
+    edge_mm: float
+    bracketed: bool
+    revision: int
+    r_mm: Array
+    dissimilarity: Array
+    predicted_r_mm: Array
+
+
 class PredictRequest(Message):
     taxels: Array
 
     def __post_init__(self) -> None:
         super().__post_init__()
-        finite_array(self.taxels, "taxels", shape=(N_TAXELS,))
+        _taxel_array(self.taxels, "taxels", rows=False)
 
 
 class PredictionReply(Message):
@@ -79,7 +122,7 @@ class PredictBatchRequest(Message):
 
     def __post_init__(self) -> None:
         super().__post_init__()
-        finite_array(self.taxels, "taxels", shape=(None, N_TAXELS))
+        _taxel_array(self.taxels, "taxels", rows=True)
 
 
 class PredictionBatchReply(Message):
@@ -176,7 +219,7 @@ class ModelDocument(Message):
                 f"got {self.format!r} version {self.doc_version} instead"
             )
         check_finite(sigma_n=self.sigma_n, log_l_phi=self.log_l_phi)
-        y = finite_array(self.taxels, "taxels", shape=(None, N_TAXELS))
+        y = _taxel_array(self.taxels, "taxels", rows=True)
         n = y.shape[0]
         finite_array(self.r_mm, "r_mm", shape=(n,))
         line = finite_array(self.line, "line", shape=(n,))

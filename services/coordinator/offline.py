@@ -182,14 +182,14 @@ def _test_set(rig: LocalRig, frame: EdgeFrame, settings: OfflineSettings, progre
 def _add(model: Any, taxels: np.ndarray, r_mm: np.ndarray, labels: str) -> bool:
     """Give the model one training line, labelled as ``labels`` says; whether it was added."""
     if labels == "known":
-        return bool(model.add_known_line(taxels, r_mm).added)
+        return bool(model.add_labelled_line(taxels, r_mm).added)
     return bool(model.add_line(taxels, r_mm).added)
 
 
 def _online_model() -> Any:
-    from services.coordinator.known_labels import KnownLabelModel
+    from services.model.online import OnlineModel
 
-    return KnownLabelModel()
+    return OnlineModel()
 
 
 def _mean(v: np.ndarray) -> float:

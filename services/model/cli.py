@@ -1,7 +1,8 @@
 """``edgetrace model list|info|predict|export|import|reset``: query a model server from the shell.
 
 The router is ``--connect`` or EDGETRACE_ZENOH_CONNECT. ``predict`` reads taxels from a .npy or .json file
-(one tap of 254 values, or k×254 for a batch) and prints one JSON line per tap.
+(one tap of 2 × pins values — 254 for the 127-pin TacTip — or k of them for a batch) and prints one JSON
+line per tap.
 """
 
 from __future__ import annotations
@@ -72,7 +73,7 @@ def _do(bus: Bus, args: argparse.Namespace) -> str:
 
 
 def read_taxels(path: Path) -> np.ndarray:
-    """Taxels from a .npy file or a JSON array (254, or k×254)."""
+    """Taxels from a .npy file or a JSON array (D, or k×D; D = 2 × pins, the model's reference tap's)."""
     if path.suffix == ".npy":
         values = np.load(path, allow_pickle=False)
     elif path.suffix == ".json":

@@ -3,9 +3,11 @@
     with Bus(BusConfig.from_env()) as bus:
         model = ModelClient(bus, "sim-circle")
         model.set_reference(taxels)
-        line = model.add_line(line_taxels, positions_mm)
+        line = model.add_line(line_taxels, positions_mm)          # LineResult
+        labels = model.label_line(line_taxels, positions_mm, predict_within_mm=5.0)  # LineLabels, a dry run
         p = model.predict(taxels)           # Prediction(r_mm, phi, r_sd_mm, revision, log_density)
 
+It returns the types OnlineModel returns (services/model/results.py), so a caller takes either.
 Errors come back as shared.errors.RemoteError carrying the server's code (not_found, conflict, bad_message…).
 """
 
@@ -16,7 +18,7 @@ from typing import Any, TypeVar
 
 import numpy as np
 
-from services.model.online import LineResult, Prediction
+from services.model.results import LineLabels, LineResult, Prediction
 from shared import keys
 from shared.bus import Bus
 from shared.errors import MessageError
@@ -26,6 +28,8 @@ from shared.model_messages import (
     AddLineRequest,
     ExportReply,
     ImportRequest,
+    LabelLineRequest,
+    LabelsReply,
     LineReply,
     ModelInfo,
     ModelList,
@@ -69,6 +73,16 @@ class ModelClient:
         r = self.bus.request(self._key(ModelOp.ADD_LINE), req, LineReply, timeout_s=timeout_s)
         return LineResult(r.edge_mm, r.phi, r.bracketed, r.added, r.revision, r.n_taps,
                           np.array(r.r_mm.numpy()), np.array(r.dissimilarity.numpy()))
+
+    def label_line(self, taxels: np.ndarray, positions_mm: np.ndarray, *,
+                   predict_within_mm: float | None = None, timeout_s: float = FIT_S) -> LineLabels:
+        """How add_line would label the line, without changing the model (OnlineModel.label_line)."""
+        req = _checked(LabelLineRequest, taxels=Array.of(np.asarray(taxels, dtype=np.float64)),
+                       positions_mm=Array.of(np.asarray(positions_mm, dtype=np.float64)),
+                       predict_within_mm=predict_within_mm)
+        r = self.bus.request(self._key(ModelOp.LABEL_LINE), req, LabelsReply, timeout_s=timeout_s)
+        return LineLabels(r.edge_mm, r.bracketed, r.revision, np.array(r.r_mm.numpy()),
+                          np.array(r.dissimilarity.numpy()), np.array(r.predicted_r_mm.numpy()))
 
     def predict(self, taxels: np.ndarray) -> Prediction:
         req = _checked(PredictRequest, taxels=Array.of(np.asarray(taxels, dtype=np.float64)))

@@ -52,6 +52,13 @@ def locate_edge(taxels: np.ndarray, positions_mm: np.ndarray, reference: np.ndar
     return EdgeEstimate(float(res.x), 0 < i < k - 1, i, d)
 
 
+def known_edge(taxels: np.ndarray, r_mm: np.ndarray, reference: np.ndarray) -> EdgeEstimate:
+    """The edge of a line whose r labels are known (taps at known offsets from it): at r = 0, bracketed
+    when the labels change sign; the dissimilarity profile is still reported."""
+    return EdgeEstimate(0.0, bool(r_mm[0] < 0.0 < r_mm[-1]), int(np.argmin(np.abs(r_mm))),
+                        dissimilarity(taxels, reference))
+
+
 @dataclass(frozen=True)
 class ProfileGP:
     """A 1-D GP regression of a standardised dissimilarity profile over position (φ held at 0)."""

@@ -17,41 +17,17 @@ from dataclasses import dataclass
 import numpy as np
 
 from services.model import labelling
-from services.model.dataset import check_line, check_taxels
-from services.model.dissimilarity import locate_edge
+from services.model.dataset import check_distance, check_line, check_taxels, check_width
+from services.model.dissimilarity import EdgeEstimate, known_edge, locate_edge
 from services.model.predict import Estimate, Predictor
+from services.model.results import LineLabels, LineResult, Prediction
 from services.model.settings import ModelSettings
 from services.model.state import ModelState
 from shared.errors import Conflict, MessageError
 from shared.model_messages import LineRecord, ModelInfo
 
 Persist = Callable[[str, bytes], None]
-
-
-@dataclass(frozen=True)
-class LineResult:
-    """How ``add_line`` labelled a line: edge position (mm, in the line's positions), its φ (after the
-    refit; NaN when not added), whether the line bracketed the edge and was added, the revision after."""
-
-    edge_mm: float
-    phi: float
-    bracketed: bool
-    added: bool
-    revision: int
-    n_taps: int
-    r_mm: np.ndarray
-    dissimilarity: np.ndarray
-
-
-@dataclass(frozen=True)
-class Prediction:
-    """(r mm, φ) of a tap, the r standard deviation (mm), the revision used, and the log density reached."""
-
-    r_mm: float
-    phi: float
-    r_sd_mm: float
-    revision: int
-    log_density: float = 0.0
+Labeller = Callable[[np.ndarray, np.ndarray, np.ndarray], EdgeEstimate]
 
 
 @dataclass(frozen=True)
@@ -85,8 +61,9 @@ class OnlineModel:
         return self._current().state.revision
 
     @property
-    def has_reference(self) -> bool:
-        return self._live is not None
+    def n_taxels(self) -> int:
+        """Taxels per tap of this model: its reference tap's count (2 × pins)."""
+        return int(self._current().state.reference.shape[0])
 
     def to_document(self) -> bytes:
         return self._current().state.to_document()
@@ -106,13 +83,66 @@ class OnlineModel:
     def add_line(self, taxels: object, positions_mm: object) -> LineResult:
         """Label a line of taps by dissimilarity to the reference, find its φ, refit, and add it —
         unless the line does not bracket the edge (then reported, and added only if the settings say so)."""
-        y, p = check_line(taxels, positions_mm)
+        y, p = self._line(taxels, positions_mm)
+        return self._add(y, p, locate_edge, require_bracket=not self.settings.add_unbracketed)
+
+    def add_labelled_line(self, taxels: object, r_mm: object) -> LineResult:
+        """Add a line whose r labels are known (taps at known offsets from the edge, increasing, mm; the
+        paper's offline dataset): r is kept as given, φ is searched and everything refitted as in
+        ``add_line``; always added (``bracketed`` says whether the labels change sign)."""
+        y, r = self._line(taxels, r_mm, "r_mm")
+        return self._add(y, r, known_edge, require_bracket=False)
+
+    def label_line(self, taxels: object, positions_mm: object, *,
+                   predict_within_mm: float | None = None) -> LineLabels:
+        """How ``add_line`` would label a line, without changing the model: the edge by dissimilarity to
+        the reference, each tap's r, and — for taps with |r| ≤ ``predict_within_mm`` — the r that
+        ``predict`` gives (NaN for the others, and for all while the model has no line), one revision."""
+        y, p = self._line(taxels, positions_mm)
+        within = check_distance(predict_within_mm, "predict_within_mm")
+        live = self._current()
+        edge = locate_edge(y, p, live.state.reference)
+        r_mm = p - edge.edge_mm
+        predicted = np.full(len(p), np.nan)
+        if within is not None and live.predictor is not None:
+            for i in np.flatnonzero(np.abs(r_mm) <= within):
+                predicted[i] = _prediction(live.predictor.estimate(y[i]), live.state.revision).r_mm
+        return LineLabels(edge.edge_mm, edge.bracketed, live.state.revision, r_mm, edge.dissimilarity,
+                          predicted)
+
+    def predict(self, taxels: object) -> Prediction:
+        """(r, φ) of one tap at the maximum of its predictive density under the current revision."""
+        y = check_taxels(taxels)
+        live = self._ready()
+        check_width(y, live.state.data.d)
+        assert live.predictor is not None
+        return _prediction(live.predictor.estimate(y), live.state.revision)
+
+    def predict_batch(self, taxels: object) -> list[Prediction]:
+        """``predict`` for every row of a k×D array (D = ``n_taxels``), all under one revision."""
+        y = check_taxels(taxels, rows=True)
+        live = self._ready()
+        check_width(y, live.state.data.d)
+        assert live.predictor is not None
+        return [_prediction(e, live.state.revision) for e in live.predictor.estimate_batch(y)]
+
+    def _line(self, taxels: object, positions: object,
+              name: str = "positions_mm") -> tuple[np.ndarray, np.ndarray]:
+        """A checked line whose taps have this model's taxel count (Conflict before a reference)."""
+        y, p = check_line(taxels, positions, name)
+        check_width(y, self.n_taxels)
+        return y, p
+
+    def _add(self, y: np.ndarray, p: np.ndarray, label: Labeller, *, require_bracket: bool) -> LineResult:
+        """The one path of a line into the model: ``label(taxels, positions, reference)`` places the edge
+        (r = position − edge); φ is searched and θ and every φ refitted; a new revision is committed —
+        unless ``require_bracket`` and the line does not bracket the edge (then nothing changes)."""
         with self._lock:
             live = self._current()
             state = live.state
-            edge = locate_edge(y, p, state.reference)
+            edge = label(y, p, state.reference)
             r_mm = p - edge.edge_mm
-            if not (edge.bracketed or self.settings.add_unbracketed):
+            if require_bracket and not edge.bracketed:
                 return LineResult(edge.edge_mm, float("nan"), False, False, state.revision, len(p), r_mm,
                                   edge.dissimilarity)
             lab = labelling.add_line(state.data, state.hyper, state.line_phi, state.sigma_n, y, p, edge,
@@ -127,20 +157,6 @@ class OnlineModel:
                                            state.revision + 1, state.created_s, now))
         return LineResult(edge.edge_mm, new.phi, edge.bracketed, True, after.state.revision, len(p), r_mm,
                           edge.dissimilarity)
-
-    def predict(self, taxels: object) -> Prediction:
-        """(r, φ) of one tap at the maximum of its predictive density under the current revision."""
-        y = check_taxels(taxels)
-        live = self._ready()
-        assert live.predictor is not None
-        return _prediction(live.predictor.estimate(y), live.state.revision)
-
-    def predict_batch(self, taxels: object) -> list[Prediction]:
-        """``predict`` for every row of a k×254 array, all under one revision."""
-        y = check_taxels(taxels, rows=True)
-        live = self._ready()
-        assert live.predictor is not None
-        return [_prediction(e, live.state.revision) for e in live.predictor.estimate_batch(y)]
 
     def _current(self) -> _Live:
         live = self._live

@@ -1,9 +1,10 @@
 """The model server: every model of the store, one queryable per operation (``keys.model("*", op)``).
 
 Changes to one model (set_reference, add_line, import, reset) are serialised by a per-model lock and
-written to the store before the reply; predict, info and export read the model's current revision,
-an immutable value, so a predict during an add_line sees the old or the new revision. A store file that
-failed to load blocks its name (every request on it is refused with the reason) until it is moved or fixed.
+written to the store before the reply; predict, label_line (a dry run), info and export read the model's
+current revision, an immutable value, so a predict during an add_line sees the old or the new revision.
+A store file that failed to load blocks its name (every request on it is refused with the reason) until
+it is moved or fixed.
 """
 
 from __future__ import annotations
@@ -27,6 +28,8 @@ from shared.model_messages import (
     AddLineRequest,
     ExportReply,
     ImportRequest,
+    LabelLineRequest,
+    LabelsReply,
     LineReply,
     ModelInfo,
     ModelList,
@@ -104,6 +107,13 @@ class ModelServer:
                          revision=res.revision, n_taps=res.n_taps, r_mm=Array.of(res.r_mm),
                          dissimilarity=Array.of(res.dissimilarity))
 
+    def label_line(self, name: str, req: LabelLineRequest) -> LabelsReply:
+        res = self.model(name).label_line(req.taxels.numpy(), req.positions_mm.numpy(),
+                                          predict_within_mm=req.predict_within_mm)
+        return LabelsReply(edge_mm=res.edge_mm, bracketed=res.bracketed, revision=res.revision,
+                           r_mm=Array.of(res.r_mm), dissimilarity=Array.of(res.dissimilarity),
+                           predicted_r_mm=Array.of(res.predicted_r_mm))
+
     def predict(self, name: str, req: PredictRequest) -> PredictionReply:
         p = self.model(name).predict(req.taxels.numpy())
         return PredictionReply(r_mm=p.r_mm, phi=p.phi, r_sd_mm=p.r_sd_mm, revision=p.revision,
@@ -150,6 +160,7 @@ class ModelServer:
         ops: dict[ModelOp, tuple[type[Any], Callable[[str, Any], Message]]] = {
             ModelOp.SET_REFERENCE: (SetReferenceRequest, self.set_reference),
             ModelOp.ADD_LINE: (AddLineRequest, self.add_line),
+            ModelOp.LABEL_LINE: (LabelLineRequest, self.label_line),
             ModelOp.PREDICT: (PredictRequest, self.predict),
             ModelOp.PREDICT_BATCH: (PredictBatchRequest, self.predict_batch),
             ModelOp.INFO: (Empty, self.info),

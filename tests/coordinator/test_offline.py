@@ -48,16 +48,16 @@ def test_anomalies_are_counted_and_left_out_of_the_errors() -> None:
 
 
 def test_known_labels_keep_the_given_r_and_still_search_phi() -> None:
-    from services.coordinator.known_labels import KnownLabelModel
+    from services.model.online import OnlineModel
     from services.model.synthetic import EdgeSensor
 
     sensor = EdgeSensor(seed=3)
-    model = KnownLabelModel()
+    model = OnlineModel()
     model.set_reference(sensor.tap(0.0))
     r = np.linspace(-10.0, 10.0, 11)
     # labels claimed 3 mm off the truth are kept as given (no dissimilarity relabelling)
-    first = model.add_known_line(sensor.line(r, 3.0), r)
-    second = model.add_known_line(sensor.line(r, 0.0, angle_rad=0.5), r)
+    first = model.add_labelled_line(sensor.line(r, 3.0), r)
+    second = model.add_labelled_line(sensor.line(r, 0.0, angle_rad=0.5), r)
     assert first.added and second.added and first.edge_mm == 0.0
     assert np.array_equal(first.r_mm, r)
     assert model.info().n_taps == 1 + 2 * len(r)

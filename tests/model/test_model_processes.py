@@ -15,6 +15,7 @@ import numpy as np
 import pytest
 
 from services.model.client import ModelClient
+from services.model.results import LineLabels
 from shared import keys
 from shared.bus import Bus
 from shared.errors import MessageError, RemoteError
@@ -50,10 +51,20 @@ def test_a_model_served_across_a_restart_answers_identically(router: Any, tmp_pa
             assert client.add_line(line, POSITIONS).added
         before = _answers(bus, taxels)
         assert before[0] == 3
+        line = sensor(seed=41).line(POSITIONS, 0.7)
+        labels = client.label_line(line, POSITIONS, predict_within_mm=4.0)
+        assert isinstance(labels, LineLabels) and labels.revision == 3 and labels.bracketed
+        near = np.flatnonzero(np.abs(labels.r_mm) <= 4.0)
+        assert [labels.predicted_r_mm[i] for i in near] == [client.predict(line[i]).r_mm for i in near]
         assert np.mean(np.abs([p.r_mm for p in before[1]] - r)) < 1.0  # type: ignore[attr-defined]
         with pytest.raises(MessageError):
-            client.predict(np.zeros(200))
+            client.predict(np.zeros(253))  # not (dx, dy) pairs: refused before it is sent
+        with pytest.raises(RemoteError) as other_tip:
+            client.predict(np.zeros(200))  # a 100-pin tap: a valid message, not this model's sensor
+        assert (other_tip.value.code, other_tip.value.field) == ("bad_message", "taxels")
+        assert "254 values per tap" in other_tip.value.message and "got 200" in other_tip.value.message
         for op, fields, field in (
+            (ModelOp.PREDICT, {"taxels": Array.of(np.zeros(253))}, "taxels"),
             (ModelOp.PREDICT, {"taxels": Array.of(np.zeros(200))}, "taxels"),
             (ModelOp.PREDICT, {"taxels": Array.of(np.full(254, np.nan))}, "taxels"),
             (ModelOp.ADD_LINE, {"taxels": Array.of(np.zeros((3, 254))),

@@ -159,3 +159,120 @@ def test_a_reloaded_model_adds_a_line_exactly_as_the_live_one() -> None:
     assert [line.phi for line in live.info().lines] == [line.phi for line in reloaded.info().lines]
     taxels, _ = probes(s)
     assert live.predict_batch(taxels) == reloaded.predict_batch(taxels)
+
+
+def test_a_labelled_line_takes_the_same_path_as_add_line_with_its_r_given() -> None:
+    s = sensor(seed=17)
+    first, second = lines(s)
+    ref = s.tap(0.0)
+    located, labelled = OnlineModel(name="d"), OnlineModel(name="k")
+    for model in (located, labelled):
+        model.set_reference(ref)
+    a = located.add_line(first, POSITIONS)
+    b = labelled.add_labelled_line(first, POSITIONS - a.edge_mm)
+    assert b.added and b.edge_mm == 0.0 and b.bracketed
+    assert np.array_equal(b.r_mm, a.r_mm) and np.array_equal(b.dissimilarity, a.dissimilarity)
+    assert b.phi == a.phi and b.revision == a.revision == 2
+    c = located.add_line(second, POSITIONS)
+    d = labelled.add_labelled_line(second, POSITIONS - c.edge_mm)
+    assert (d.phi, d.revision) == (c.phi, c.revision)
+    taxels, _ = probes(s)
+    assert labelled.predict_batch(taxels) == located.predict_batch(taxels)
+    assert [line.edge_mm for line in labelled.info().lines] == [0.0, 0.0]
+
+
+def test_a_labelled_line_is_added_even_if_its_labels_do_not_cross_zero() -> None:
+    s = sensor(seed=19)
+    model = OnlineModel(name="k")
+    model.set_reference(s.tap(0.0))
+    r = np.linspace(2.0, 12.0, 11)
+    res = model.add_labelled_line(s.line(r, 0.0), r)
+    assert res.added and not res.bracketed and np.array_equal(res.r_mm, r)
+    assert model.info().lines[0].bracketed is False
+
+
+def test_labelled_lines_with_bad_labels_are_refused_naming_r_mm(trained: Trained) -> None:
+    model = trained[0]
+    doc = model.to_document()
+    for r in (np.array([3.0, 2.0, 1.0]), np.array([0.0, np.nan, 1.0]), np.zeros(2)):
+        with pytest.raises(MessageError) as err:
+            model.add_labelled_line(np.zeros((3, 254)), r)
+        assert err.value.field == "r_mm" and "r_mm must" in err.value.message
+    assert model.to_document() == doc
+
+
+def _explained_as_the_policy_did(model: OnlineModel, taxels: np.ndarray, positions: np.ndarray,
+                                 within_mm: float, tolerance_mm: float) -> float | None:
+    """The coordinator's skip-explained rule before label_line: locate_edge, then predict per near tap."""
+    from services.model.dissimilarity import locate_edge
+
+    edge = locate_edge(taxels, positions, _reference(model))
+    if not edge.bracketed:
+        return None
+    labels = positions - edge.edge_mm
+    near = np.abs(labels) <= within_mm
+    for tap, label in zip(taxels[near], labels[near], strict=True):
+        if not abs(model.predict(tap).r_mm - label) <= tolerance_mm:
+            return None
+    return float(edge.edge_mm)
+
+
+def _reference(model: OnlineModel) -> np.ndarray:
+    """The reference tap as the model holds it (bit for bit the tap given to set_reference)."""
+    from services.model.state import ModelState
+
+    return ModelState.from_document(model.to_document()).reference
+
+
+def test_label_line_labels_without_changing_the_model_and_predicts_as_predict(trained: Trained) -> None:
+    model = trained[0]
+    s = sensor(seed=23)
+    doc = model.to_document()
+    decisions = []
+    for edge, angle in ((0.6, 0.0), (-3.0, 0.2), (12.5, 0.0)):
+        taxels = s.line(POSITIONS, edge, angle)
+        labels = model.label_line(taxels, POSITIONS, predict_within_mm=5.0)
+        assert labels.revision == model.revision == 3
+        near = np.abs(labels.r_mm) <= 5.0
+        assert near.any() and np.all(np.isnan(labels.predicted_r_mm[~near]))
+        assert [labels.predicted_r_mm[i] for i in np.flatnonzero(near)] == [
+            model.predict(taxels[i]).r_mm for i in np.flatnonzero(near)]
+        for tolerance in (0.02, 0.3, 3.0):
+            explained = labels.bracketed and bool(
+                np.all(np.abs(labels.predicted_r_mm[near] - labels.r_mm[near]) <= tolerance))
+            before = _explained_as_the_policy_did(model, taxels, POSITIONS, 5.0, tolerance)
+            assert (labels.edge_mm if explained else None) == before
+            decisions.append(explained)
+        unpredicted = model.label_line(taxels, POSITIONS)
+        assert np.all(np.isnan(unpredicted.predicted_r_mm)) and unpredicted.edge_mm == labels.edge_mm
+    assert model.to_document() == doc
+    assert decisions[1] and not decisions[0] and not any(decisions[6:])  # tight, loose, unbracketed
+
+
+def test_label_line_on_a_model_with_only_its_reference_gives_the_labels_add_line_would() -> None:
+    s = sensor(seed=29)
+    model = OnlineModel(name="r")
+    model.set_reference(s.tap(0.0))
+    taxels = s.line(POSITIONS, 1.7)
+    doc = model.to_document()
+    labels = model.label_line(taxels, POSITIONS, predict_within_mm=100.0)
+    assert labels.revision == 1 and np.all(np.isnan(labels.predicted_r_mm))
+    assert model.to_document() == doc
+    added = model.add_line(taxels, POSITIONS)
+    assert (labels.edge_mm, labels.bracketed) == (added.edge_mm, added.bracketed)
+    assert np.array_equal(labels.r_mm, added.r_mm)
+    assert np.array_equal(labels.dissimilarity, added.dissimilarity)
+
+
+@pytest.mark.parametrize("within", [-1.0, float("nan"), float("inf"), "5", True])
+def test_label_line_refuses_a_bad_prediction_distance(within: object, trained: Trained) -> None:
+    with pytest.raises(MessageError) as err:
+        trained[0].label_line(lines(sensor())[0], POSITIONS, predict_within_mm=within)  # type: ignore[arg-type]
+    assert err.value.field == "predict_within_mm"
+
+
+@pytest.mark.parametrize("case", sorted(BAD_LINES))
+def test_label_line_refuses_bad_lines(case: str, trained: Trained) -> None:
+    with pytest.raises(MessageError) as err:
+        trained[0].label_line(*BAD_LINES[case], predict_within_mm=5.0)
+    assert err.value.field in ("taxels", "positions_mm")

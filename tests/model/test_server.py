@@ -9,6 +9,7 @@ import msgspec
 import numpy as np
 import pytest
 
+from services.model.online import OnlineModel
 from services.model.server import ModelServer
 from services.model.settings import ModelSettings
 from shared.errors import Conflict, EdgetraceError, MessageError, NotFound
@@ -16,6 +17,7 @@ from shared.messages import Array, decode, encode
 from shared.model_messages import (
     AddLineRequest,
     ImportRequest,
+    LabelLineRequest,
     PredictBatchRequest,
     PredictRequest,
     SetReferenceRequest,
@@ -86,6 +88,19 @@ def _bad_requests() -> dict[str, tuple[str, str, bytes, type]]:
         "add_line before a reference": ("nobody", "add_line", _line(z3, POSITIONS[:3]), AddLineRequest),
         "reference twice": ("a", "set_reference", _raw(taxels=ok), SetReferenceRequest),
         "truncated import": ("a", "import_", _raw(document=b"\x8e\xa6format", replace=True), ImportRequest),
+        "tap of another tip": ("a", "predict", _raw(taxels=Array.of(np.zeros(662))), PredictRequest),
+        "line of another tip": ("a", "add_line", _line(np.zeros((3, 200)), POSITIONS[:3]), AddLineRequest),
+        "label a line of another tip": ("b", "label_line", _line(np.zeros((3, 200)), POSITIONS[:3]),
+                                        LabelLineRequest),
+        "label a line of odd width": ("a", "label_line", _line(np.zeros((3, 253)), POSITIONS[:3]),
+                                      LabelLineRequest),
+        "label a line before a reference": ("nobody", "label_line", _line(z3, POSITIONS[:3]),
+                                            LabelLineRequest),
+        "label with a negative distance": ("a", "label_line", _raw(
+            taxels=Array.of(z3), positions_mm=Array.of(POSITIONS[:3]), predict_within_mm=-1.0),
+            LabelLineRequest),
+        "label with positions not increasing": ("a", "label_line", _line(z3, np.array([2.0, 1.0, 0.0])),
+                                                LabelLineRequest),
     }
 
 
@@ -134,3 +149,23 @@ def test_a_corrupt_store_file_is_reported_left_in_place_and_the_rest_served(fold
         with pytest.raises(Conflict, match="left in place"):
             getattr(server, op)("b", req)
     assert {p.name: p.read_bytes() for p in folder.iterdir()} == before
+
+
+def test_label_line_answers_as_the_model_and_changes_nothing(folder: Path) -> None:
+    server = _server(folder)
+    files = {p.name: p.read_bytes() for p in folder.iterdir()}
+    taxels = sensor(seed=31).line(POSITIONS, -1.2, 0.1)
+    request = decode(encode(LabelLineRequest(taxels=Array.of(taxels), positions_mm=Array.of(POSITIONS),
+                                             predict_within_mm=5.0)), LabelLineRequest)
+    reply = server.label_line("a", request)
+    model = OnlineModel.from_document((folder / "a.gplvm").read_bytes())
+    direct = model.label_line(taxels, POSITIONS, predict_within_mm=5.0)
+    assert (reply.edge_mm, reply.bracketed, reply.revision) == (direct.edge_mm, direct.bracketed, 3)
+    assert np.array_equal(reply.r_mm.numpy(), direct.r_mm)
+    assert np.array_equal(reply.dissimilarity.numpy(), direct.dissimilarity)
+    assert np.array_equal(reply.predicted_r_mm.numpy(), direct.predicted_r_mm, equal_nan=True)
+    assert np.isfinite(reply.predicted_r_mm.numpy()).sum() == np.sum(np.abs(direct.r_mm) <= 5.0) > 0
+    only_reference = server.label_line("b", request)
+    assert only_reference.revision == 1 and np.all(np.isnan(only_reference.predicted_r_mm.numpy()))
+    assert {p.name: p.read_bytes() for p in folder.iterdir()} == files
+    assert server.info("a", Empty()).revision == 3 and server.info("b", Empty()).revision == 1
