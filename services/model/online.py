@@ -37,7 +37,8 @@ class _Live:
 
 
 class OnlineModel:
-    """One GP-LVM sensor model: ``set_reference`` once, ``add_line`` as lines arrive, ``predict`` any time."""
+    """One GP-LVM sensor model: ``set_reference`` once, ``add_line`` (or ``add_labelled_line``) as lines
+    arrive, ``predict`` and ``label_line`` (a dry run of add_line's labelling) any time."""
 
     def __init__(self, settings: ModelSettings | None = None, *, name: str = "model",
                  persist: Persist | None = None) -> None:
