@@ -81,8 +81,8 @@ class ModelClient:
                        positions_mm=Array.of(np.asarray(positions_mm, dtype=np.float64)),
                        predict_within_mm=predict_within_mm)
         r = self.bus.request(self._key(ModelOp.LABEL_LINE), req, LabelsReply, timeout_s=timeout_s)
-        return LineLabels(r.edge_mm, r.bracketed, r.revision, np.array(r.r_mm.numpy()),
-                          np.array(r.dissimilarity.numpy()), np.array(r.predicted_r_mm.numpy()))
+        return LineLabels(r.edge_mm, r.bracketed, np.array(r.r_mm.numpy()),
+                          np.array(r.predicted_r_mm.numpy()), r.revision, np.array(r.dissimilarity.numpy()))
 
     def predict(self, taxels: np.ndarray) -> Prediction:
         req = _checked(PredictRequest, taxels=Array.of(np.asarray(taxels, dtype=np.float64)))

@@ -108,8 +108,8 @@ class OnlineModel:
         if within is not None and live.predictor is not None:
             for i in np.flatnonzero(np.abs(r_mm) <= within):
                 predicted[i] = _prediction(live.predictor.estimate(y[i]), live.state.revision).r_mm
-        return LineLabels(edge.edge_mm, edge.bracketed, live.state.revision, r_mm, edge.dissimilarity,
-                          predicted)
+        return LineLabels(edge.edge_mm, edge.bracketed, r_mm, predicted, live.state.revision,
+                          edge.dissimilarity)
 
     def predict(self, taxels: object) -> Prediction:
         """(r, φ) of one tap at the maximum of its predictive density under the current revision."""

@@ -45,13 +45,13 @@ class LineResult:
 class LineLabels:
     """How the model would label a line, without changing it: the edge position (mm, in the line's
     positions) from the dissimilarity to the reference tap, whether the line brackets it, each tap's r
-    label (position − edge) and dissimilarity, the model's predicted r of each tap whose |label| is within
-    the requested distance (NaN for the others, and for every tap while the model has no line yet), and
-    the revision used."""
+    label (position − edge), the model's predicted r of each tap whose |label| is within the requested
+    distance (NaN for the others, and for every tap while the model has no line yet), the revision used,
+    and each tap's dissimilarity to the reference."""
 
     edge_mm: float
     bracketed: bool
-    revision: int
     r_mm: np.ndarray
-    dissimilarity: np.ndarray
     predicted_r_mm: np.ndarray
+    revision: int
+    dissimilarity: np.ndarray
