@@ -158,7 +158,7 @@ def test_label_line_answers_as_the_model_and_changes_nothing(folder: Path) -> No
     request = decode(encode(LabelLineRequest(taxels=Array.of(taxels), positions_mm=Array.of(POSITIONS),
                                              predict_within_mm=5.0)), LabelLineRequest)
     reply = server.label_line("a", request)
-    model = OnlineModel.from_document((folder / "a.gplvm").read_bytes())
+    model = OnlineModel.from_document(server.export("a", Empty()).document)
     direct = model.label_line(taxels, POSITIONS, predict_within_mm=5.0)
     assert (reply.edge_mm, reply.bracketed, reply.revision) == (direct.edge_mm, direct.bracketed, 3)
     assert np.array_equal(reply.r_mm.numpy(), direct.r_mm)
