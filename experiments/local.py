@@ -42,6 +42,10 @@ class LocalRig:
                                 "or non-finite values")
         return TapSample(tap_id, pose, sim_tap.pose, taxels, int(result.pins_found), started, time.time())
 
+    def unwind(self, turns: int) -> None:
+        """Nothing to do: the in-process simulator has no cable to wind (the sim service's arm does
+        enforce the rotation limits)."""
+
 
 def run_local(stimulus: str, policy: Policy, seed: int, out_dir: str | Path, *,
               on_progress: Callable[[Progress], None] | None = None) -> RunOutcome:

@@ -16,7 +16,8 @@ import threading
 from collections.abc import Callable
 from typing import Any
 
-from shared.bus import Bus, BusConfig
+from shared import keys
+from shared.bus import Bus, BusConfig, default_instance
 
 log = logging.getLogger(__name__)
 
@@ -40,6 +41,16 @@ def setup_logging(service: str) -> None:
     )
 
 
+def instance_name() -> str:
+    """This process's instance name in its liveliness token (EDGETRACE_INSTANCE, or host and pid)."""
+    return os.environ.get("EDGETRACE_INSTANCE") or default_instance()
+
+
+def token_key(service: str) -> str:
+    """The liveliness key ``run_service`` announces for ``service`` in this process."""
+    return keys.alive(service, instance_name())
+
+
 def run_service(
     service: str,
     setup: Callable[[Bus], Callable[[], Any] | None],
@@ -61,7 +72,7 @@ def run_service(
         closer = None
         try:
             closer = setup(bus)
-            token = bus.announce(service, os.environ.get("EDGETRACE_INSTANCE") or None)
+            token = bus.announce(service, instance_name())
             log.info("%s ready (%s)", service, token)
             stop.wait()
         finally:

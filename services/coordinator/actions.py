@@ -86,10 +86,11 @@ class Stop:
 
 @dataclass(frozen=True)
 class Explore:
-    """Localise next at this frame."""
+    """Localise next at this frame; first unwind the sensor by ``unwind_turns`` whole turns if not 0."""
 
     state: TraceState
     frame: Frame
+    unwind_turns: int = 0
 
 
 @dataclass(frozen=True)

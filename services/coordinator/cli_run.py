@@ -16,11 +16,12 @@ from pathlib import Path
 
 from services.coordinator.driver import Progress
 from services.coordinator.presets import DEFAULT_PRESET, PresetName, preset
-from services.coordinator.runner import RunOutcome, RunSpec, execute
+from services.coordinator.runner import Holder, RunOutcome, RunSpec, execute
 from services.coordinator.scoring import format_table
 from shared.bus import Bus, BusConfig
 from shared.config import rig_name
 from shared.errors import EdgetraceError
+from shared.lease import holder_name
 
 STIMULI = ("circle", "flower", "brick", "banana")
 NEEDED = ("model", "pins")
@@ -47,8 +48,9 @@ def run(args: argparse.Namespace) -> int:
         spec = spec_from_args(args)
         with _stack() as config, Bus(config) as bus:
             bus.wait_alive(NEEDED, timeout_s=60.0)
+            holder = Holder(holder_name("edgetrace run"), bus.announce("run"))
             with _progress_bar(args.no_progress) as show:
-                outcome = execute(bus, spec, args.out, on_progress=show)
+                outcome = execute(bus, spec, args.out, holder, on_progress=show)
     except EdgetraceError as exc:
         print(f"edgetrace run: {exc}", file=sys.stderr)
         return 2

@@ -35,6 +35,7 @@ from services.coordinator.actions import (
 from services.coordinator.presets import Policy
 from services.coordinator.rules import TurnRecovery
 from services.coordinator.trace import Contact, EdgeSource, Frame, Levels, TraceState
+from shared.limits import turns_to_unwind
 from shared.rig_messages import Pose
 
 
@@ -133,13 +134,20 @@ def turned(state: TraceState, policy: Policy, attempt: int) -> Explore:
 
 
 def _along(state: TraceState, policy: Policy, point: np.ndarray, direction: np.ndarray) -> Explore:
-    """The frame at ``point`` facing out of ``direction``; the sensor turns with it (Algorithm 2)."""
+    """The frame at ``point`` facing out of ``direction``; the sensor turns with it (Algorithm 2), at
+    most ``max_sensor_turn_deg`` per move, and is unwound by a whole turn before it would pass ±180°
+    (a closed contour turns it a full turn; the arm limits the total, which winds the sensor's cable)."""
     theta = state.theta
     if policy.settings.turn_sensor:
         turn = geo.heading(direction) - geo.heading(state.tangent0)
-        theta = geo.unwrap_to(state.start.theta_rad + turn, state.theta)
+        wanted = geo.unwrap_to(state.start.theta_rad + turn, state.theta)
+        most = math.radians(policy.settings.max_sensor_turn_deg)
+        theta = state.theta + float(np.clip(wanted - state.theta, -most, most))
+    turns = turns_to_unwind(theta)
+    theta += 2 * math.pi * turns
     state = state.replace(theta=theta)
-    return Explore(state, Frame(np.asarray(point, dtype=float), geo.right_normal(direction), theta))
+    frame = Frame(np.asarray(point, dtype=float), geo.right_normal(direction), theta)
+    return Explore(state, frame, turns)
 
 
 # Algorithm 3 -------------------------------------------------------------------------------------------

@@ -4,6 +4,7 @@ record through the Recorder, and reports progress. Every decision is the core's 
 from __future__ import annotations
 
 import logging
+import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -17,6 +18,7 @@ from services.coordinator.actions import (
     CollectLine,
     Correct,
     Explained,
+    Explore,
     KeepOut,
     LabelLine,
     LineOutcome,
@@ -82,7 +84,7 @@ class ContourFollower:
                 action = core.next_step(self.state, self.policy)
                 if isinstance(action, Stop):
                     raise RunStopped(action)
-                self.state = action.state
+                self._go(action)
                 rec.steps = self.state.steps
                 self._step(action.frame)
         except RunStopped as stopped:
@@ -126,7 +128,8 @@ class ContourFollower:
             if self._localise(frame, self.state.steps, final=attempt == attempts - 1):
                 return
             turn = core.turned(self.state, self.policy, attempt)
-            self.state, frame = turn.state, turn.frame
+            self._go(turn)
+            frame = turn.frame
 
     # Algorithm 3 ---------------------------------------------------------------------------------------
     def _localise(self, frame: Frame, step: int, *, final: bool) -> bool:
@@ -238,6 +241,15 @@ class ContourFollower:
                            self.policy.settings.line_half_width_mm)
 
     # carrying out ---------------------------------------------------------------------------------------
+    def _go(self, explore: Explore) -> None:
+        """Take the exploration's state, unwinding the sensor first if the core says so."""
+        if explore.unwind_turns:
+            log.info("unwinding the sensor by %+d turn(s) before θ = %.0f°", explore.unwind_turns,
+                     math.degrees(explore.frame.theta))
+            with self.rec.timed("unwind"):
+                self.rig.unwind(explore.unwind_turns)
+        self.state = explore.state
+
     def _tap(self, pose: Pose, phase: Phase, step: int) -> TapSample:
         stop = core.tap_allowed(self.state, self.policy)
         if stop is not None:

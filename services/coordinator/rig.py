@@ -18,7 +18,15 @@ from shared import keys
 from shared.bus import Bus
 from shared.errors import HardwareError
 from shared.messages import finite_array
-from shared.rig_messages import N_PINS, N_TAXELS, Pose, TapReply, TapRequest, TapTaxels, TaxelsRequest
+from shared.rig_messages import (
+    Pose,
+    PoseReply,
+    TapReply,
+    TapRequest,
+    TapTaxels,
+    TaxelsRequest,
+    UnwindRequest,
+)
 
 
 @dataclass(frozen=True)
@@ -39,6 +47,10 @@ class Rig(Protocol):
 
     def tap(self, pose: Pose, depth_mm: float | None = None) -> TapSample: ...
 
+    def unwind(self, turns: int) -> None:
+        """Turn the sensor back by whole turns between taps (θ += 2π·turns), clear of the object."""
+        ...
+
 
 class Model(Protocol):
     """What the driver asks of a model: OnlineModel in process, ModelClient over the bus."""
@@ -54,18 +66,22 @@ class Model(Protocol):
 
 
 class ZenohRig:
-    """A rig reached over zenoh: ``arm/tap`` on the sim service or ABB bridge, then the pins service."""
+    """A rig reached over zenoh: ``arm/tap`` on the sim service or ABB bridge, then the pins service.
+    Every motion carries ``lease_id``, the rig lease the run holds (None: the rig is not leased)."""
 
-    def __init__(self, bus: Bus, rig: str, *, tap_timeout_s: float = 30.0,
-                 taxels_timeout_s: float = 10.0) -> None:
+    def __init__(self, bus: Bus, rig: str, *, lease_id: str | None = None, tap_timeout_s: float = 30.0,
+                 taxels_timeout_s: float = 10.0, unwind_timeout_s: float = 90.0) -> None:
         self.bus = bus
         self.rig = keys.check_name(rig, "rig")
+        self.lease_id = lease_id
         self.tap_timeout_s = tap_timeout_s
         self.taxels_timeout_s = taxels_timeout_s
+        self.unwind_timeout_s = unwind_timeout_s
 
     def tap(self, pose: Pose, depth_mm: float | None = None) -> TapSample:
-        request = TapRequest(pose=pose, depth_mm=depth_mm)
-        reply = self.bus.request(keys.arm(self.rig, "tap"), request, TapReply, timeout_s=self.tap_timeout_s)
+        request = TapRequest(pose=pose, depth_mm=depth_mm, lease_id=self.lease_id)
+        reply = self.bus.request(keys.arm(self.rig, keys.ArmOp.TAP), request, TapReply,
+                                 timeout_s=self.tap_timeout_s)
         taxels = self.bus.request(keys.tap_taxels(self.rig, reply.tap_id),
                                   TaxelsRequest(timeout_s=self.taxels_timeout_s), TapTaxels,
                                   timeout_s=self.taxels_timeout_s + 2.0)
@@ -73,11 +89,20 @@ class ZenohRig:
         return TapSample(reply.tap_id, pose, reply.pose, values, taxels.pins_found, reply.started_s,
                          reply.ended_s)
 
+    def unwind(self, turns: int) -> None:
+        request = UnwindRequest(turns=turns, lease_id=self.lease_id)
+        self.bus.request(keys.arm(self.rig, keys.ArmOp.UNWIND), request, PoseReply,
+                         timeout_s=self.unwind_timeout_s)
+
 
 def _taxels(msg: TapTaxels, tap_id: int) -> np.ndarray:
     if msg.tap_id != tap_id:
         raise HardwareError(f"asked the pins service for tap {tap_id}, it answered for tap {msg.tap_id}")
     try:
-        return finite_array(msg.taxels, "taxels", shape=(N_TAXELS,))
+        values = finite_array(msg.taxels, "taxels")
     except ValueError as exc:
-        raise HardwareError(f"tap {tap_id}: {exc} ({N_PINS} pins × dx, dy expected)") from exc
+        raise HardwareError(f"tap {tap_id}: {exc}") from exc
+    if values.ndim != 1 or values.size % 2:
+        raise HardwareError(f"tap {tap_id}: taxels must be one row of dx then dy per pin; got shape "
+                            f"{values.shape} instead")
+    return values

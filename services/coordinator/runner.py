@@ -22,6 +22,7 @@ from services.model.client import ModelClient
 from shared import keys
 from shared.bus import Bus
 from shared.errors import ConfigError, NoResponder, NotFound, RemoteError, RequestTimeout
+from shared.lease import rig_lease
 from shared.rig_messages import Empty, NeutralReply, Truth
 
 log = logging.getLogger(__name__)
@@ -51,17 +52,27 @@ class RunOutcome:
     outline_mm: np.ndarray | None
 
 
-def execute(bus: Bus, spec: RunSpec, out_dir: str | Path,
+@dataclass(frozen=True)
+class Holder:
+    """Who runs: a name for people and the liveliness token that frees the rig lease when it goes."""
+
+    name: str
+    alive_key: str
+
+
+def execute(bus: Bus, spec: RunSpec, out_dir: str | Path, holder: Holder,
             on_progress: Callable[[Progress], None] | None = None) -> RunOutcome:
-    """Run ``spec`` on the stack ``bus`` reaches; the record is saved whatever the run's end."""
-    truth = prepare_rig(bus, spec)
-    model = _model_client(bus, spec.model)
-    model.reset()
-    record = RunRecord(settings=spec.policy.as_dict(), seed=spec.seed, rig=spec.rig, model=spec.model,
-                       stimulus=truth.name if truth is not None else spec.stimulus)
-    follower = ContourFollower(ZenohRig(bus, spec.rig), model, spec.policy, record=record,
-                               on_progress=on_progress)
-    follower.run()
+    """Run ``spec`` on the stack ``bus`` reaches, holding the rig's lease (a second run on the rig is
+    refused at once, naming the holder); the record is saved whatever the run's end."""
+    with rig_lease(bus, spec.rig, holder.name, holder.alive_key) as lease_id:
+        truth = prepare_rig(bus, spec)
+        model = ModelClient(bus, spec.model)
+        model.reset()
+        record = RunRecord(settings=spec.policy.as_dict(), seed=spec.seed, rig=spec.rig, model=spec.model,
+                           stimulus=truth.name if truth is not None else spec.stimulus)
+        follower = ContourFollower(ZenohRig(bus, spec.rig, lease_id=lease_id), model, spec.policy,
+                                   record=record, on_progress=on_progress)
+        follower.run()
     outline = truth.outline_mm.numpy().astype(float) if truth is not None else None
     return write_outputs(record, outline, out_dir)
 
@@ -114,10 +125,6 @@ def _recapture_neutral(bus: Bus, rig: str) -> None:
         if exc.code != NotFound.code:
             raise
         log.info("pins: %s", exc.message)
-
-
-def _model_client(bus: Bus, name: str) -> ModelClient:
-    return ModelClient(bus, name)
 
 
 def run_id() -> str:

@@ -16,13 +16,15 @@ from pathlib import Path
 
 from services.coordinator.driver import Progress
 from services.coordinator.presets import Policy, preset
-from services.coordinator.runner import RunSpec, execute, run_id
+from services.coordinator.runner import Holder, RunSpec, execute, run_id
 from shared import keys
 from shared.bus import Bus
 from shared.config import from_env, rig_name
 from shared.coordinator_messages import RunProgress, RunReply, RunRequest, RunStatus
 from shared.errors import Conflict
+from shared.lease import holder_name
 from shared.rig_messages import Empty
+from shared.service import token_key
 
 log = logging.getLogger(__name__)
 
@@ -41,6 +43,7 @@ class Coordinator:
 
     def __init__(self, bus: Bus, rig: str, settings: CoordinatorSettings) -> None:
         self.bus, self.rig, self.settings = bus, rig, settings
+        self.holder = Holder(holder_name("coordinator"), token_key("coordinator"))
         self._lock = threading.Lock()
         self._status = RunStatus(running=False)
         self._publish = bus.publisher(keys.coordinator(rig, "progress"))
@@ -53,7 +56,7 @@ class Coordinator:
             spec = self._spec(req)
             out = Path(req.out_dir) if req.out_dir else Path(self.settings.out_root) / ident
             self._status = RunStatus(running=True, run_id=ident)
-            outcome = execute(self.bus, spec, out, on_progress=self._on_progress(ident))
+            outcome = execute(self.bus, spec, out, self.holder, on_progress=self._on_progress(ident))
             m = outcome.metrics
             self._status = RunStatus(running=False, run_id=ident, step=m.steps, taps=m.taps_total,
                                      last_reason=m.reason)

@@ -12,6 +12,7 @@ from typing import Any
 
 from shared.config import from_env
 from shared.errors import ConfigError
+from shared.limits import TAP_DEPTH_TEXT, is_tap_depth
 
 ENV_PREFIX = "EDGETRACE_POLICY_"
 
@@ -50,6 +51,9 @@ class PolicySettings:
     """Sensor angle of the reference tap; later taps turn with the exploration direction relative to it."""
     turn_sensor: bool = True
     """Algorithm 2: rotate the sensor to stay aligned with the exploration line."""
+    max_sensor_turn_deg: float = 85.0
+    """The sensor turns at most this much from one move to the next (below the arm's per-move limit, 90°
+    by default); it catches up with the exploration direction over the following steps."""
     refine_edge: bool = True
     """Edge estimate after Localisation = second tap − its predicted r (False: the second tap itself)."""
     leave_start_steps: float = 2.0
@@ -71,8 +75,10 @@ class PolicySettings:
         if self.max_steps < 1 or self.max_taps < 1 or self.max_lines < 1:
             raise ValueError("max_steps, max_taps and max_lines must be >= 1; got "
                              f"{self.max_steps}, {self.max_taps}, {self.max_lines}")
-        if self.tap_depth_mm is not None and not (0 < self.tap_depth_mm <= 10):
-            raise ValueError(f"tap_depth_mm must be in (0, 10] mm or None; got {self.tap_depth_mm} instead")
+        if self.tap_depth_mm is not None and not is_tap_depth(self.tap_depth_mm):
+            raise ValueError(f"tap_depth_mm must be {TAP_DEPTH_TEXT} or None; got {self.tap_depth_mm}")
+        if not 0 < self.max_sensor_turn_deg <= 180:
+            raise ValueError(f"max_sensor_turn_deg must be in (0, 180]; got {self.max_sensor_turn_deg}")
         if len(self.triangle_offset_mm) != 2 or not all(math.isfinite(v) for v in self.triangle_offset_mm):
             raise ValueError(f"triangle_offset_mm must be two finite numbers; got {self.triangle_offset_mm!r}"
                              " instead")

@@ -267,3 +267,21 @@ def test_a_new_policy_is_composed_from_rules_without_touching_the_core() -> None
     assert core.tolerance(cautious, 0.5) == 2.0
     assert isinstance(_predicted(cautious, 1.5, sd=0.5, norm=70.0), AcceptEdge)
     assert isinstance(_predicted(cautious, 1.5, sd=0.5, norm=50.0), CollectLine)  # below 10 + 0.5 × 100
+
+
+def test_the_sensor_is_unwound_a_whole_turn_before_it_would_pass_half_a_turn() -> None:
+    # the sensor is at 175° from the start's; the last two edges head 185° from the start's +y
+    heading = math.radians(90.0 + 185.0)
+    almost = _state((0, 0), (math.cos(heading), math.sin(heading)), theta=math.radians(175.0))
+    action = core.next_step(almost, PAPER)
+    assert isinstance(action, Explore) and action.unwind_turns == -1
+    assert math.degrees(action.frame.theta) == pytest.approx(-175.0)
+    assert action.state.theta == action.frame.theta
+    calm = core.next_step(_state((0, 0), (-5, 5), steps=1), PAPER)
+    assert isinstance(calm, Explore) and calm.unwind_turns == 0
+
+
+def test_the_sensor_turns_at_most_its_limit_between_two_moves() -> None:
+    hairpin = _state((0, 0), (0, 5), (1, 0))  # the last step went back down: a 180° turn
+    action = core.explore(hairpin, PAPER)
+    assert math.degrees(action.frame.theta - hairpin.theta) == pytest.approx(-85.0)
