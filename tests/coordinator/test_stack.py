@@ -72,3 +72,30 @@ def _remove_stimulus(config: object) -> None:
 
     with Bus(config) as b:  # type: ignore[arg-type]
         b.request(keys.sim_stimulus("sim"), SetStimulus(stimulus="none"), Truth, timeout_s=30.0)
+
+
+def test_a_second_run_on_a_leased_rig_is_refused_at_once_naming_the_holder(
+        router, bus, tmp_path, monkeypatch, capsys) -> None:
+    env = {"EDGETRACE_MODEL_STORE_DIR": str(tmp_path / "models")}
+    router.spawn("services.model", wait_for="model", **env)
+    router.spawn("sim", wait_for="sim")
+    router.spawn("services.pins", wait_for="pins")
+    router.spawn("services.coordinator", wait_for="coordinator",
+                 EDGETRACE_COORDINATOR_OUT_ROOT=str(tmp_path / "runs"))
+    tracing = threading.Event()
+    bus.subscribe(keys.coordinator("sim", "progress"), RunProgress,
+                  lambda _key, msg: tracing.set() if msg.step >= 1 else None)
+    replies: list[RunReply] = []
+    first = threading.Thread(target=lambda: replies.append(bus.request(
+        keys.coordinator("sim", "run"), RunRequest(stimulus="circle", seed=2,
+                                                   settings={"step_mm": 20.0, "taps_per_line": 6}),
+        RunReply, timeout_s=300.0)))
+    first.start()
+    assert tracing.wait(120.0), "the coordinator's run never reported a step"
+    monkeypatch.setenv("EDGETRACE_ZENOH_CONNECT", router.endpoint)
+    code = cli.main(["run", "--stimulus", "flower", "--out", str(tmp_path / "second"), "--no-progress"])
+    said = capsys.readouterr().err
+    first.join(300.0)
+    assert code == 2 and "already leased by coordinator@" in said, said
+    assert not (tmp_path / "second").exists()
+    assert replies and replies[0].completed, replies  # the first run never saw the second
