@@ -7,7 +7,7 @@ import json
 import sys
 from pathlib import Path
 
-from experiments.offline import LABELS, OfflineRow, OfflineSettings, evaluate
+from experiments.offline import Labels, OfflineRow, OfflineSettings, evaluate
 from experiments.paper_targets import PAPER_TABLE_I
 from shared.errors import EdgetraceError
 
@@ -15,7 +15,7 @@ from shared.errors import EdgetraceError
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--stimulus", default="circle", help="stimulus whose start edge is tapped")
     p.add_argument("--seed", type=int, default=0, metavar="S", help="seed of the simulated noise")
-    p.add_argument("--labels", choices=LABELS, default="known",
+    p.add_argument("--labels", choices=list(Labels), default="known",
                    help="r labels of the training lines: known offsets (the paper's offline dataset, "
                         "default) or the dissimilarity minimum (as online)")
     p.add_argument("--out", type=Path, default=None, metavar="DIR", help="write DIR/offline.json")

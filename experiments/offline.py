@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import asdict, dataclass, field
+from enum import StrEnum
 from typing import Any
 
 import numpy as np
@@ -38,7 +39,15 @@ TRAIN_ANGLES_DEG: dict[int, tuple[float, ...]] = {
     3: (0.0, -45.0, 45.0),
     5: (0.0, -22.5, 22.5, -45.0, 45.0),
 }
-LABELS = ("known", "dissimilarity")
+
+
+class Labels(StrEnum):
+    """How Table I's training lines are labelled: by their known offsets, or by dissimilarity."""
+
+    KNOWN = "known"
+    DISSIMILARITY = "dissimilarity"
+
+
 R_ANOMALY_MM = 12.0
 PHI_ANOMALY = 3.0
 ANGLE_SPAN_DEG = 45.0
@@ -57,8 +66,8 @@ class OfflineSettings:
     labels: str = "known"
 
     def __post_init__(self) -> None:
-        if self.labels not in LABELS:
-            raise ConfigError(f"labels must be one of {', '.join(LABELS)}, not {self.labels!r}",
+        if self.labels not in set(Labels):
+            raise ConfigError(f"labels must be one of {', '.join(Labels)}, not {self.labels!r}",
                               field="labels")
 
 
@@ -181,7 +190,7 @@ def _test_set(rig: LocalRig, frame: EdgeFrame, settings: OfflineSettings, progre
 
 def _add(model: Any, taxels: np.ndarray, r_mm: np.ndarray, labels: str) -> bool:
     """Give the model one training line, labelled as ``labels`` says; whether it was added."""
-    if labels == "known":
+    if labels == Labels.KNOWN:
         return bool(model.add_labelled_line(taxels, r_mm).added)
     return bool(model.add_line(taxels, r_mm).added)
 

@@ -125,7 +125,7 @@ def load_offline(out_root: Path) -> dict[int, list[OfflineRow]]:
 
 
 def run_offline(seeds: int, labels: str = "known") -> dict[int, list[OfflineRow]]:
-    """Table I for each seed, the training lines labelled as ``labels`` says (offline.LABELS)."""
+    """Table I for each seed, the training lines labelled as ``labels`` says (offline.Labels)."""
     return {seed: evaluate(OfflineSettings(seed=seed, labels=labels)) for seed in range(seeds)}
 
 
