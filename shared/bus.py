@@ -15,6 +15,7 @@ import socket
 import threading
 from collections.abc import Callable, Iterable
 from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
 from typing import Any, Literal, TypeVar
 
 import zenoh
@@ -23,6 +24,7 @@ from shared import keys
 from shared.config import from_env
 from shared.errors import (
     BusError,
+    ConfigError,
     EdgetraceError,
     MessageError,
     NoResponder,
@@ -42,23 +44,27 @@ ENV_PREFIX = "EDGETRACE_ZENOH_"
 class BusConfig:
     """How to reach the zenoh network (env ``EDGETRACE_ZENOH_*``, set by compose.yaml and the launcher).
 
-    ``connect``: router endpoints; ``listen``: endpoints to listen on (routers, peers); ``mode``:
-    client (default, a star around the router), peer or router; ``connect_timeout_s``: how long to wait
-    for the router at start (-1 = forever, which services use so start order does not matter).
+    ``config``: a zenoh configuration file (JSON5, passed to zenoh whole: TLS, user/password, access
+    control); relative file paths inside it are read relative to the file's folder. ``connect``:
+    router endpoints; ``listen``: endpoints to listen on (routers, peers); ``mode``: client, peer or
+    router. These three override the file when given; without them the file's values hold, and without a
+    file: client mode on tcp/127.0.0.1:7447. ``connect_timeout_s``: how long to wait for the router at
+    start (-1 = forever, which services use so start order does not matter).
     """
 
-    mode: Literal["client", "peer", "router"] = "client"
-    connect: tuple[str, ...] = ("tcp/127.0.0.1:7447",)
-    listen: tuple[str, ...] = ()
+    mode: Literal["client", "peer", "router"] | None = None
+    connect: tuple[str, ...] | None = None
+    listen: tuple[str, ...] | None = None
     connect_timeout_s: float = 10.0
+    config: Path | None = None
 
     def __post_init__(self) -> None:
-        if self.mode not in ("client", "peer", "router"):
+        if self.mode is not None and self.mode not in ("client", "peer", "router"):
             raise ValueError(f"EDGETRACE_ZENOH_MODE must be one of client, peer, router; got {self.mode!r}")
-        for endpoint in (*self.connect, *self.listen):
+        for endpoint in (*(self.connect or ()), *(self.listen or ())):
             if "/" not in endpoint:
                 raise ValueError(f"zenoh endpoints look like tcp/127.0.0.1:7447; got {endpoint!r}")
-        if self.mode == "client" and not self.connect:
+        if self.mode in (None, "client") and self.connect == ():
             raise ValueError("EDGETRACE_ZENOH_CONNECT must name a router in client mode")
 
     @classmethod
@@ -66,14 +72,68 @@ class BusConfig:
         return from_env(cls, ENV_PREFIX, **overrides)
 
     def zenoh_config(self) -> zenoh.Config:
-        conf = zenoh.Config()
-        conf.insert_json5("mode", json.dumps(self.mode))
+        """The zenoh configuration: the file (if any), then this config's settings on top.
+        Raises ConfigError naming the file when zenoh refuses it."""
+        conf = self._load_file() if self.config is not None else _defaults()
+        if self.mode is not None:
+            conf.insert_json5("mode", json.dumps(self.mode))
         conf.insert_json5("scouting/multicast/enabled", "false")
-        conf.insert_json5("connect/endpoints", json.dumps(list(self.connect)))
-        conf.insert_json5("listen/endpoints", json.dumps(list(self.listen)))
+        if self.connect is not None:
+            conf.insert_json5("connect/endpoints", json.dumps(list(self.connect)))
+        if self.listen is not None:
+            conf.insert_json5("listen/endpoints", json.dumps(list(self.listen)))
         timeout_ms = -1 if self.connect_timeout_s < 0 else int(self.connect_timeout_s * 1000)
         conf.insert_json5("connect/timeout_ms", json.dumps(timeout_ms))
         return conf
+
+    def _load_file(self) -> zenoh.Config:
+        assert self.config is not None
+        path = Path(self.config)
+        if not path.is_file():
+            raise ConfigError(f"EDGETRACE_ZENOH_CONFIG: {path} is not a file")
+        try:
+            conf = zenoh.Config.from_file(str(path))
+        except zenoh.ZError as exc:
+            raise ConfigError(f"zenoh refused the configuration {path}: {_zenoh_message(exc)}") from exc
+        for key in _FILE_SETTINGS:
+            value = json.loads(conf.get_json(key))
+            if isinstance(value, str) and value and not Path(value).is_absolute():
+                conf.insert_json5(key, json.dumps(str((path.parent / value).resolve())))
+        mode = self.mode or json.loads(conf.get_json("mode"))
+        if mode == "client" and not json.loads(conf.get_json("connect/endpoints")) and not self.connect:
+            raise ConfigError(
+                f"{path} names no router (connect/endpoints) and EDGETRACE_ZENOH_CONNECT is unset"
+            )
+        return conf
+
+
+# file paths a zenoh configuration may hold; BusConfig reads relative ones from the config's folder
+_FILE_SETTINGS = (
+    "transport/link/tls/root_ca_certificate",
+    "transport/link/tls/listen_private_key",
+    "transport/link/tls/listen_certificate",
+    "transport/link/tls/connect_private_key",
+    "transport/link/tls/connect_certificate",
+    "transport/auth/usrpwd/dictionary_file",
+    "transport/auth/pubkey/public_key_file",
+    "transport/auth/pubkey/private_key_file",
+    "transport/auth/pubkey/known_keys_file",
+)
+
+
+def _defaults() -> zenoh.Config:
+    """Without a file: a client of the router on this machine's loopback."""
+    conf = zenoh.Config()
+    conf.insert_json5("mode", json.dumps("client"))
+    conf.insert_json5("connect/endpoints", json.dumps(["tcp/127.0.0.1:7447"]))
+    return conf
+
+
+def _zenoh_message(exc: zenoh.ZError) -> str:
+    """zenoh's error without the Rust source location it appends."""
+    text = str(exc).strip()
+    cut = text.rfind(" at /")
+    return (text[:cut] if cut > 0 else text).rstrip(".") or type(exc).__name__
 
 
 def default_instance() -> str:

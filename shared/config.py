@@ -10,7 +10,7 @@ import dataclasses
 import os
 import types
 from collections.abc import Mapping
-from typing import Any, TypeVar, Union, get_args, get_origin, get_type_hints
+from typing import Any, Literal, TypeVar, Union, get_args, get_origin, get_type_hints
 
 from shared.errors import ConfigError
 
@@ -41,6 +41,11 @@ def _parse(text: str, hint: Any, var: str) -> Any:
         if text.strip().lower() in ("", "none", "null"):
             return None
         return _parse(text, args[0], var)
+    if origin is Literal:
+        choices = get_args(hint)
+        if text not in choices:
+            raise ConfigError(f"{var} must be one of {', '.join(map(str, choices))}; got {text!r} instead")
+        return text
     if origin is tuple:
         (inner, *_rest) = get_args(hint)
         return tuple(_parse(t.strip(), inner, var) for t in text.split(",") if t.strip())
