@@ -3,16 +3,21 @@
 from __future__ import annotations
 
 import argparse
+import logging
 import os
 import signal
 import sys
 import threading
+import time
 from pathlib import Path
 
 from services.launcher.compose import DEFAULT_FILE
+from services.launcher.restart import RestartPolicy
 from services.launcher.stack import LocalStack
 from services.launcher.state import DEFAULT_STATE, StackState, record
 from shared.errors import EdgetraceError
+
+log = logging.getLogger("edgetrace.up")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -33,12 +38,33 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--state", type=Path, default=DEFAULT_STATE, help="state file for 'edgetrace down'")
     parser.add_argument("--timeout-s", type=float, default=120.0, help="how long to wait for every service")
+    parser.add_argument(
+        "--max-restarts",
+        type=int,
+        default=RestartPolicy.max_restarts,
+        help="restart a service that dies at most this many times a minute, then stop the stack "
+        "(0: stop the stack at the first death; default %(default)s)",
+    )
+    parser.add_argument(
+        "--secure",
+        type=Path,
+        default=os.environ.get("EDGETRACE_SECURE_DIR") or None,
+        metavar="DIR",
+        help="run the bus with TLS, passwords and access control from 'edgetrace secure init DIR' "
+        "(default: $EDGETRACE_SECURE_DIR, else plain tcp on loopback)",
+    )
 
 
 def run(args: argparse.Namespace) -> int:
     stop = threading.Event()
     _interrupt_on_term()
-    stack = LocalStack(args.profile, args.file, args.logs, data_dir=args.data, timeout_s=args.timeout_s)
+    try:
+        policy = RestartPolicy(max_restarts=args.max_restarts)
+        stack = LocalStack(args.profile, args.file, args.logs, data_dir=args.data, timeout_s=args.timeout_s,
+                           secure_dir=args.secure)
+    except EdgetraceError as exc:
+        print(f"edgetrace up: {exc}", file=sys.stderr)
+        return 2
     try:
         stack.start()
     except KeyboardInterrupt:
@@ -53,9 +79,12 @@ def run(args: argparse.Namespace) -> int:
             signal.signal(sig, lambda *_: stop.set())
         print(stack.table(), flush=True)
         print("ready; Ctrl-C or 'edgetrace down' stops the stack", flush=True)
-        dead = stack.wait(stop)
+        dead = stack.supervise(stop, policy, _say, on_restart=lambda _: _save_state(stack, args.state))
         for proc in dead:
             print(f"service died: {proc.report()}", file=sys.stderr, flush=True)
+            why = (f"died again after {policy.recent(proc.restarts, time.monotonic())} restarts within "
+                   f"{policy.window_s:g} s" if policy.max_restarts else "died (restarts are off)")
+            print(f"{proc.name} {why}; stopping the stack", file=sys.stderr)
         return 1 if dead else 0
     finally:
         for sig in (signal.SIGINT, signal.SIGTERM):
@@ -63,6 +92,12 @@ def run(args: argparse.Namespace) -> int:
         stack.stop()
         args.state.unlink(missing_ok=True)
         print("stack stopped", flush=True)
+
+
+def _say(text: str) -> None:
+    """What the supervisor did: on stderr, and in the launcher's log."""
+    print(text, file=sys.stderr, flush=True)
+    log.warning("%s", text)
 
 
 def _interrupt_on_term() -> None:

@@ -110,6 +110,14 @@ def config_for(folder: Path, service: str) -> Path:
     return identity_config(folder, identity)
 
 
+def router_config(folder: Path) -> Path:
+    """``folder/router/router.json5``, checked to exist."""
+    path = folder / "router" / "router.json5"
+    if not path.is_file():
+        raise ConfigError(f"{path} does not exist: run 'edgetrace secure init {folder}' first")
+    return path
+
+
 def identity_config(folder: Path, identity: str) -> Path:
     """``folder/<identity>/zenoh.json5``, checked to exist (``edgetrace secure init`` writes it)."""
     path = folder / identity / CLIENT_CONFIG

@@ -9,6 +9,10 @@ service of the profile runs with its compose command and environment (``EDGETRAC
 at that router, container paths under its volumes mapped to local folders), started in ``depends_on``
 order once its dependencies' liveliness tokens are up. Each process gets its own session and process
 group, so a terminal's Ctrl-C reaches only the launcher, which stops them in reverse order.
+
+``supervise`` restarts a process that dies (``RestartPolicy``: backoff, a limit per minute) and says so.
+With ``secure_dir`` (``edgetrace secure init``) the router takes deploy/zenoh/router.json5 on a TLS port
+and each service logs in as its identity (``secure.SERVICE_IDENTITY``); the launcher watches as "tool".
 """
 
 from __future__ import annotations
@@ -22,10 +26,12 @@ import subprocess
 import sys
 import threading
 import time
-from collections.abc import Iterable, Mapping
+from collections.abc import Callable, Iterable, Mapping
 from pathlib import Path
 
 from services.launcher.compose import DEFAULT_FILE, ROOT, ROUTER, Compose, Service, load
+from services.launcher.restart import RestartPolicy
+from services.launcher.secure import config_for, identity_config, router_config
 from shared.bus import Bus, BusConfig
 from shared.errors import EdgetraceError
 from shared.keys import AliveKey, alive
@@ -44,15 +50,37 @@ class StackError(EdgetraceError):
 
 @dataclasses.dataclass
 class Process:
-    """One running process of the stack and where it logs."""
+    """One running process of the stack: how it was started (to restart it), where it logs, and when it
+    was restarted (monotonic times)."""
 
     name: str
     popen: subprocess.Popen[bytes]
     log: Path
+    cmd: list[str]
+    env: dict[str, str]
+    cwd: Path
+    restarts: list[float] = dataclasses.field(default_factory=list)
 
     @property
     def pid(self) -> int:
         return self.popen.pid
+
+    @classmethod
+    def start(cls, name: str, cmd: list[str], env: Mapping[str, str], cwd: Path, log: Path) -> Process:
+        """Start ``cmd`` in its own session (so a terminal's Ctrl-C reaches only the launcher), appending
+        its output to ``log``."""
+        return cls(name, _popen(cmd, env, cwd, log), log, list(cmd), dict(env), cwd)
+
+    def restart(self) -> None:
+        """Start this process again the same way, noting the restart in its log."""
+        self.note(f"restarting {self.name}")
+        self.restarts.append(time.monotonic())
+        self.popen = _popen(self.cmd, self.env, self.cwd, self.log)
+
+    def note(self, line: str) -> None:
+        """Append a launcher line to this process's log, so the log tells what happened to it."""
+        with self.log.open("a") as out:
+            out.write(f"--- edgetrace up {dt.datetime.now().isoformat(timespec='seconds')}: {line}\n")
 
     def tail(self, lines: int = TAIL_LINES) -> str:
         """The last ``lines`` lines of this process's log."""
@@ -118,6 +146,7 @@ class LocalStack:
         data_dir: Path | str | None = None,
         timeout_s: float = 120.0,
         python: str = sys.executable,
+        secure_dir: Path | str | None = None,
     ) -> None:
         self.profile = profile
         self.compose_file = Path(compose_file).resolve()
@@ -126,6 +155,9 @@ class LocalStack:
         self.env = dict(env or {})
         self.timeout_s = timeout_s
         self.python = python
+        self.secure_dir = Path(secure_dir) if secure_dir else None
+        if self.secure_dir is not None:
+            router_config(self.secure_dir)  # fail now, with the command that makes it, if it is missing
         self.endpoint = ""
         self.processes: list[Process] = []
         self._bus: Bus | None = None
@@ -144,6 +176,9 @@ class LocalStack:
         """How a client joins this stack's router."""
         if not self.endpoint:
             raise StackError("the stack is not started")
+        if self.secure_dir is not None:
+            tool = identity_config(self.secure_dir, "tool")
+            return BusConfig(connect=(self.endpoint,), config=tool, connect_timeout_s=10.0)
         return BusConfig(connect=(self.endpoint,), connect_timeout_s=10.0)
 
     def start(self) -> None:
@@ -199,6 +234,40 @@ class LocalStack:
                 return dead
         return []
 
+    def supervise(
+        self,
+        stop: threading.Event,
+        policy: RestartPolicy,
+        say: Callable[[str], None],
+        on_restart: Callable[[Process], None] = lambda _: None,
+        poll_s: float = 0.1,
+    ) -> list[Process]:
+        """Until ``stop`` is set, restart every process that exits (``policy``'s delay and limit), telling
+        ``say`` each time; return the processes that died more often than the policy allows (the stack
+        should stop then), or [] once stopped."""
+        due: dict[int, float] = {}  # index in self.processes -> when to restart it
+        while not stop.wait(poll_s):
+            now = time.monotonic()
+            for i, proc in enumerate(self.processes):
+                if i in due or proc.popen.poll() is None:
+                    continue
+                if not policy.allows(proc.restarts, now):
+                    proc.note(f"exited with code {proc.popen.returncode}; not restarted (too many restarts)")
+                    return [proc]
+                due[i] = now + policy.delay(proc.restarts, now)
+                proc.note(f"exited with code {proc.popen.returncode}")
+                say(f"service died: {proc.report()}\nrestarting {proc.name} in {due[i] - now:.1f} s "
+                    f"(restart {policy.recent(proc.restarts, now) + 1} of at most {policy.max_restarts} "
+                    f"within {policy.window_s:g} s)")
+            for i, when in sorted(due.items()):
+                if when <= now:
+                    proc = self.processes[i]
+                    proc.restart()
+                    del due[i]
+                    on_restart(proc)
+                    say(f"restarted {proc.name} (pid {proc.pid})")
+        return []
+
     def stop(self, timeout_s: float = STOP_TIMEOUT_S) -> None:
         """Stop services in reverse start order, the router last, within ``timeout_s`` (idempotent)."""
         if self._stopped:
@@ -215,8 +284,11 @@ class LocalStack:
             terminate(proc.popen, _share(deadline, 1))
 
     def _start_router(self) -> None:
-        self.endpoint = f"tcp/127.0.0.1:{free_port()}"
+        scheme = "tls" if self.secure_dir is not None else "tcp"
+        self.endpoint = f"{scheme}/127.0.0.1:{free_port()}"
         cmd = [self.python, "-m", "shared.router", "--listen", self.endpoint]
+        if self.secure_dir is not None:
+            cmd += ["--config", str(router_config(self.secure_dir))]
         env = {**os.environ, **_ONE_THREAD, "PYTHONUNBUFFERED": "1"}
         self._spawn(ROUTER, cmd, env)
         self._bus = Bus(self.bus_config, workers=1)
@@ -226,17 +298,7 @@ class LocalStack:
     def _spawn(self, name: str, cmd: list[str], env: Mapping[str, str]) -> None:
         assert self.log_dir is not None
         log = self.log_dir / f"{name}.log"
-        with log.open("ab") as out:
-            popen = subprocess.Popen(
-                cmd,
-                cwd=self.compose_file.parent,
-                env=dict(env),
-                stdin=subprocess.DEVNULL,
-                stdout=out,
-                stderr=subprocess.STDOUT,
-                start_new_session=True,
-            )
-        self.processes.append(Process(name, popen, log))
+        self.processes.append(Process.start(name, cmd, env, self.compose_file.parent, log))
 
     def _command(self, service: Service) -> list[str]:
         cmd = list(service.command)
@@ -251,6 +313,9 @@ class LocalStack:
         mapped = {k: self._local_path(compose, service, v) for k, v in service.environment.items()}
         env.update(mapped)
         env["EDGETRACE_ZENOH_CONNECT"] = self.endpoint
+        env.pop("EDGETRACE_ZENOH_CONFIG", None)  # a client config of the caller's is not the services'
+        if self.secure_dir is not None:
+            env["EDGETRACE_ZENOH_CONFIG"] = str(config_for(self.secure_dir, service.name))
         env.update(self.env)
         return env
 
@@ -284,6 +349,19 @@ class LocalStack:
 
 
 _ONE_THREAD = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+
+
+def _popen(cmd: list[str], env: Mapping[str, str], cwd: Path, log: Path) -> subprocess.Popen[bytes]:
+    with log.open("ab") as out:
+        return subprocess.Popen(
+            cmd,
+            cwd=cwd,
+            env=dict(env),
+            stdin=subprocess.DEVNULL,
+            stdout=out,
+            stderr=subprocess.STDOUT,
+            start_new_session=True,
+        )
 
 
 def terminate(popen: subprocess.Popen[bytes], timeout_s: float) -> None:

@@ -2,11 +2,15 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import signal
 import subprocess
 import sys
+import threading
+import time
+from collections.abc import Callable, Iterator
 from pathlib import Path
 
 import numpy as np
@@ -14,7 +18,8 @@ import pytest
 import yaml
 from stack_services import EchoReply, EchoRequest, key
 
-from services.launcher.stack import LocalStack, StackError
+from services.launcher.restart import RestartPolicy
+from services.launcher.stack import LocalStack, Process, StackError
 from services.launcher.state import Recorded, StackState
 from shared.bus import Bus
 from shared.keys import alive
@@ -109,15 +114,80 @@ def test_a_service_that_dies_at_start_is_reported_with_its_log_and_nothing_is_le
     assert all(_gone(p.pid) for p in stack.processes)
 
 
-def test_a_service_that_dies_later_is_reported(tmp_path: Path) -> None:
+def _until(condition: Callable[[], bool], timeout_s: float = 60.0) -> None:
+    """Wait for ``condition`` (checked every 50 ms), failing after ``timeout_s``."""
+    deadline = time.monotonic() + timeout_s
+    while not condition():
+        assert time.monotonic() < deadline, "condition not met in time"
+        threading.Event().wait(0.05)
+
+
+def _ready(proc: Process) -> bool:
+    """The service logged its "ready" line (written just after its token is declared)."""
+    return f"{proc.name} ready" in proc.tail(200)
+
+
+@contextlib.contextmanager
+def _supervised(stack: LocalStack, policy: RestartPolicy) -> Iterator[tuple[list[str], list[list[Process]]]]:
+    """Run ``stack.supervise`` in a thread; yield what it said and what it returned (once it returns)."""
+    said: list[str] = []
+    result: list[list[Process]] = []
+    stop = threading.Event()
+    thread = threading.Thread(target=lambda: result.append(stack.supervise(stop, policy, said.append)))
+    thread.start()
+    try:
+        yield said, result
+    finally:
+        stop.set()
+        thread.join(timeout=30)
+
+
+def test_a_service_that_dies_later_is_reported_and_restarted(tmp_path: Path) -> None:
     path = _compose(tmp_path, {"alpha": _service("echo", "alpha")})
     with LocalStack(None, path, tmp_path / "logs") as stack:
         alpha = stack.processes[1]
-        os.kill(alpha.pid, signal.SIGKILL)
-        alpha.popen.wait(timeout=10)
-        dead = stack.dead()
-        assert [p.name for p in dead] == ["alpha"]
-        assert "exited with code -9" in dead[0].report() and "alpha ready" in dead[0].report()
+        _until(lambda: _ready(alpha))
+        first = alpha.pid
+        with _supervised(stack, RestartPolicy(first_delay_s=0.05)) as (said, _):
+            os.kill(first, signal.SIGKILL)
+            _until(lambda: any(s.startswith("restarted alpha") for s in said))
+            assert alpha.pid != first
+            _until(lambda: (stack.statuses()[1].key or "").endswith(f"-{alpha.pid}"))
+            with Bus(stack.bus_config) as bus:
+                reply = bus.request(key("alpha", "echo"), EchoRequest(values=Array.of(np.ones(2))), EchoReply)
+            assert reply.pid == alpha.pid
+        died = next(s for s in said if s.startswith("service died"))
+        assert "exited with code -9" in died and "alpha ready" in died and "restarting alpha in" in died
+        log = alpha.log.read_text()
+        assert "exited with code -9" in log and "restarting alpha" in log
+        assert log.count("alpha ready") == 2, "the restarted process logs to the same file"
+
+
+def test_a_service_that_keeps_dying_is_given_up_after_the_limit(tmp_path: Path) -> None:
+    path = _compose(tmp_path, {"alpha": _service("echo", "alpha")})
+    with LocalStack(None, path, tmp_path / "logs") as stack:
+        alpha = stack.processes[1]
+        policy = RestartPolicy(max_restarts=2, first_delay_s=0.01, max_delay_s=0.05)
+        with _supervised(stack, policy) as (said, result):
+            for n in range(1, 3):
+                _until(lambda n=n: alpha.log.read_text().count("alpha ready") == n)
+                os.kill(alpha.pid, signal.SIGKILL)
+                _until(lambda n=n: sum(s.startswith("restarted alpha") for s in said) == n)
+            _until(lambda: alpha.log.read_text().count("alpha ready") == 3)
+            os.kill(alpha.pid, signal.SIGKILL)
+            _until(lambda: bool(result))
+        assert [p.name for p in result[0]] == ["alpha"]
+        assert "not restarted (too many restarts)" in alpha.log.read_text()
+
+
+def test_restart_policy_backs_off_and_limits_restarts_per_window() -> None:
+    policy = RestartPolicy(max_restarts=3, window_s=60.0, first_delay_s=0.5, max_delay_s=1.5)
+    assert [policy.delay([0.0] * n, 1.0) for n in range(4)] == [0.5, 1.0, 1.5, 1.5]
+    assert policy.allows([0.0, 1.0], 2.0) and not policy.allows([0.0, 1.0, 2.0], 3.0)
+    assert policy.allows([0.0, 1.0, 2.0], 61.5), "restarts older than the window do not count"
+    assert not RestartPolicy(max_restarts=0).allows([], 0.0)
+    with pytest.raises(Exception, match="max_restarts must be 0 or more"):
+        RestartPolicy(max_restarts=-1)
 
 
 def test_a_service_ignoring_sigterm_is_killed_within_the_stop_budget(tmp_path: Path) -> None:
@@ -205,17 +275,53 @@ def test_state_never_signals_a_reused_pid(tmp_path: Path) -> None:
         StackState.load(path)
 
 
-def test_edgetrace_up_reports_a_service_that_dies_and_stops_the_rest(tmp_path: Path) -> None:
-    compose = _compose(tmp_path, {"alpha": _service("echo", "alpha"), "beta": _service("echo", "beta")})
+def _up_with_stderr(tmp_path: Path, compose: Path, *extra: str) -> tuple[subprocess.Popen[str], StackState]:
     state = tmp_path / "state.json"
-    proc = subprocess.Popen(_up_command(tmp_path, compose, state), cwd=ROOT, stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True)
+    proc = subprocess.Popen([*_up_command(tmp_path, compose, state), *extra], cwd=ROOT,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     assert proc.stdout is not None
     assert any(line.startswith("ready") for line in proc.stdout)  # reads up to "ready" (or EOF)
-    recorded = StackState.load(state)
+    return proc, StackState.load(state)
+
+
+def _ready_in_log(tmp_path: Path, name: str, count: int = 1) -> bool:
+    log = tmp_path / "logs" / f"{name}.log"
+    return log.exists() and log.read_text().count(f"{name} ready") >= count
+
+
+def test_edgetrace_up_restarts_a_service_that_dies_and_down_stops_the_new_one(tmp_path: Path) -> None:
+    compose = _compose(tmp_path, {"alpha": _service("echo", "alpha"), "beta": _service("echo", "beta")})
+    proc, recorded = _up_with_stderr(tmp_path, compose)
+    assert proc.stderr is not None
     alpha = next(p for p in recorded.processes if p.name == "alpha")
+    _until(lambda: _ready_in_log(tmp_path, "alpha"))
+    os.kill(alpha.pid, signal.SIGKILL)
+    lines = []
+    for line in proc.stderr:
+        lines.append(line)
+        if line.startswith("restarted alpha"):
+            break
+    err = "".join(lines)
+    assert "service died: alpha" in err and "exited with code -9" in err and "restarting alpha in" in err
+    _until(lambda: StackState.load(tmp_path / "state.json").processes[1].pid != alpha.pid)
+    now = StackState.load(tmp_path / "state.json")
+    assert [p.name for p in now.processes] == ["router", "alpha", "beta"] and now.processes[1].running()
+    assert proc.poll() is None, "the stack keeps running"
+    _until(lambda: _ready_in_log(tmp_path, "alpha", 2))
+    down = _down(tmp_path / "state.json")
+    assert down.returncode == 0, down.stderr
+    assert proc.wait(timeout=20) == 0
+    assert _all_gone(recorded) and _all_gone(now)
+
+
+def test_edgetrace_up_without_restarts_reports_a_death_and_stops_the_rest(tmp_path: Path) -> None:
+    compose = _compose(tmp_path, {"alpha": _service("echo", "alpha"), "beta": _service("echo", "beta")})
+    proc, recorded = _up_with_stderr(tmp_path, compose, "--max-restarts", "0")
+    alpha = next(p for p in recorded.processes if p.name == "alpha")
+    _until(lambda: _ready_in_log(tmp_path, "alpha"))
     os.kill(alpha.pid, signal.SIGKILL)
     _, err = proc.communicate(timeout=20)
     assert proc.returncode == 1
     assert "service died: alpha" in err and "exited with code -9" in err and "alpha ready" in err
+    assert "stopping the stack" in err
     assert _all_gone(recorded)
