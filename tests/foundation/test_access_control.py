@@ -208,3 +208,13 @@ def test_init_writes_private_files_and_refuses_to_overwrite(tmp_path: Path) -> N
     with pytest.raises(Exception, match="already holds a secure setup"):
         init(tmp_path / "s")
     assert init(tmp_path / "s", force=True)["tool"].read_text() != ""
+
+
+def test_the_secure_init_command_prints_what_it_wrote_and_refuses_to_overwrite(tmp_path: Path) -> None:
+    cmd = [sys.executable, "-m", "services.cli", "secure", "init", str(tmp_path / "s"), "--host", "rig.local"]
+    first = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=60)
+    assert first.returncode == 0, first.stderr
+    assert all(str(tmp_path / "s" / i) in first.stdout for i in IDENTITIES)
+    assert "edgetrace up --secure" in first.stdout
+    again = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=60)
+    assert again.returncode == 1 and "already holds a secure setup" in again.stderr
