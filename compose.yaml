@@ -3,6 +3,9 @@
 #   docker compose --profile rig up     ABB IRB120 + USB camera (set EDGETRACE_ARM_HOST, EDGETRACE_PINS_SOURCE=usb)
 #   edgetrace up --profile sim          the same services as local processes, no Docker needed
 # The router listens on every interface of the compose network only; the host sees it on loopback.
+# Plain tcp without authentication, for one machine. The secure bus (TLS, a password per service, access
+# control) is compose.secure.yaml on top: edgetrace secure init .edgetrace/secure, then
+#   docker compose -f compose.yaml -f compose.secure.yaml --profile sim up
 
 name: edgetrace
 

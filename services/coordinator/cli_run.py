@@ -1,7 +1,7 @@
 """``edgetrace run``: trace one stimulus end to end and write the metrics, the plot and the run record.
 
-With no router configured (no EDGETRACE_ZENOH_CONNECT) the local sim stack is started for the run and
-stopped after; otherwise the running stack is used.
+With no router configured (neither EDGETRACE_ZENOH_CONNECT nor EDGETRACE_ZENOH_CONFIG) the local sim
+stack is started for the run and stopped after; otherwise the running stack is used.
 """
 
 from __future__ import annotations
@@ -79,7 +79,7 @@ def print_outcome(outcome: RunOutcome) -> None:
 @contextlib.contextmanager
 def _stack() -> Iterator[BusConfig]:
     """The running stack if a router is configured, else a local sim stack for this run only."""
-    if os.environ.get("EDGETRACE_ZENOH_CONNECT"):
+    if os.environ.get("EDGETRACE_ZENOH_CONNECT") or os.environ.get("EDGETRACE_ZENOH_CONFIG"):
         yield BusConfig.from_env()
         return
     from services.launcher.stack import LocalStack

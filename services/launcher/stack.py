@@ -256,7 +256,7 @@ class LocalStack:
                     return [proc]
                 due[i] = now + policy.delay(proc.restarts, now)
                 proc.note(f"exited with code {proc.popen.returncode}")
-                say(f"service died: {proc.report()}\nrestarting {proc.name} in {due[i] - now:.1f} s "
+                say(f"service died: {proc.report()}\nrestarting {proc.name} in {due[i] - now:.2f} s "
                     f"(restart {policy.recent(proc.restarts, now) + 1} of at most {policy.max_restarts} "
                     f"within {policy.window_s:g} s)")
             for i, when in sorted(due.items()):
