@@ -3,12 +3,13 @@
 from __future__ import annotations
 
 import argparse
-import logging
+import datetime as dt
 import os
 import signal
 import sys
 import threading
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 from services.launcher.compose import DEFAULT_FILE
@@ -16,8 +17,6 @@ from services.launcher.restart import RestartPolicy
 from services.launcher.stack import LocalStack
 from services.launcher.state import DEFAULT_STATE, StackState, record
 from shared.errors import EdgetraceError
-
-log = logging.getLogger("edgetrace.up")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -79,7 +78,8 @@ def run(args: argparse.Namespace) -> int:
             signal.signal(sig, lambda *_: stop.set())
         print(stack.table(), flush=True)
         print("ready; Ctrl-C or 'edgetrace down' stops the stack", flush=True)
-        dead = stack.supervise(stop, policy, _say, on_restart=lambda _: _save_state(stack, args.state))
+        say = _teller(stack)
+        dead = stack.supervise(stop, policy, say, on_restart=lambda _: _resave(stack, args.state, say))
         for proc in dead:
             print(f"service died: {proc.report()}", file=sys.stderr, flush=True)
             why = (f"died again after {policy.recent(proc.restarts, time.monotonic())} restarts within "
@@ -94,10 +94,25 @@ def run(args: argparse.Namespace) -> int:
         print("stack stopped", flush=True)
 
 
-def _say(text: str) -> None:
-    """What the supervisor did: on stderr, and in the launcher's log."""
-    print(text, file=sys.stderr, flush=True)
-    log.warning("%s", text)
+def _teller(stack: LocalStack) -> Callable[[str], None]:
+    """Tell what the supervisor did: on stderr, and in ``launcher.log`` beside the services' logs."""
+    assert stack.log_dir is not None
+    path = stack.log_dir / "launcher.log"
+
+    def say(text: str) -> None:
+        print(text, file=sys.stderr, flush=True)
+        with path.open("a") as out:
+            out.write(f"{dt.datetime.now().isoformat(timespec='seconds')} {text}\n")
+
+    return say
+
+
+def _resave(stack: LocalStack, path: Path, say: Callable[[str], None]) -> None:
+    """Record the new pids for 'edgetrace down'; a process that already died again is caught next round."""
+    try:
+        _save_state(stack, path)
+    except EdgetraceError as exc:
+        say(f"could not update {path} yet: {exc}")
 
 
 def _interrupt_on_term() -> None:

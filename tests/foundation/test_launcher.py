@@ -312,6 +312,8 @@ def test_edgetrace_up_restarts_a_service_that_dies_and_down_stops_the_new_one(tm
     assert down.returncode == 0, down.stderr
     assert proc.wait(timeout=20) == 0
     assert _all_gone(recorded) and _all_gone(now)
+    told = (tmp_path / "logs" / "launcher.log").read_text()
+    assert "service died: alpha" in told and "restarted alpha" in told
 
 
 def test_edgetrace_up_without_restarts_reports_a_death_and_stops_the_rest(tmp_path: Path) -> None:
