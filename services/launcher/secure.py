@@ -196,16 +196,17 @@ def _private(path: Path, data: bytes) -> None:
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("action", choices=["init"], help="init: make a CA, certificates, passwords, configs")
     parser.add_argument("dir", type=Path, help="folder to write (e.g. .edgetrace/secure)")
-    parser.add_argument("--host", action="append", default=None,
-                        help=f"name or address of the router in its certificate (repeatable; "
-                             f"default {', '.join(DEFAULT_HOSTS)})")
+    parser.add_argument("--host", action="append", default=[],
+                        help=f"another name or address of the router for its certificate, e.g. the rig "
+                             f"computer's (repeatable; always: {', '.join(DEFAULT_HOSTS)})")
     parser.add_argument("--days", type=int, default=DEFAULT_DAYS, help="certificate lifetime (days)")
     parser.add_argument("--force", action="store_true", help="replace an existing setup in DIR")
 
 
 def run(args: argparse.Namespace) -> int:
     try:
-        written = init(args.dir, tuple(args.host or DEFAULT_HOSTS), args.days, force=args.force)
+        hosts = tuple(dict.fromkeys([*DEFAULT_HOSTS, *args.host]))
+        written = init(args.dir, hosts, args.days, force=args.force)
     except (EdgetraceError, OSError) as exc:
         print(f"edgetrace secure init: {exc}", file=sys.stderr)
         return 1

@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from cryptography import x509
 
 from services.launcher.secure import IDENTITIES, identity_config, init
 from services.model.client import ModelClient
@@ -216,5 +217,8 @@ def test_the_secure_init_command_prints_what_it_wrote_and_refuses_to_overwrite(t
     assert first.returncode == 0, first.stderr
     assert all(str(tmp_path / "s" / i) in first.stdout for i in IDENTITIES)
     assert "edgetrace up --secure" in first.stdout
+    cert = x509.load_pem_x509_certificate((tmp_path / "s" / "router" / "router.pem").read_bytes())
+    names = cert.extensions.get_extension_for_class(x509.SubjectAlternativeName).value
+    assert {"router", "localhost", "rig.local"} <= set(names.get_values_for_type(x509.DNSName))
     again = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=60)
     assert again.returncode == 1 and "already holds a secure setup" in again.stderr

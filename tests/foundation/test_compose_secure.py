@@ -89,3 +89,23 @@ def test_no_secret_is_shipped() -> None:
     assert json.loads(conf.get_json("transport/auth/usrpwd/password")) is None
     assert json.loads(conf.get_json("transport/auth/usrpwd/dictionary_file")) == "passwords.txt"
     assert not list(Path(ROUTER_CONFIG).parent.glob("*.pem")), "certificates and keys are made by secure init"
+
+
+def _ingress_subjects(acl: dict[str, Any], message: str) -> dict[str, set[str]]:
+    """For each key expression, the identities allowed to send ``message`` on it into the router."""
+    rules = {r["id"]: r for r in acl["rules"]}
+    found: dict[str, set[str]] = {}
+    for policy in acl["policies"]:
+        for rule in (rules[r] for r in policy["rules"]):
+            if message in rule["messages"] and "ingress" in rule["flows"] and rule["permission"] == "allow":
+                for key in rule["key_exprs"]:
+                    found.setdefault(key, set()).update(policy["subjects"])
+    return found
+
+
+@pytest.mark.parametrize("message", ["declare_queryable", "reply", "put", "liveliness_token"])
+def test_each_key_is_served_or_published_by_one_identity_only(message: str) -> None:
+    owners = _ingress_subjects(_access_control(), message)
+    shared_keys = {key: who for key, who in owners.items() if len(who) != 1}
+    assert owners and shared_keys == {}, "two identities may serve or publish the same key"
+    assert all("tool" not in who for who in owners.values()), "the tool identity only asks and listens"
