@@ -48,7 +48,7 @@ class BusConfig:
     control); relative file paths inside it are read relative to the file's folder. ``connect``:
     router endpoints; ``listen``: endpoints to listen on (routers, peers); ``mode``: client, peer or
     router. These three override the file when given; without them the file's values hold, and without a
-    file: client mode on tcp/127.0.0.1:7447. ``connect_timeout_s``: how long to wait for the router at
+    file: client mode on tcp/127.0.0.1:7447, listening nowhere. Multicast scouting is always off. ``connect_timeout_s``: how long to wait for the router at
     start (-1 = forever, which services use so start order does not matter).
     """
 
@@ -122,10 +122,12 @@ _FILE_SETTINGS = (
 
 
 def _defaults() -> zenoh.Config:
-    """Without a file: a client of the router on this machine's loopback."""
+    """Without a file: a client of the router on this machine's loopback, listening nowhere (zenoh's own
+    defaults would listen on every interface in peer and router mode)."""
     conf = zenoh.Config()
     conf.insert_json5("mode", json.dumps("client"))
     conf.insert_json5("connect/endpoints", json.dumps(["tcp/127.0.0.1:7447"]))
+    conf.insert_json5("listen/endpoints", "[]")
     return conf
 
 

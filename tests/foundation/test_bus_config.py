@@ -27,6 +27,7 @@ def test_without_a_file_a_client_of_the_local_router() -> None:
     assert _get(config, "mode") == "client"
     assert _get(config, "connect/endpoints") == ["tcp/127.0.0.1:7447"]
     assert _get(config, "scouting/multicast/enabled") is False
+    assert _get(BusConfig(mode="peer"), "listen/endpoints") == [], "zenoh's peer default is every interface"
 
 
 def test_the_file_is_passed_whole_and_settings_given_override_it(tmp_path: Path) -> None:
