@@ -3,6 +3,8 @@ variable is otherwise ignored in silence (the model store once was)."""
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import pytest
 
 from services.arm.settings import ArmSettings
@@ -39,10 +41,11 @@ def unknown(variables: list[str]) -> list[str]:
     return bad
 
 
-def test_every_edgetrace_variable_in_compose_is_a_setting() -> None:
-    doc = compose.read(DEFAULT_FILE, env={})
+@pytest.mark.parametrize("path", [DEFAULT_FILE, DEFAULT_FILE.parent / "compose.secure.yaml"])
+def test_every_edgetrace_variable_in_compose_is_a_setting(path: Path) -> None:
+    doc = compose.read(path, env={})
     for name, spec in doc["services"].items():
-        assert unknown(sorted(compose.environment(spec))) == [], f"service {name}"
+        assert unknown(sorted(compose.environment(spec))) == [], f"{path.name}: service {name}"
 
 
 @pytest.mark.parametrize("var", ["EDGETRACE_MODEL_STORE", "EDGETRACE_PINS_SORCE", "EDGETRACE_FOO"])
