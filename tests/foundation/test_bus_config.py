@@ -4,6 +4,8 @@ given, relative paths read from the file's folder, errors naming the file."""
 from __future__ import annotations
 
 import json
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -85,3 +87,12 @@ def test_a_missing_file_is_reported(tmp_path: Path) -> None:
 def test_a_bad_mode_in_the_environment_names_the_variable() -> None:
     with pytest.raises(ConfigError, match="EDGETRACE_ZENOH_MODE must be one of client, peer, router"):
         BusConfig.from_env(env={"EDGETRACE_ZENOH_MODE": "server"})
+
+
+def test_the_router_refuses_a_bad_config_file_naming_it(tmp_path: Path) -> None:
+    path = _file(tmp_path, '{ mode: "router", listen: { endpoints: ["tcp/127.0.0.1:1"] }, bogus: 1 }')
+    root = Path(__file__).resolve().parents[2]
+    proc = subprocess.run([sys.executable, "-m", "shared.router", "--config", str(path)], cwd=root,
+                          capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 2
+    assert "router cannot start" in proc.stderr and str(path) in proc.stderr and "bogus" in proc.stderr
