@@ -163,6 +163,21 @@ def test_a_service_that_dies_later_is_reported_and_restarted(tmp_path: Path) -> 
         assert log.count("alpha ready") == 2, "the restarted process logs to the same file"
 
 
+def test_a_dead_router_is_restarted_on_its_endpoint_and_the_services_rejoin(tmp_path: Path) -> None:
+    path = _compose(tmp_path, {"alpha": _service("echo", "alpha")})
+    with LocalStack(None, path, tmp_path / "logs") as stack:
+        router, alpha = stack.processes[0], stack.processes[1]
+        first = router.pid
+        with _supervised(stack, RestartPolicy(first_delay_s=0.05)) as (said, _):
+            os.kill(first, signal.SIGKILL)
+            _until(lambda: any(s.startswith("restarted router") for s in said))
+            _until(lambda: (stack.statuses()[0].key or "").endswith(f"-{router.pid}"))
+            with Bus(stack.bus_config) as bus:
+                bus.wait_alive(["alpha"], timeout_s=60.0)
+                reply = bus.request(key("alpha", "echo"), EchoRequest(values=Array.of(np.ones(2))), EchoReply)
+        assert router.pid != first and reply.pid == alpha.pid, "alpha was not restarted: it rejoined"
+
+
 def test_a_service_that_keeps_dying_is_given_up_after_the_limit(tmp_path: Path) -> None:
     path = _compose(tmp_path, {"alpha": _service("echo", "alpha")})
     with LocalStack(None, path, tmp_path / "logs") as stack:
