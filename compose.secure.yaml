@@ -4,8 +4,8 @@
 #   docker compose -f compose.yaml -f compose.secure.yaml --profile sim up
 # EDGETRACE_SECURE_DIR names another folder. Each service mounts only its own identity's folder
 # (services/launcher/secure.py: SERVICE_IDENTITY); the router mounts DIR/router and runs in it, so the
-# relative paths of router.json5 resolve. The images run as uid 10001: on Linux give it the folders,
-# e.g. sudo chown -R 10001 .edgetrace/secure (they are created 0700/0600 for their owner only).
+# relative paths of router.json5 resolve. The images run as uid 10001 and the files are 0700/0600 for
+# their owner only: on Linux make them with 'sudo edgetrace secure init --owner 10001 DIR' (or chown -R).
 # The same setup without Docker: edgetrace up --profile sim --secure .edgetrace/secure
 
 services:

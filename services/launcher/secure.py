@@ -45,9 +45,10 @@ DEFAULT_DAYS = 825
 
 
 def init(folder: Path, hosts: Sequence[str] = DEFAULT_HOSTS, days: int = DEFAULT_DAYS, *,
-         force: bool = False) -> dict[str, Path]:
+         force: bool = False, owner: int | None = None) -> dict[str, Path]:
     """Write the secure setup into ``folder``; return each identity's config file (and the router's).
-    Refuses a folder that already holds one unless ``force``."""
+    Refuses a folder that already holds one unless ``force``. ``owner``: a uid to give the folders to (the
+    containers' user; needs the right to chown)."""
     if days < 1:
         raise ConfigError(f"days must be at least 1; got {days}", field="days")
     if not hosts:
@@ -82,7 +83,19 @@ def init(folder: Path, hosts: Sequence[str] = DEFAULT_HOSTS, days: int = DEFAULT
         (home / "ca.pem").write_bytes(ca_pem)
         _private(home / CLIENT_CONFIG, client_config(identity, password).encode())
         written[identity] = home / CLIENT_CONFIG
+    if owner is not None:
+        _give(folder, owner)
     return written
+
+
+def _give(folder: Path, uid: int) -> None:
+    """chown ``folder`` and everything in it to ``uid`` (group unchanged)."""
+    try:
+        for path in [folder, *sorted(folder.rglob("*"))]:
+            os.chown(path, uid, -1)
+    except PermissionError as exc:
+        raise ConfigError(f"cannot give {folder} to uid {uid} ({exc.strerror}): run as root, or chown it "
+                          f"yourself: sudo chown -R {uid} {folder}", field="owner") from None
 
 
 def client_config(identity: str, password: str, connect: Iterable[str] = ("tls/router:7447",)) -> str:
@@ -201,12 +214,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              f"computer's (repeatable; always: {', '.join(DEFAULT_HOSTS)})")
     parser.add_argument("--days", type=int, default=DEFAULT_DAYS, help="certificate lifetime (days)")
     parser.add_argument("--force", action="store_true", help="replace an existing setup in DIR")
+    parser.add_argument("--owner", type=int, default=None, metavar="UID",
+                        help="give DIR to this uid, e.g. 10001 (the compose images' user)")
 
 
 def run(args: argparse.Namespace) -> int:
     try:
         hosts = tuple(dict.fromkeys([*DEFAULT_HOSTS, *args.host]))
-        written = init(args.dir, hosts, args.days, force=args.force)
+        written = init(args.dir, hosts, args.days, force=args.force, owner=args.owner)
     except (EdgetraceError, OSError) as exc:
         print(f"edgetrace secure init: {exc}", file=sys.stderr)
         return 1

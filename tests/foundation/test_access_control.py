@@ -5,6 +5,7 @@ behind it. A "tool" may read and predict but not write models or drive the arm; 
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
 import time
@@ -209,6 +210,14 @@ def test_init_writes_private_files_and_refuses_to_overwrite(tmp_path: Path) -> N
     with pytest.raises(Exception, match="already holds a secure setup"):
         init(tmp_path / "s")
     assert init(tmp_path / "s", force=True)["tool"].read_text() != ""
+
+
+@pytest.mark.skipif(os.geteuid() != 0, reason="giving files to another uid needs root")
+def test_init_gives_the_folder_to_the_containers_user(tmp_path: Path) -> None:
+    written = init(tmp_path / "s", owner=10001)
+    paths = [tmp_path / "s", *(tmp_path / "s").rglob("*")]
+    assert {p.stat().st_uid for p in paths} == {10001}
+    assert written["model"].stat().st_mode & 0o777 == 0o600
 
 
 def test_the_secure_init_command_prints_what_it_wrote_and_refuses_to_overwrite(tmp_path: Path) -> None:
