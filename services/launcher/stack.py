@@ -227,13 +227,6 @@ class LocalStack:
         )
         return "\n".join([head, *lines])
 
-    def wait(self, stop: threading.Event, poll_s: float = 0.2) -> list[Process]:
-        """Block until ``stop`` is set or a process exits; return the processes that exited."""
-        while not stop.wait(poll_s):
-            if dead := self.dead():
-                return dead
-        return []
-
     def supervise(
         self,
         stop: threading.Event,
@@ -251,6 +244,7 @@ class LocalStack:
             for i, proc in enumerate(self.processes):
                 if i in due or proc.popen.poll() is None:
                     continue
+                _signal_group(proc.pid, signal.SIGKILL)  # whatever it left behind in its group
                 if not policy.allows(proc.restarts, now):
                     proc.note(f"exited with code {proc.popen.returncode}; not restarted (too many restarts)")
                     return [proc]
