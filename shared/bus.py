@@ -48,8 +48,9 @@ class BusConfig:
     control); relative file paths inside it are read relative to the file's folder. ``connect``:
     router endpoints; ``listen``: endpoints to listen on (routers, peers); ``mode``: client, peer or
     router. These three override the file when given; without them the file's values hold, and without a
-    file: client mode on tcp/127.0.0.1:7447, listening nowhere. Multicast scouting is always off. ``connect_timeout_s``: how long to wait for the router at
-    start (-1 = forever, which services use so start order does not matter).
+    file: client mode on tcp/127.0.0.1:7447, listening nowhere. Multicast scouting is always off.
+    ``connect_timeout_s``: how long to wait for the router at start (-1 = forever, which services use so
+    start order does not matter).
     """
 
     mode: Literal["client", "peer", "router"] | None = None
