@@ -3,13 +3,17 @@
 from __future__ import annotations
 
 import argparse
+import datetime as dt
 import os
 import signal
 import sys
 import threading
+import time
+from collections.abc import Callable
 from pathlib import Path
 
 from services.launcher.compose import DEFAULT_FILE
+from services.launcher.restart import RestartPolicy
 from services.launcher.stack import LocalStack
 from services.launcher.state import DEFAULT_STATE, StackState, record
 from shared.errors import EdgetraceError
@@ -33,12 +37,33 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--state", type=Path, default=DEFAULT_STATE, help="state file for 'edgetrace down'")
     parser.add_argument("--timeout-s", type=float, default=120.0, help="how long to wait for every service")
+    parser.add_argument(
+        "--max-restarts",
+        type=int,
+        default=RestartPolicy.max_restarts,
+        help="restart a service that dies at most this many times a minute, then stop the stack "
+        "(0: stop the stack at the first death; default %(default)s)",
+    )
+    parser.add_argument(
+        "--secure",
+        type=Path,
+        default=os.environ.get("EDGETRACE_SECURE_DIR") or None,
+        metavar="DIR",
+        help="run the bus with TLS, passwords and access control from 'edgetrace secure init DIR' "
+        "(default: $EDGETRACE_SECURE_DIR, else plain tcp on loopback)",
+    )
 
 
 def run(args: argparse.Namespace) -> int:
     stop = threading.Event()
     _interrupt_on_term()
-    stack = LocalStack(args.profile, args.file, args.logs, data_dir=args.data, timeout_s=args.timeout_s)
+    try:
+        policy = RestartPolicy(max_restarts=args.max_restarts)
+        stack = LocalStack(args.profile, args.file, args.logs, data_dir=args.data, timeout_s=args.timeout_s,
+                           secure_dir=args.secure)
+    except EdgetraceError as exc:
+        print(f"edgetrace up: {exc}", file=sys.stderr)
+        return 2
     try:
         stack.start()
     except KeyboardInterrupt:
@@ -53,9 +78,13 @@ def run(args: argparse.Namespace) -> int:
             signal.signal(sig, lambda *_: stop.set())
         print(stack.table(), flush=True)
         print("ready; Ctrl-C or 'edgetrace down' stops the stack", flush=True)
-        dead = stack.wait(stop)
+        say = _teller(stack)
+        dead = stack.supervise(stop, policy, say, on_restart=lambda _: _resave(stack, args.state, say))
         for proc in dead:
             print(f"service died: {proc.report()}", file=sys.stderr, flush=True)
+            why = (f"died again after {policy.recent(proc.restarts, time.monotonic())} restarts within "
+                   f"{policy.window_s:g} s" if policy.max_restarts else "died (restarts are off)")
+            print(f"{proc.name} {why}; stopping the stack", file=sys.stderr)
         return 1 if dead else 0
     finally:
         for sig in (signal.SIGINT, signal.SIGTERM):
@@ -63,6 +92,27 @@ def run(args: argparse.Namespace) -> int:
         stack.stop()
         args.state.unlink(missing_ok=True)
         print("stack stopped", flush=True)
+
+
+def _teller(stack: LocalStack) -> Callable[[str], None]:
+    """Tell what the supervisor did: on stderr, and in ``launcher.log`` beside the services' logs."""
+    assert stack.log_dir is not None
+    path = stack.log_dir / "launcher.log"
+
+    def say(text: str) -> None:
+        print(text, file=sys.stderr, flush=True)
+        with path.open("a") as out:
+            out.write(f"{dt.datetime.now().isoformat(timespec='seconds')} {text}\n")
+
+    return say
+
+
+def _resave(stack: LocalStack, path: Path, say: Callable[[str], None]) -> None:
+    """Record the new pids for 'edgetrace down'; a process that already died again is caught next round."""
+    try:
+        _save_state(stack, path)
+    except EdgetraceError as exc:
+        say(f"could not update {path} yet: {exc}")
 
 
 def _interrupt_on_term() -> None:
