@@ -46,12 +46,13 @@ class ArmServer:
         self._ids_lock = threading.Lock()
 
     def declare(self, bus: Bus, rig: str) -> None:
-        """Declare the five queryables of ``rig``."""
-        bus.serve(keys.arm(rig, keys.ArmOp.MOVE), MoveRequest, self.move)
-        bus.serve(keys.arm(rig, keys.ArmOp.TAP), TapRequest, self.tap)
+        """Declare the five queryables of ``rig``: every one but pose moves or latches the arm, so acts only
+        on an explicit request to its exact key; stop has its own threads, never waiting behind a motion."""
+        bus.serve(keys.arm(rig, keys.ArmOp.MOVE), MoveRequest, self.move, side_effect=True)
+        bus.serve(keys.arm(rig, keys.ArmOp.TAP), TapRequest, self.tap, side_effect=True)
         bus.serve(keys.arm(rig, keys.ArmOp.POSE), Empty, self.pose)
-        bus.serve(keys.arm(rig, keys.ArmOp.STOP), StopRequest, self.stop)
-        bus.serve(keys.arm(rig, keys.ArmOp.CLEAR), Empty, self.clear)
+        bus.serve(keys.arm(rig, keys.ArmOp.STOP), StopRequest, self.stop, side_effect=True, pool=2)
+        bus.serve(keys.arm(rig, keys.ArmOp.CLEAR), Empty, self.clear, side_effect=True)
 
     def move(self, request: MoveRequest) -> PoseReply:
         return PoseReply(pose=self.arm.move(request.pose), stopped=self.arm.stopped)

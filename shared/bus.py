@@ -1,6 +1,12 @@
 """The zenoh bus every service uses: session from the environment, request/reply with typed errors,
 queryables that always finish their query, lossless publishers, liveliness.
 
+Queryables are guarded (``_Guard``): a side-effecting one (``serve(..., side_effect=True)``) acts only on
+an explicit request sent to its exact key, never on a wildcard query or an absent payload; every payload
+is bounded (DEFAULT_MAX_BYTES unless the queryable says otherwise) and so is the work each queryable holds
+at once (READ_CONCURRENCY, WRITE_CONCURRENCY), so a stray or malicious client gets an error reply, not
+a side effect, an allocation or a queue without end.
+
 Zenoh errors are translated into shared.errors at this boundary. Sessions must be closed (an open
 one hangs the interpreter at exit): use ``Bus`` as a context manager, or ``run_service``.
 """
@@ -23,19 +29,28 @@ from shared import keys
 from shared.config import from_env
 from shared.errors import (
     BusError,
+    Conflict,
     EdgetraceError,
     MessageError,
     NoResponder,
     RemoteError,
     RequestTimeout,
 )
-from shared.messages import ErrorReply, Message, decode, encode
+from shared.messages import ErrorReply, Message, check_size, decode, encode
 
 log = logging.getLogger(__name__)
 R = TypeVar("R", bound=Message)
 Q = TypeVar("Q", bound=Message)
 
 ENV_PREFIX = "EDGETRACE_ZENOH_"
+
+DEFAULT_MAX_BYTES = 1 << 20
+"""Largest query payload (1 MiB) a queryable accepts unless its ``serve`` says otherwise; also the default
+for subscriptions. Checked on the length before the payload is copied or decoded."""
+READ_CONCURRENCY = 16
+"""Requests one read-only queryable holds at once (running or waiting for a worker); more are refused."""
+WRITE_CONCURRENCY = 2
+"""Requests one side-effecting queryable holds at once; its handlers serialise on the state they change."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -91,6 +106,7 @@ class Bus:
         except zenoh.ZError as exc:
             raise BusError(f"cannot open a zenoh session ({self.config}): {exc}") from exc
         self._executor = ThreadPoolExecutor(max_workers=workers, thread_name_prefix="bus")
+        self._pools: list[ThreadPoolExecutor] = []
         self._entities: list[Any] = []
         self._closed = False
 
@@ -110,7 +126,8 @@ class Bus:
                 entity.undeclare()
             except zenoh.ZError:
                 log.debug("undeclare failed during close", exc_info=True)
-        self._executor.shutdown(wait=False, cancel_futures=True)
+        for pool in (self._executor, *self._pools):
+            pool.shutdown(wait=False, cancel_futures=True)
         self.session.close()
 
     def request(self, key: str, msg: Message, reply_type: type[R], *, timeout_s: float = 5.0) -> R:
@@ -129,36 +146,79 @@ class Bus:
             raise BusError(f"{key} sent a reply with neither a result nor an error")
         raise _reply_error(key, reply.err.payload.to_bytes(), timeout_s)
 
-    def serve(self, key: str, request_type: type[Q], handler: Callable[[Q], Message]) -> None:
-        """Declare a queryable on ``key``: decode each query as ``request_type``, call ``handler`` on a
-        worker thread, and reply with its result or with an ErrorReply. Every query is finished."""
+    def serve(self, key: str, request_type: type[Q], handler: Callable[[Q], Message], *,
+              side_effect: bool = False, max_bytes: int = DEFAULT_MAX_BYTES,
+              concurrency: int | None = None, pool: int | None = None) -> None:
+        """Declare a queryable on the concrete ``key``: decode each query as ``request_type``, call
+        ``handler`` on a worker thread, and reply (on ``key``) with its result or with an ErrorReply.
+        Every query is finished.
 
-        def on_query(query: zenoh.Query) -> None:
-            self._executor.submit(self._answer, query, request_type, handler)
+        A read-only queryable also answers wildcard queries (``edgetrace/@v1/**``), and a query without
+        a payload is the default request (``request_type()``; refused if it has required fields). With
+        ``side_effect`` the handler runs only for a query sent to ``key`` itself with a payload (``{}``
+        for the defaults); anything else is refused with ``bad_message``. See ``_Guard`` for the size
+        (``max_bytes``) and concurrency (``concurrency``, own ``pool``) limits."""
+        guard = _Guard(key, side_effect, max_bytes, concurrency, pool, keyed=False)
+        self._declare(key, guard, lambda _query: handler, request_type)
 
-        self._entities.append(self.session.declare_queryable(key, on_query))
+    def serve_keyed(self, key: str, request_type: type[Q], handler: Callable[[str, Q], Message], *,
+                    side_effect: bool = False, max_bytes: int = DEFAULT_MAX_BYTES,
+                    concurrency: int | None = None, pool: int | None = None) -> None:
+        """Like ``serve``, for a wildcard ``key`` (``model/*/reset``): the handler also gets the key the
+        query was sent to, and replies go on that key. With ``side_effect`` that key must be concrete
+        (name one model, one tap), never a wildcard."""
+        guard = _Guard(key, side_effect, max_bytes, concurrency, pool, keyed=True)
 
-    def serve_keyed(self, key: str, request_type: type[Q], handler: Callable[[str, Q], Message]) -> None:
-        """Like ``serve``, for a wildcard ``key``: the handler also gets the key the query was sent to."""
-
-        def on_query(query: zenoh.Query) -> None:
+        def bind(query: zenoh.Query) -> Callable[[Q], Message]:
             sent_to = str(query.key_expr)
-            self._executor.submit(self._answer, query, request_type, lambda req: handler(sent_to, req))
+            return lambda req: handler(sent_to, req)
+
+        self._declare(key, guard, bind, request_type)
+
+    def _declare(self, key: str, guard: _Guard, bind: Callable[[zenoh.Query], Callable[[Q], Message]],
+                 request_type: type[Q]) -> None:
+        """Screen each query in zenoh's callback (cheap checks only, no copy of the payload), then run it
+        on the queryable's pool or the shared workers, holding one of its concurrency slots."""
+        executor = self._executor if guard.pool is None else self._own_pool(key, guard.pool)
+
+        def on_query(query: zenoh.Query) -> None:
+            try:
+                guard.screen(query)
+                guard.enter()
+            except EdgetraceError as exc:
+                _refuse(query, exc)
+                return
+            reply_on = str(query.key_expr) if guard.keyed else key
+            try:
+                executor.submit(self._answer, query, request_type, bind(query), reply_on, guard)
+            except RuntimeError:
+                guard.leave()
+                _refuse(query, BusError(f"{key} is shutting down"))
 
         self._entities.append(self.session.declare_queryable(key, on_query))
 
-    def _answer(self, query: zenoh.Query, request_type: type[Q], handler: Callable[[Q], Message]) -> None:
-        with query:
-            try:
-                payload = query.payload.to_bytes() if query.payload is not None else encode(Message())
-                result = handler(decode(payload, request_type))
-                query.reply(query.key_expr, encode(result))
-            except EdgetraceError as exc:
-                log.info("%s refused: %s", query.key_expr, exc)
-                query.reply_err(encode(ErrorReply(code=exc.code, message=exc.message, field=exc.field)))
-            except Exception as exc:
-                log.exception("%s failed", query.key_expr)
-                query.reply_err(encode(ErrorReply(code="internal", message=f"{type(exc).__name__}: {exc}")))
+    def _own_pool(self, key: str, workers: int) -> ThreadPoolExecutor:
+        pool = ThreadPoolExecutor(max_workers=workers, thread_name_prefix=f"bus-{key.rsplit('/', 2)[-2]}")
+        self._pools.append(pool)
+        return pool
+
+    def _answer(self, query: zenoh.Query, request_type: type[Q], handler: Callable[[Q], Message],
+                reply_on: str, guard: _Guard) -> None:
+        try:
+            with query:
+                try:
+                    payload = query.payload.to_bytes() if query.payload else encode(Message())
+                    result = handler(decode(payload, request_type))
+                    query.reply(reply_on, encode(result))
+                except EdgetraceError as exc:
+                    log.info("%s refused: %s", query.key_expr, exc)
+                    query.reply_err(_error(exc))
+                except Exception as exc:
+                    log.exception("%s failed", query.key_expr)
+                    reply = ErrorReply(code="internal", message=f"{type(exc).__name__}: {exc}")
+                    query.reply_err(encode(reply))
+        finally:
+            guard.leave()
 
     def publisher(self, key: str) -> Callable[[Message], None]:
         """A lossless (BLOCK) publisher on ``key``; returns a function that publishes one message."""
@@ -166,12 +226,15 @@ class Bus:
         self._entities.append(pub)
         return lambda msg: pub.put(encode(msg))
 
-    def subscribe(self, key: str, kind: type[Q], callback: Callable[[str, Q], None]) -> None:
-        """Subscribe to ``key``; each sample is decoded as ``kind`` and passed with its key. Samples that
-        fail to decode are logged and dropped (a publisher cannot be answered)."""
+    def subscribe(self, key: str, kind: type[Q], callback: Callable[[str, Q], None], *,
+                  max_bytes: int = DEFAULT_MAX_BYTES) -> None:
+        """Subscribe to ``key``; each sample is decoded as ``kind`` and passed with its key. Samples longer
+        than ``max_bytes`` (checked before any copy) or that fail to decode are logged and dropped (a
+        publisher cannot be answered)."""
 
         def on_sample(sample: zenoh.Sample) -> None:
             try:
+                check_size(len(sample.payload), max_bytes, kind.__name__)
                 msg = decode(sample.payload.to_bytes(), kind)
             except MessageError as exc:
                 log.warning("dropped a sample on %s: %s", sample.key_expr, exc)
@@ -240,6 +303,62 @@ class Bus:
         finally:
             sub.undeclare()
         return wanted
+
+
+class _Guard:
+    """What one queryable accepts before its handler runs, checked in zenoh's callback without copying the
+    payload: a side-effecting queryable acts only on a query sent to a concrete key (no ``*``, ``**``,
+    ``$*``) carrying a payload; every payload is at most ``max_bytes``; at most ``concurrency`` requests
+    are held at once (default: the ``pool`` size, else READ_CONCURRENCY or WRITE_CONCURRENCY), and a
+    request beyond that is refused at once as busy (``conflict``) rather than queued without bound.
+
+    ``pool``: the queryable gets its own threads instead of the bus's shared workers, for handlers that
+    mostly wait (pins taxels) or must never wait behind others (arm stop)."""
+
+    def __init__(self, key: str, side_effect: bool, max_bytes: int, concurrency: int | None,
+                 pool: int | None, *, keyed: bool) -> None:
+        limit = concurrency or pool or (WRITE_CONCURRENCY if side_effect else READ_CONCURRENCY)
+        if limit < 1 or (pool is not None and pool < 1) or max_bytes < 1:
+            raise ValueError(f"{key}: concurrency, pool and max_bytes must be >= 1")
+        self.key, self.side_effect, self.max_bytes, self.keyed = key, side_effect, max_bytes, keyed
+        self.pool, self.limit = pool, limit
+        self._slots = threading.BoundedSemaphore(limit)
+
+    def screen(self, query: zenoh.Query) -> None:
+        """Raise MessageError (field ``key`` or ``payload``) if this query must not reach the handler."""
+        sent_to = str(query.key_expr)
+        payload = query.payload
+        if self.side_effect:
+            exact = "one concrete key it serves (no wildcard)" if self.keyed else "exactly this key"
+            if "*" in sent_to:
+                raise MessageError(
+                    f"{self.key} changes state, so it acts only on a query sent to {exact}; this query was "
+                    f"sent to {sent_to}: send an explicit request to the exact key", field="key")
+            if not payload:
+                raise MessageError(
+                    f"{self.key} changes state, so it acts only on an explicit request; this query to "
+                    f"{sent_to} carried no payload: send an explicit request ({{}} for its defaults) to the "
+                    f"exact key", field="payload")
+        check_size(len(payload) if payload is not None else 0, self.max_bytes, f"a request to {self.key}:")
+
+    def enter(self) -> None:
+        """Take a concurrency slot, or raise Conflict (busy) at once."""
+        if not self._slots.acquire(blocking=False):
+            raise Conflict(f"{self.key} is busy: {self.limit} requests are already in progress; retry later")
+
+    def leave(self) -> None:
+        self._slots.release()
+
+
+def _error(exc: EdgetraceError) -> bytes:
+    return encode(ErrorReply(code=exc.code, message=exc.message, field=exc.field))
+
+
+def _refuse(query: zenoh.Query, exc: EdgetraceError) -> None:
+    """Answer ``query`` with ``exc`` from zenoh's callback, without running its handler."""
+    log.info("%s refused before its handler: %s", query.key_expr, exc)
+    with query:
+        query.reply_err(_error(exc))
 
 
 def _reply_error(key: str, payload: bytes, timeout_s: float) -> BusError:

@@ -3,6 +3,10 @@
 Every message is a ``Message`` (a msgspec Struct) with a schema version ``v``; arrays travel as
 ``Array`` = dtype + shape + raw little-endian bytes. ``decode`` validates types, shapes and finiteness
 at the boundary and raises MessageError naming the offending field, so code inside can trust its inputs.
+
+Sizes are bounded before anything is allocated: ``check_size`` (used by the bus on every query, and by
+``decode`` when given ``max_bytes``) refuses a payload longer than its limit from its length alone, and
+``finite_array(max_rows=...)`` caps the rows of an array inside a message.
 """
 
 from __future__ import annotations
@@ -73,8 +77,12 @@ class ErrorReply(Message):
     field: str | None = None
 
 
-def finite_array(arr: Array, name: str, *, shape: tuple[int | None, ...] | None = None) -> np.ndarray:
-    """Return ``arr`` as float64, checking its shape (None = any length) and that every value is finite."""
+def finite_array(arr: Array, name: str, *, shape: tuple[int | None, ...] | None = None,
+                 max_rows: int | None = None) -> np.ndarray:
+    """Return ``arr`` as float64, checking its shape (None = any length), at most ``max_rows`` rows
+    (checked on the shape, before any conversion), and that every value is finite."""
+    if max_rows is not None and arr.shape and arr.shape[0] > max_rows:
+        raise ValueError(f"{name} must have at most {max_rows} rows; got {arr.shape[0]}")
     values = arr.numpy()
     if values.dtype.kind not in "fiu":
         raise ValueError(f"{name} must be numeric; got dtype {values.dtype}")
@@ -105,8 +113,19 @@ def encode(msg: Message) -> bytes:
     return _encoder.encode(msg)
 
 
-def decode(data: bytes | bytearray | memoryview, kind: type[M]) -> M:
-    """Decode and validate ``data`` as ``kind``; raise MessageError naming the field and the problem."""
+def check_size(size: int, max_bytes: int, what: str) -> None:
+    """Raise MessageError (field ``payload``) if a payload of ``size`` bytes exceeds ``max_bytes``; called
+    on the length alone, so an oversized request is refused before it is copied or decoded."""
+    if size > max_bytes:
+        raise MessageError(f"{what} payload is {size} bytes; the limit is {max_bytes} bytes "
+                           f"({max_bytes / 1024:.0f} KiB)", field="payload")
+
+
+def decode(data: bytes | bytearray | memoryview, kind: type[M], *, max_bytes: int | None = None) -> M:
+    """Decode and validate ``data`` as ``kind`` (at most ``max_bytes`` long when given, checked first);
+    raise MessageError naming the field and the problem."""
+    if max_bytes is not None:
+        check_size(len(data), max_bytes, kind.__name__)
     try:
         return msgspec.msgpack.decode(bytes(data), type=kind)
     except msgspec.ValidationError as exc:

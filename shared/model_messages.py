@@ -16,6 +16,24 @@ from shared.rig_messages import N_TAXELS
 DOCUMENT_FORMAT = "edgetrace-gplvm"
 DOCUMENT_VERSION = 1
 
+# Bounds on what one request may carry, checked on the array shapes at decode (the bus checks the payload
+# length against the byte limits below first, before decoding). A line of the policy has 6-21 taps;
+# offline evaluation predicts 147 taps at once; the largest model of `make paper` held 505 taps.
+MAX_LINE_TAPS = 200
+"""Taps in one add_line (25,800 drove the server out of memory: the fit is cubic in the taps)."""
+MAX_BATCH_TAPS = 1024
+"""Taps in one predict_batch."""
+MAX_MODEL_TAPS = 2048
+"""Taps in one model (reference included): add_line beyond it is refused, a document above it is invalid."""
+_WIRE_SLACK = 4096
+ADD_LINE_MAX_BYTES = MAX_LINE_TAPS * (N_TAXELS + 1) * 8 + _WIRE_SLACK
+"""add_line payload limit (403 KiB): MAX_LINE_TAPS rows of float64 taxels and positions, plus framing."""
+PREDICT_BATCH_MAX_BYTES = MAX_BATCH_TAPS * N_TAXELS * 8 + _WIRE_SLACK
+"""predict_batch payload limit (2.0 MiB): MAX_BATCH_TAPS rows of float64 taxels, plus framing."""
+IMPORT_MAX_BYTES = MAX_MODEL_TAPS * ((N_TAXELS + 2) * 8 + 96) + _WIRE_SLACK
+"""import payload limit (4.2 MiB): a document of MAX_MODEL_TAPS taps (taxels, r, line id) and as many line
+records (under 96 bytes each), plus framing."""
+
 
 class SetReferenceRequest(Message):
     """Create a model from its one labelled tap (r = 0, φ = 0); ``sigma_n`` overrides the default."""
@@ -31,15 +49,15 @@ class SetReferenceRequest(Message):
 
 
 class AddLineRequest(Message):
-    """A line of k taps (k×254) at increasing positions along the line (k, mm)."""
+    """A line of k ≤ MAX_LINE_TAPS taps (k×254) at increasing positions along the line (k, mm)."""
 
     taxels: Array
     positions_mm: Array
 
     def __post_init__(self) -> None:
         super().__post_init__()
-        finite_array(self.taxels, "taxels", shape=(None, N_TAXELS))
-        finite_array(self.positions_mm, "positions_mm", shape=(None,))
+        finite_array(self.taxels, "taxels", shape=(None, N_TAXELS), max_rows=MAX_LINE_TAPS)
+        finite_array(self.positions_mm, "positions_mm", shape=(None,), max_rows=MAX_LINE_TAPS)
 
 
 class LineReply(Message):
@@ -75,11 +93,13 @@ class PredictionReply(Message):
 
 
 class PredictBatchRequest(Message):
+    """Up to MAX_BATCH_TAPS taps (k×254) predicted under one revision."""
+
     taxels: Array
 
     def __post_init__(self) -> None:
         super().__post_init__()
-        finite_array(self.taxels, "taxels", shape=(None, N_TAXELS))
+        finite_array(self.taxels, "taxels", shape=(None, N_TAXELS), max_rows=MAX_BATCH_TAPS)
 
 
 class PredictionBatchReply(Message):
@@ -176,8 +196,10 @@ class ModelDocument(Message):
                 f"got {self.format!r} version {self.doc_version} instead"
             )
         check_finite(sigma_n=self.sigma_n, log_l_phi=self.log_l_phi)
-        y = finite_array(self.taxels, "taxels", shape=(None, N_TAXELS))
+        y = finite_array(self.taxels, "taxels", shape=(None, N_TAXELS), max_rows=MAX_MODEL_TAPS)
         n = y.shape[0]
+        if len(self.lines) > MAX_MODEL_TAPS:
+            raise ValueError(f"lines must number at most {MAX_MODEL_TAPS}; got {len(self.lines)}")
         finite_array(self.r_mm, "r_mm", shape=(n,))
         line = finite_array(self.line, "line", shape=(n,))
         if n == 0 or line[0] != -1 or self.r_mm.numpy()[0] != 0.0:

@@ -5,6 +5,8 @@ from __future__ import annotations
 from shared.messages import Message
 
 MAX_SPEC_CHARS = 1_000_000
+SET_STIMULUS_MAX_BYTES = 4 * MAX_SPEC_CHARS + 4096
+"""Payload limit of sim/stimulus (3.8 MiB): MAX_SPEC_CHARS characters of up to 4 UTF-8 bytes, plus framing."""
 
 
 class SetStimulus(Message):

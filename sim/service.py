@@ -6,6 +6,8 @@
     camera/frames  every Frame of a tap, lossless, between its start and end events
     sim/truth      Empty → Truth          sim/stimulus  SetStimulus → Truth
 
+Move, tap, stop, clear and stimulus act only on an explicit request sent to their exact key (shared.bus).
+
 The arm keys are shared.arm_server's over a SimArm (the ABB bridge serves the same over an AbbArm);
 requests are served one at a time (a lock around the rig); a stop takes effect at once for every later
 motion, until clear.
@@ -25,7 +27,7 @@ from shared.rig_messages import (
     Empty,
     Truth,
 )
-from shared.sim_messages import SetStimulus
+from shared.sim_messages import SET_STIMULUS_MAX_BYTES, SetStimulus
 from sim import stimuli
 from sim.rig import SimRig, SimSettings
 from sim.sim_arm import SimArm
@@ -60,7 +62,8 @@ class SimService:
                           bus.publisher(keys.frames(rig)))
         ArmServer(self.arm, bus.publisher(keys.tap_events(rig))).declare(bus, rig)
         bus.serve(keys.sim_truth(rig), Empty, self.truth)
-        bus.serve(keys.sim_stimulus(rig), SetStimulus, self.set_stimulus)
+        bus.serve(keys.sim_stimulus(rig), SetStimulus, self.set_stimulus, side_effect=True,
+                  max_bytes=SET_STIMULUS_MAX_BYTES)
 
     def truth(self, _req: Empty) -> Truth:
         return self.arm.rig.truth()

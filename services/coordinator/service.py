@@ -1,7 +1,8 @@
 """The coordinator service: lets any tool on the bus start a run on this rig and watch it.
 
 Queryables ``coordinator/run`` (RunRequest → RunReply, one run at a time; a second is refused with
-Conflict) and ``coordinator/status``; a RunProgress is published on ``coordinator/progress`` after each step.
+Conflict; only an explicit request sent to its exact key starts one, up to the sim's stimulus size) and
+``coordinator/status``; a RunProgress is published on ``coordinator/progress`` after each step.
 The record of every run is written under ``out_root/<run id>`` on the service's host.
 """
 
@@ -23,6 +24,7 @@ from shared.config import from_env, rig_name
 from shared.coordinator_messages import RunProgress, RunReply, RunRequest, RunStatus
 from shared.errors import Conflict
 from shared.rig_messages import Empty
+from shared.sim_messages import SET_STIMULUS_MAX_BYTES
 
 log = logging.getLogger(__name__)
 
@@ -92,6 +94,7 @@ def setup(bus: Bus) -> None:
     defaults = {"out_root": results} if results and not explicit else {}
     settings = from_env(CoordinatorSettings, "EDGETRACE_COORDINATOR_", None, **defaults)
     coordinator = Coordinator(bus, rig, settings)
-    bus.serve(keys.coordinator(rig, "run"), RunRequest, coordinator.run)
+    bus.serve(keys.coordinator(rig, "run"), RunRequest, coordinator.run, side_effect=True,
+              max_bytes=SET_STIMULUS_MAX_BYTES)
     bus.serve(keys.coordinator(rig, "status"), Empty, coordinator.status)
     log.info("coordinator serving %s", keys.coordinator(rig, "run"))

@@ -19,11 +19,15 @@ from services.model.online import OnlineModel
 from services.model.settings import ModelSettings
 from services.model.store import SUFFIX, ModelStore
 from shared import keys
-from shared.bus import Bus
+from shared.bus import DEFAULT_MAX_BYTES, Bus
 from shared.errors import Conflict, EdgetraceError, NotFound
 from shared.keys import ModelOp
 from shared.messages import Array, Message
 from shared.model_messages import (
+    ADD_LINE_MAX_BYTES,
+    IMPORT_MAX_BYTES,
+    MAX_MODEL_TAPS,
+    PREDICT_BATCH_MAX_BYTES,
     AddLineRequest,
     ExportReply,
     ImportRequest,
@@ -99,7 +103,12 @@ class ModelServer:
 
     def add_line(self, name: str, req: AddLineRequest) -> LineReply:
         with self.lock(name):
-            res = self.model(name).add_line(req.taxels.numpy(), req.positions_mm.numpy())
+            model = self.model(name)
+            have, more = model.info().n_taps, req.taxels.shape[0]
+            if have + more > MAX_MODEL_TAPS:
+                raise Conflict(f"model {name!r} holds {have} taps; {more} more would pass the limit of "
+                               f"{MAX_MODEL_TAPS} taps per model", field="taxels")
+            res = model.add_line(req.taxels.numpy(), req.positions_mm.numpy())
         return LineReply(edge_mm=res.edge_mm, phi=res.phi, bracketed=res.bracketed, added=res.added,
                          revision=res.revision, n_taps=res.n_taps, r_mm=Array.of(res.r_mm),
                          dissimilarity=Array.of(res.dissimilarity))
@@ -146,19 +155,21 @@ class ModelServer:
         return ModelList(models=models, problems=[p for _, p in sorted(self._problems.items())])
 
     def declare(self, bus: Bus) -> None:
-        """One queryable per operation, for every model name, plus the list."""
-        ops: dict[ModelOp, tuple[type[Any], Callable[[str, Any], Message]]] = {
-            ModelOp.SET_REFERENCE: (SetReferenceRequest, self.set_reference),
-            ModelOp.ADD_LINE: (AddLineRequest, self.add_line),
-            ModelOp.PREDICT: (PredictRequest, self.predict),
-            ModelOp.PREDICT_BATCH: (PredictBatchRequest, self.predict_batch),
-            ModelOp.INFO: (Empty, self.info),
-            ModelOp.EXPORT: (Empty, self.export),
-            ModelOp.IMPORT: (ImportRequest, self.import_),
-            ModelOp.RESET: (Empty, self.reset),
+        """One queryable per operation, for every model name, plus the list. The four that change a model
+        act only on an explicit request sent to one model's key; each has its payload limit."""
+        ops: dict[ModelOp, tuple[type[Any], Callable[[str, Any], Message], bool, int]] = {
+            ModelOp.SET_REFERENCE: (SetReferenceRequest, self.set_reference, True, DEFAULT_MAX_BYTES),
+            ModelOp.ADD_LINE: (AddLineRequest, self.add_line, True, ADD_LINE_MAX_BYTES),
+            ModelOp.PREDICT: (PredictRequest, self.predict, False, DEFAULT_MAX_BYTES),
+            ModelOp.PREDICT_BATCH: (PredictBatchRequest, self.predict_batch, False, PREDICT_BATCH_MAX_BYTES),
+            ModelOp.INFO: (Empty, self.info, False, DEFAULT_MAX_BYTES),
+            ModelOp.EXPORT: (Empty, self.export, False, DEFAULT_MAX_BYTES),
+            ModelOp.IMPORT: (ImportRequest, self.import_, True, IMPORT_MAX_BYTES),
+            ModelOp.RESET: (Empty, self.reset, True, DEFAULT_MAX_BYTES),
         }
-        for op, (kind, handler) in ops.items():
-            bus.serve_keyed(keys.model("*", op), kind, _by_name(handler))
+        for op, (kind, handler, side_effect, max_bytes) in ops.items():
+            bus.serve_keyed(keys.model("*", op), kind, _by_name(handler), side_effect=side_effect,
+                            max_bytes=max_bytes)
         bus.serve(keys.models_list(), Empty, self.list)
 
 

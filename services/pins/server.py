@@ -3,6 +3,10 @@
     keys.tap_taxels(rig, "*")  TaxelsRequest → TapTaxels   waits (bounded) for that tap to complete
     keys.neutral(rig)          Empty → NeutralReply         recaptures the neutral frame
 
+A taxels request waits on threads of its own (settings.TAXELS_POOL at once, a further one is refused as
+busy) for at most ``max_wait_s`` (settings.MAX_WAIT_S) whatever its ``timeout_s``, so stray waits cannot
+starve a real tap's request. The neutral is recaptured only on an explicit request to its exact key.
+
 Bad frames never stop the service: the tap they belong to fails with the error naming the problem, and
 a request for that tap gets it as an error reply; frames for no known tap are logged and dropped.
 """
@@ -16,7 +20,7 @@ from collections.abc import Callable
 import numpy as np
 
 from services.pins.extract import TapExtractor
-from services.pins.settings import PinsSettings
+from services.pins.settings import TAXELS_POOL, PinsSettings
 from services.pins.source import FrameSource
 from services.pins.source_replay import ReplaySource
 from services.pins.source_usb import UsbSource
@@ -25,7 +29,7 @@ from services.pins.taps import TapCollector
 from shared import keys
 from shared.bus import Bus
 from shared.config import rig_name
-from shared.errors import EdgetraceError, HardwareError
+from shared.errors import EdgetraceError, HardwareError, RequestTimeout
 from shared.messages import Array
 from shared.rig_messages import Empty, NeutralReply, TapEvent, TapTaxels, TaxelsRequest
 
@@ -34,11 +38,13 @@ log = logging.getLogger(__name__)
 RETRY_S = 1.0
 
 
-def make_source(settings: PinsSettings, bus: Bus, rig: str) -> FrameSource:
-    """The frame source ``settings.source.source`` names."""
+def make_source(settings: PinsSettings, bus: Bus, rig: str,
+                expected_shape: Callable[[], tuple[int, ...] | None] = lambda: None) -> FrameSource:
+    """The frame source ``settings.source.source`` names; zenoh frames of another shape than
+    ``expected_shape()`` (the neutral frame's) are dropped as they arrive."""
     kind = settings.source.source
     if kind == "zenoh":
-        return ZenohSource(bus, rig)
+        return ZenohSource(bus, rig, expected_shape)
     if kind == "usb":
         return UsbSource(settings.source)
     return ReplaySource(settings.source.device)
@@ -50,7 +56,7 @@ class PinsService:
     def __init__(self, bus: Bus, settings: PinsSettings, rig: str) -> None:
         self.bus, self.settings, self.rig = bus, settings, rig
         self.collector = TapCollector(self._extractor, keep=settings.keep_taps)
-        self.source = make_source(settings, bus, rig)
+        self.source = make_source(settings, bus, rig, self._neutral_shape)
         self.rejected = 0
         self._stop = threading.Event()
         self._pump = threading.Thread(target=self._run, name="pins-frames", daemon=True)
@@ -59,10 +65,14 @@ class PinsService:
         return TapExtractor(image, detect=self.settings.detect, track=self.settings.track,
                             previous=previous.neutral_pins if previous else None)
 
+    def _neutral_shape(self) -> tuple[int, ...] | None:
+        neutral = self.collector.neutral
+        return None if neutral is None else tuple(neutral.extractor.shape)
+
     def start(self) -> None:
         self.bus.subscribe(keys.tap_events(self.rig), TapEvent, self._on_event)
-        self.bus.serve_keyed(keys.tap_taxels(self.rig, "*"), TaxelsRequest, self._taxels)
-        self.bus.serve(keys.neutral(self.rig), Empty, self._neutral)
+        self.bus.serve_keyed(keys.tap_taxels(self.rig, "*"), TaxelsRequest, self._taxels, pool=TAXELS_POOL)
+        self.bus.serve(keys.neutral(self.rig), Empty, self._neutral, side_effect=True)
         self.source.connect()
         self._pump.start()
         log.info("pins serving %s from %s", keys.tap_taxels(self.rig, "*"), self.source.name)
@@ -102,7 +112,14 @@ class PinsService:
 
     def _taxels(self, key: str, request: TaxelsRequest) -> TapTaxels:
         _rig, tap_id = keys.parse_tap_taxels(key)
-        result = self.collector.wait(tap_id, request.timeout_s)
+        wait_s = min(request.timeout_s, self.settings.max_wait_s)
+        try:
+            result = self.collector.wait(tap_id, wait_s)
+        except RequestTimeout as exc:
+            if wait_s < request.timeout_s:
+                raise RequestTimeout(f"{exc} (the pins service waits at most {wait_s:g} s for a tap, "
+                                     f"whatever timeout_s asks)") from exc
+            raise
         return TapTaxels(tap_id=tap_id, taxels=Array.of(result.taxels), pins_found=result.pins_found,
                          frames_used=result.frames_used, peak_frame=result.peak_frame)
 

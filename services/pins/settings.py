@@ -88,18 +88,34 @@ class SourceSettings:
             raise ValueError(f"EDGETRACE_PINS_DISCARD_FRAMES must be >= 0; got {self.discard_frames} instead")
 
 
+MAX_WAIT_S = 15.0
+"""Default cap (s) on how long a taxels request waits for its tap, whatever its ``timeout_s`` asks (up to
+60): a tap is complete within a second or two of its reply, and the coordinator asks with 10 s."""
+TAXELS_POOL = 16
+"""Taxels requests waiting at once, on threads of their own (a 17th is refused as busy): eight or more
+stray waits cannot hold the threads a real tap's request needs."""
+
+
+def _check_top(keep_taps: int, max_wait_s: float) -> None:
+    if keep_taps < 1:
+        raise ValueError(f"EDGETRACE_PINS_KEEP_TAPS must be >= 1; got {keep_taps} instead")
+    if not 0.0 < max_wait_s <= 60.0:
+        raise ValueError(f"EDGETRACE_PINS_MAX_WAIT_S must be in (0, 60] s; got {max_wait_s} instead")
+
+
 @dataclasses.dataclass(frozen=True)
 class PinsSettings:
-    """Everything the service reads from the environment, grouped by concern."""
+    """Everything the service reads from the environment, grouped by concern. ``keep_taps``: taps whose
+    taxels are kept; ``max_wait_s``: the server's cap on a taxels request's wait (MAX_WAIT_S)."""
 
     source: SourceSettings = dataclasses.field(default_factory=SourceSettings)
     detect: DetectorSettings = dataclasses.field(default_factory=DetectorSettings)
     track: TrackSettings = dataclasses.field(default_factory=TrackSettings)
     keep_taps: int = 64
+    max_wait_s: float = MAX_WAIT_S
 
     def __post_init__(self) -> None:
-        if self.keep_taps < 1:
-            raise ValueError(f"EDGETRACE_PINS_KEEP_TAPS must be >= 1; got {self.keep_taps} instead")
+        _check_top(self.keep_taps, self.max_wait_s)
 
     @classmethod
     def from_env(cls, env: Mapping[str, str] | None = None) -> PinsSettings:
@@ -110,6 +126,7 @@ class PinsSettings:
             detect=from_env(DetectorSettings, ENV_PREFIX, env),
             track=from_env(TrackSettings, ENV_PREFIX, env),
             keep_taps=top.keep_taps,
+            max_wait_s=top.max_wait_s,
         )
 
 
@@ -118,7 +135,7 @@ class _Top:
     """The ungrouped settings, read with the same prefix and checked the same way."""
 
     keep_taps: int = 64
+    max_wait_s: float = MAX_WAIT_S
 
     def __post_init__(self) -> None:
-        if self.keep_taps < 1:
-            raise ValueError(f"EDGETRACE_PINS_KEEP_TAPS must be >= 1; got {self.keep_taps} instead")
+        _check_top(self.keep_taps, self.max_wait_s)

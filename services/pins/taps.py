@@ -62,6 +62,7 @@ class TapCollector:
         self._taps: OrderedDict[int, _Tap] = OrderedDict()
         self._forgotten_below = -1
         self._open: int | None = None
+        self._graced: int | None = None
         self._neutral: Neutral | None = None
         self._recapture = False
         self._idle: tuple[np.ndarray, float] | None = None
@@ -144,8 +145,9 @@ class TapCollector:
                 self._changed.notify_all()
 
     def _running(self, tap_id: int, index: int | None) -> _Tap:
-        if tap_id not in self._taps and tap_id > max(self._taps, default=self._forgotten_below):
+        if self._may_overtake(tap_id):
             # a frame may overtake its start event when the two arrive on different threads
+            self._graced = tap_id
             self._changed.wait_for(lambda: tap_id in self._taps, timeout=START_GRACE_S)
         tap = self._taps.get(tap_id)
         if tap is not None and tap.ended and index == 0:
@@ -160,6 +162,15 @@ class TapCollector:
             raise Conflict(f"tap {tap_id}: frame {index} arrived where frame {tap.received} was due",
                            field="index")
         return tap
+
+    def _may_overtake(self, tap_id: int) -> bool:
+        """Whether a frame for unknown ``tap_id`` may be ahead of its start event: only the next tap's
+        (any, before the first start), and only once per id, so frames with forged ids cost no waiting."""
+        if tap_id in self._taps or tap_id == self._graced:
+            return False
+        if not self._taps:
+            return tap_id > self._forgotten_below
+        return tap_id == max(self._taps) + 1
 
     def _track(self, tap: _Tap, image: np.ndarray, stamp: float) -> None:
         if tap.error is not None:
