@@ -1,0 +1,108 @@
+"""Stray clients cannot starve the pins service: long taxels waits run on threads of their own with a
+server-side cap, and forged frames are dropped as they arrive instead of stalling the frame pump."""
+
+from __future__ import annotations
+
+import logging
+import threading
+
+import numpy as np
+import pytest
+
+from services.pins.settings import TAXELS_POOL
+from services.pins.source_zenoh import MAX_QUEUED, ZenohSource
+from shared import keys
+from shared.bus import Bus
+from shared.errors import EdgetraceError, RemoteError
+from shared.messages import Array
+from shared.rig_messages import Frame, Pose, TapReply, TapRequest, TapTaxels, TaxelsRequest
+
+pytestmark = pytest.mark.integration
+RIG = "sim"
+STRAYS = 12
+
+
+def _tap(bus: Bus, x_mm: float) -> tuple[TapReply, TapTaxels]:
+    """A real tap, as the coordinator makes it (its timeouts)."""
+    reply = bus.request(keys.arm(RIG, "tap"), TapRequest(pose=Pose(x_mm=x_mm, y_mm=0.0)), TapReply,
+                        timeout_s=30.0)
+    taxels = bus.request(keys.tap_taxels(RIG, reply.tap_id), TaxelsRequest(timeout_s=10.0), TapTaxels,
+                         timeout_s=12.0)
+    return reply, taxels
+
+
+def _frame(tap_id: int, image: np.ndarray) -> Frame:
+    return Frame(tap_id=tap_id, index=0, stamp_s=0.0, image=Array.of(image))
+
+
+def test_long_stray_taxels_waits_do_not_starve_a_real_tap(router, bus: Bus) -> None:
+    assert STRAYS < TAXELS_POOL
+    router.spawn("sim", wait_for="sim")
+    router.spawn("services.pins", wait_for="pins", EDGETRACE_PINS_MAX_WAIT_S="60")
+    answers: list[TapTaxels | EdgetraceError] = []
+
+    def stray() -> None:  # waits up to 60 s for tap 2, which only comes after the real tap 1
+        with Bus(router.config) as other:
+            try:
+                answers.append(other.request(keys.tap_taxels(RIG, 2), TaxelsRequest(timeout_s=60.0),
+                                             TapTaxels, timeout_s=70.0))
+            except EdgetraceError as exc:
+                answers.append(exc)
+
+    strays = [threading.Thread(target=stray) for _ in range(STRAYS)]
+    for t in strays:
+        t.start()
+    first, taxels = _tap(bus, -6.0)
+    assert first.tap_id == 1 and taxels.pins_found > 0
+    assert answers == []  # every stray still waits for tap 2
+    second, again = _tap(bus, -1.0)
+    for t in strays:
+        t.join(timeout=60.0)
+    assert second.tap_id == 2
+    assert len(answers) == STRAYS and all(isinstance(a, TapTaxels) and a.tap_id == 2 for a in answers)
+    assert all(np.array_equal(a.taxels.numpy(), again.taxels.numpy()) for a in answers)  # type: ignore[union-attr]
+
+
+def test_the_server_caps_how_long_a_taxels_request_waits(router, bus: Bus) -> None:
+    router.spawn("services.pins", wait_for="pins", EDGETRACE_PINS_MAX_WAIT_S="0.5")
+    with pytest.raises(RemoteError) as capped:
+        bus.request(keys.tap_taxels(RIG, 999), TaxelsRequest(timeout_s=60.0), TapTaxels, timeout_s=30.0)
+    assert capped.value.code == "timeout"
+    assert "tap 999 not complete after 0.5 s" in capped.value.message
+    assert "waits at most 0.5 s for a tap, whatever timeout_s asks" in capped.value.message
+
+
+def test_forged_frames_do_not_stall_the_frame_pump(router, bus: Bus) -> None:
+    router.spawn("sim", wait_for="sim")
+    router.spawn("services.pins", wait_for="pins")
+    first, _ = _tap(bus, -6.0)
+    publish = bus.publisher(keys.frames(RIG))
+    noise = np.random.default_rng(0).integers(0, 255, size=(320, 320), dtype=np.uint8)
+    for i in range(100):  # tiny frames, and frames of the right size for taps that never started
+        publish(_frame(1000 + i, np.full((8, 8), 128, np.uint8)))
+        publish(_frame(5000 + 7 * i, noise))
+    reply, taxels = _tap(bus, -1.0)
+    assert reply.tap_id == first.tap_id + 1 and taxels.frames_used == reply.frames and taxels.pins_found > 0
+
+
+def test_the_zenoh_source_drops_frames_of_the_wrong_kind_as_they_arrive(bus: Bus, caplog) -> None:
+    source = ZenohSource(bus, RIG, expected_shape=lambda: (320, 320))
+    source.connect()
+    publish = bus.publisher(keys.frames(RIG))
+    good = np.random.default_rng(1).integers(0, 255, size=(320, 320), dtype=np.uint8)
+    forged = [np.zeros((8, 8), np.uint8), np.zeros((320, 320), np.float32), np.zeros((320, 320, 3), np.uint8),
+              np.zeros((240, 320), np.uint8), np.zeros((4096, 2), np.uint8)]
+    with caplog.at_level(logging.WARNING, logger="services.pins.source_zenoh"):
+        for i in range(100):
+            publish(_frame(i, forged[i % len(forged)]))
+        publish(_frame(7, good))
+        got = source.read(timeout_s=10.0)
+    try:
+        assert got is not None and got.tap_id == 7 and np.array_equal(got.image, good)
+        assert source.dropped == 100
+        drops = [r for r in caplog.records if "dropped" in r.getMessage()]
+        assert 1 <= len(drops) <= 2  # rate-limited: the first drop, then at most one summary
+        assert "8, 8" in drops[0].getMessage()
+    finally:
+        source.disconnect()
+    assert MAX_QUEUED >= 60  # a sim tap's frames (at most 60) always fit in the queue
