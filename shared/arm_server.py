@@ -17,7 +17,7 @@ from collections.abc import Callable
 
 from shared import keys
 from shared.arm import Arm
-from shared.bus import Bus
+from shared.bus import READ_CONCURRENCY, Bus
 from shared.errors import EdgetraceError, HardwareError
 from shared.messages import Message
 from shared.rig_messages import (
@@ -47,11 +47,13 @@ class ArmServer:
 
     def declare(self, bus: Bus, rig: str) -> None:
         """Declare the five queryables of ``rig``: every one but pose moves or latches the arm, so acts only
-        on an explicit request to its exact key; stop has its own threads, never waiting behind a motion."""
+        on an explicit request to its exact key; stop has its own threads, never waiting behind a motion,
+        and is not refused as busy while fewer than READ_CONCURRENCY stops are in hand."""
         bus.serve(keys.arm(rig, keys.ArmOp.MOVE), MoveRequest, self.move, side_effect=True)
         bus.serve(keys.arm(rig, keys.ArmOp.TAP), TapRequest, self.tap, side_effect=True)
         bus.serve(keys.arm(rig, keys.ArmOp.POSE), Empty, self.pose)
-        bus.serve(keys.arm(rig, keys.ArmOp.STOP), StopRequest, self.stop, side_effect=True, pool=2)
+        bus.serve(keys.arm(rig, keys.ArmOp.STOP), StopRequest, self.stop, side_effect=True, pool=2,
+                  concurrency=READ_CONCURRENCY)
         bus.serve(keys.arm(rig, keys.ArmOp.CLEAR), Empty, self.clear, side_effect=True)
 
     def move(self, request: MoveRequest) -> PoseReply:
