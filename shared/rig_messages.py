@@ -84,6 +84,9 @@ class Frame(Message):
 
 
 class TaxelsRequest(Message):
+    """Wait up to ``timeout_s`` for a tap's taxels; the pins service caps the wait at its ``max_wait_s``
+    (EDGETRACE_PINS_MAX_WAIT_S, 15 s by default) whatever this asks."""
+
     timeout_s: float = 5.0
 
     def __post_init__(self) -> None:
