@@ -59,6 +59,13 @@ def server(router) -> Iterator[Bus]:
         yield b
 
 
+def _ready(server: Bus, bus: Bus) -> None:
+    """Wait until what ``server`` declared has reached the router: its liveliness token, declared after
+    them on the same session, is seen by ``bus`` (a query sent before would find nobody)."""
+    server.announce("guard")
+    bus.wait_alive(["guard"], timeout_s=30.0)
+
+
 def _replies(bus: Bus, key_expr: str, payload: bytes | None = None) -> list[tuple[str, bytes, bool]]:
     """Every reply to one raw query: (key or '', payload, ok)."""
     out = []
@@ -79,6 +86,7 @@ def _refusal(bus: Bus, key_expr: str, payload: bytes | None = None) -> ErrorRepl
 def test_a_side_effect_acts_only_on_an_explicit_request_to_its_exact_key(server: Bus, bus: Bus) -> None:
     calls = Calls()
     server.serve(_key("stop"), StopRequest, calls, side_effect=True)
+    _ready(server, bus)
     for wildcard in (_key("**"), _key("*"), f"{keys.PREFIX}/**", _key("st$*")):
         for payload in (None, encode(StopRequest())):
             err = _refusal(bus, wildcard, payload)
@@ -99,6 +107,7 @@ def test_a_read_only_queryable_answers_a_wildcard_with_the_default_request_on_it
     calls = Calls()
     server.serve(_key("pose"), Empty, calls)
     server.serve(_key("needs"), AddLineRequest, calls)
+    _ready(server, bus)
     replies = _replies(bus, _key("**"))
     answered = {key for key, _, ok in replies if ok}
     assert answered == {_key("pose")} and calls.seen == [Empty()]
@@ -109,6 +118,7 @@ def test_a_read_only_queryable_answers_a_wildcard_with_the_default_request_on_it
 def test_a_keyed_side_effect_must_name_one_key(server: Bus, bus: Bus) -> None:
     calls = Calls()
     server.serve_keyed(_key("*", "reset"), Empty, calls, side_effect=True)
+    _ready(server, bus)
     for query in (_key("*", "reset"), _key("**"), _key("m$*", "reset")):
         err = _refusal(bus, query, encode(Empty()))
         assert (err.code, err.field) == ("bad_message", "key") and "no wildcard" in err.message
@@ -122,6 +132,7 @@ def test_an_oversized_payload_is_refused_on_its_length_before_decoding(server: B
     calls = Calls()
     server.serve(_key("small"), Empty, calls, max_bytes=1000)
     server.serve(_key("default"), Empty, calls)
+    _ready(server, bus)
     junk = b"\xc1" * 1001  # not msgpack at all: an error about decoding would mean it was decoded
     err = _refusal(bus, _key("small"), junk)
     assert (err.code, err.field) == ("bad_message", "payload")
@@ -134,6 +145,7 @@ def test_an_oversized_payload_is_refused_on_its_length_before_decoding(server: B
 def test_a_line_of_25800_taps_is_refused_by_its_size_and_201_taps_by_its_shape(server: Bus, bus: Bus) -> None:
     calls = Calls()
     server.serve(_key("add_line"), AddLineRequest, calls, side_effect=True, max_bytes=ADD_LINE_MAX_BYTES)
+    _ready(server, bus)
     huge = b"\x00" * (25_800 * N_TAXELS * 8)  # the size of the line that took the server to 21.9 GB
     err = _refusal(bus, _key("add_line"), huge)
     assert err.field == "payload" and f"limit is {ADD_LINE_MAX_BYTES} bytes" in err.message
@@ -163,6 +175,7 @@ def test_a_queryable_beyond_its_concurrency_is_busy_at_once_and_frees_its_slots(
     calls = Calls()
     calls.hold.clear()
     server.serve(_key("slow"), Empty, calls, concurrency=2)
+    _ready(server, bus)
     held = [threading.Thread(target=bus.request, args=(_key("slow"), Empty(), Empty),
                              kwargs={"timeout_s": 30}) for _ in range(2)]
     for t in held:
@@ -184,6 +197,7 @@ def test_waits_on_their_own_pool_leave_the_shared_workers_free(router, bus: Bus)
     with Bus(router.config, workers=1) as server:
         server.serve(_key("wait"), Empty, waiting, pool=3)
         server.serve(_key("quick"), Empty, quick)
+        _ready(server, bus)
         held = [threading.Thread(target=_replies, args=(bus, _key("wait"), encode(Empty())))
                 for _ in range(3)]
         for t in held:
@@ -205,6 +219,7 @@ def test_a_subscription_drops_oversized_samples_before_decoding(server: Bus, bus
         arrived.set()
 
     server.subscribe(_key("events"), StopRequest, on_sample, max_bytes=100)
+    _ready(server, bus)
     put = bus.publisher(_key("events"))
     put(StopRequest(reason="x" * 200))
     put(StopRequest(reason="ok"))

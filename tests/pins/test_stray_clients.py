@@ -4,7 +4,6 @@ server-side cap, and forged frames are dropped as they arrive instead of stallin
 from __future__ import annotations
 
 import logging
-import threading
 
 import numpy as np
 import pytest
@@ -13,8 +12,8 @@ from services.pins.settings import TAXELS_POOL
 from services.pins.source_zenoh import MAX_QUEUED, ZenohSource
 from shared import keys
 from shared.bus import Bus
-from shared.errors import EdgetraceError, RemoteError
-from shared.messages import Array
+from shared.errors import RemoteError
+from shared.messages import Array, decode, encode
 from shared.rig_messages import Frame, Pose, TapReply, TapRequest, TapTaxels, TaxelsRequest
 
 pytestmark = pytest.mark.integration
@@ -39,28 +38,20 @@ def test_long_stray_taxels_waits_do_not_starve_a_real_tap(router, bus: Bus) -> N
     assert STRAYS < TAXELS_POOL
     router.spawn("sim", wait_for="sim")
     router.spawn("services.pins", wait_for="pins", EDGETRACE_PINS_MAX_WAIT_S="60")
-    answers: list[TapTaxels | EdgetraceError] = []
-
-    def stray() -> None:  # waits up to 60 s for tap 2, which only comes after the real tap 1
-        with Bus(router.config) as other:
-            try:
-                answers.append(other.request(keys.tap_taxels(RIG, 2), TaxelsRequest(timeout_s=60.0),
-                                             TapTaxels, timeout_s=70.0))
-            except EdgetraceError as exc:
-                answers.append(exc)
-
-    strays = [threading.Thread(target=stray) for _ in range(STRAYS)]
-    for t in strays:
-        t.start()
-    first, taxels = _tap(bus, -6.0)
-    assert first.tap_id == 1 and taxels.pins_found > 0
-    assert answers == []  # every stray still waits for tap 2
-    second, again = _tap(bus, -1.0)
-    for t in strays:
-        t.join(timeout=60.0)
-    assert second.tap_id == 2
-    assert len(answers) == STRAYS and all(isinstance(a, TapTaxels) and a.tap_id == 2 for a in answers)
-    assert all(np.array_equal(a.taxels.numpy(), again.taxels.numpy()) for a in answers)  # type: ignore[union-attr]
+    with Bus(router.config) as stray:
+        # sent before the real tap, each waits up to 60 s for tap 2, which only comes after tap 1
+        wait = encode(TaxelsRequest(timeout_s=60.0))
+        pending = [stray.session.get(keys.tap_taxels(RIG, 2), payload=wait, timeout=70.0)
+                   for _ in range(STRAYS)]
+        first, taxels = _tap(bus, -6.0)
+        assert first.tap_id == 1 and taxels.pins_found > 0
+        assert all(p.try_recv() is None for p in pending)  # every stray still waits for tap 2
+        second, again = _tap(bus, -1.0)
+        replies = [reply for p in pending for reply in p]
+    assert second.tap_id == 2 and len(replies) == STRAYS
+    answers = [decode(r.ok.payload.to_bytes(), TapTaxels) for r in replies if r.ok is not None]
+    assert len(answers) == STRAYS and all(a.tap_id == 2 for a in answers)
+    assert all(np.array_equal(a.taxels.numpy(), again.taxels.numpy()) for a in answers)
 
 
 def test_the_server_caps_how_long_a_taxels_request_waits(router, bus: Bus) -> None:
