@@ -8,6 +8,7 @@ import logging
 import numpy as np
 import pytest
 
+from services.pins import source_zenoh
 from services.pins.settings import TAXELS_POOL
 from services.pins.source_zenoh import MAX_QUEUED, ZenohSource
 from shared import keys
@@ -76,7 +77,9 @@ def test_forged_frames_do_not_stall_the_frame_pump(router, bus: Bus) -> None:
     assert reply.tap_id == first.tap_id + 1 and taxels.frames_used == reply.frames and taxels.pins_found > 0
 
 
-def test_the_zenoh_source_drops_frames_of_the_wrong_kind_as_they_arrive(bus: Bus, caplog) -> None:
+def test_the_zenoh_source_drops_frames_of_the_wrong_kind_as_they_arrive(bus: Bus, caplog,
+                                                                        monkeypatch) -> None:
+    monkeypatch.setattr(source_zenoh, "LOG_EVERY_S", 1e9)  # one log line for the whole burst, however slow
     source = ZenohSource(bus, RIG, expected_shape=lambda: (320, 320))
     source.connect()
     publish = bus.publisher(keys.frames(RIG))
@@ -91,9 +94,8 @@ def test_the_zenoh_source_drops_frames_of_the_wrong_kind_as_they_arrive(bus: Bus
     try:
         assert got is not None and got.tap_id == 7 and np.array_equal(got.image, good)
         assert source.dropped == 100
-        drops = [r for r in caplog.records if "dropped" in r.getMessage()]
-        assert 1 <= len(drops) <= 2  # rate-limited: the first drop, then at most one summary
-        assert "8, 8" in drops[0].getMessage()
+        [drop] = [r.getMessage() for r in caplog.records if "dropped" in r.getMessage()]
+        assert "dropped 1 frame(s)" in drop and "[8, 8]" in drop
     finally:
         source.disconnect()
     assert MAX_QUEUED >= 60  # a sim tap's frames (at most 60) always fit in the queue
