@@ -22,7 +22,7 @@ from collections.abc import Callable
 
 from shared import keys
 from shared.arm import Arm
-from shared.bus import Bus
+from shared.bus import READ_CONCURRENCY, Bus
 from shared.errors import EdgetraceError, HardwareError
 from shared.lease import LeaseTable
 from shared.messages import Message
@@ -58,16 +58,20 @@ class ArmServer:
         self._ids_lock = threading.Lock()
 
     def declare(self, bus: Bus, rig: str) -> None:
-        """Declare the eight queryables of ``rig`` and watch liveliness for the lease."""
+        """Declare the eight queryables of ``rig`` and watch liveliness for the lease. Every one but pose
+        moves, latches or leases the arm, so acts only on an explicit request to its exact key; stop has
+        its own threads, never waiting behind a motion, and is not refused as busy while fewer than
+        READ_CONCURRENCY stops are in hand."""
         bus.watch_alive(self.leases.on_alive)
-        bus.serve(keys.arm(rig, keys.ArmOp.MOVE), MoveRequest, self.move)
-        bus.serve(keys.arm(rig, keys.ArmOp.TAP), TapRequest, self.tap)
-        bus.serve(keys.arm(rig, keys.ArmOp.UNWIND), UnwindRequest, self.unwind)
+        bus.serve(keys.arm(rig, keys.ArmOp.MOVE), MoveRequest, self.move, side_effect=True)
+        bus.serve(keys.arm(rig, keys.ArmOp.TAP), TapRequest, self.tap, side_effect=True)
+        bus.serve(keys.arm(rig, keys.ArmOp.UNWIND), UnwindRequest, self.unwind, side_effect=True)
         bus.serve(keys.arm(rig, keys.ArmOp.POSE), Empty, self.pose)
-        bus.serve(keys.arm(rig, keys.ArmOp.STOP), StopRequest, self.stop)
-        bus.serve(keys.arm(rig, keys.ArmOp.CLEAR), ClearRequest, self.clear)
-        bus.serve(keys.arm(rig, keys.ArmOp.LEASE), LeaseRequest, self.lease)
-        bus.serve(keys.arm(rig, keys.ArmOp.RELEASE), ReleaseRequest, self.release)
+        bus.serve(keys.arm(rig, keys.ArmOp.STOP), StopRequest, self.stop, side_effect=True, pool=2,
+                  concurrency=READ_CONCURRENCY)
+        bus.serve(keys.arm(rig, keys.ArmOp.CLEAR), ClearRequest, self.clear, side_effect=True)
+        bus.serve(keys.arm(rig, keys.ArmOp.LEASE), LeaseRequest, self.lease, side_effect=True)
+        bus.serve(keys.arm(rig, keys.ArmOp.RELEASE), ReleaseRequest, self.release, side_effect=True)
 
     def _reply(self, pose: Pose) -> PoseReply:
         return PoseReply(pose=pose, stopped=self.arm.stopped, fault=self.arm.fault, holder=self.leases.holder)

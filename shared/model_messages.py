@@ -18,11 +18,36 @@ from shared.messages import Array, Message, check_finite, finite_array
 DOCUMENT_FORMAT = "edgetrace-gplvm"
 DOCUMENT_VERSION = 1
 
+# Bounds on what one request may carry, checked on the array shapes at decode (the bus checks the payload
+# length against the byte limits below first, before decoding). A line of the policy has 6-21 taps;
+# offline evaluation predicts 147 taps at once; the largest model of `make paper` held 505 taps.
+MAX_LINE_TAPS = 200
+"""Taps in one add_line (25,800 drove the server out of memory: the fit is cubic in the taps)."""
+MAX_BATCH_TAPS = 1024
+"""Taps in one predict_batch."""
+MAX_MODEL_TAPS = 2048
+"""Taps in one model (reference included): add_line beyond it is refused, a document above it is invalid."""
+MAX_TAXELS = 1024
+"""Taxels per tap (2 × pins): room for 512 pins (the 127-pin tip has 254, a 331-pin tip 662)."""
+_WIRE_SLACK = 4096
+ADD_LINE_MAX_BYTES = MAX_LINE_TAPS * (MAX_TAXELS + 1) * 8 + _WIRE_SLACK
+"""add_line and label_line payload limit (1.6 MiB): MAX_LINE_TAPS rows of float64 taxels and positions,
+plus framing."""
+PREDICT_BATCH_MAX_BYTES = MAX_BATCH_TAPS * MAX_TAXELS * 8 + _WIRE_SLACK
+"""predict_batch payload limit (8.0 MiB): MAX_BATCH_TAPS rows of float64 taxels, plus framing."""
+IMPORT_MAX_BYTES = MAX_MODEL_TAPS * ((MAX_TAXELS + 2) * 8 + 96) + _WIRE_SLACK
+"""import payload limit (16.2 MiB): a document of MAX_MODEL_TAPS taps (taxels, r, line id) and as many
+line records (under 96 bytes each), plus framing."""
 
-def _taxel_array(arr: Array, name: str, *, rows: bool) -> np.ndarray:
-    """``arr`` checked as finite taxels: one tap (D) or k taps (k×D), D even and ≥ 2 (dx, dy per pin)."""
-    values = finite_array(arr, name, shape=(None, None) if rows else (None,))
+
+def _taxel_array(arr: Array, name: str, *, rows: bool, max_rows: int | None = None) -> np.ndarray:
+    """``arr`` checked as finite taxels: one tap (D) or k ≤ ``max_rows`` taps (k×D), D even and ≥ 2
+    (dx, dy per pin)."""
+    values = finite_array(arr, name, shape=(None, None) if rows else (None,), max_rows=max_rows)
     width = values.shape[-1]
+    if width > MAX_TAXELS:
+        raise ValueError(f"{name} must have at most {MAX_TAXELS} values per tap ({MAX_TAXELS // 2} pins); "
+                         f"got {width}")
     if width < 2 or width % 2:
         raise ValueError(f"{name} must have an even number of values per tap (dx, dy of each pin), at least "
                          f"2; got {width}")
@@ -43,15 +68,15 @@ class SetReferenceRequest(Message):
 
 
 class AddLineRequest(Message):
-    """A line of k taps (k×D) at increasing positions along the line (k, mm)."""
+    """A line of k ≤ MAX_LINE_TAPS taps (k×D) at increasing positions along the line (k, mm)."""
 
     taxels: Array
     positions_mm: Array
 
     def __post_init__(self) -> None:
         super().__post_init__()
-        _taxel_array(self.taxels, "taxels", rows=True)
-        finite_array(self.positions_mm, "positions_mm", shape=(None,))
+        _taxel_array(self.taxels, "taxels", rows=True, max_rows=MAX_LINE_TAPS)
+        finite_array(self.positions_mm, "positions_mm", shape=(None,), max_rows=MAX_LINE_TAPS)
 
 
 class LabelLineRequest(Message):
@@ -64,8 +89,8 @@ class LabelLineRequest(Message):
 
     def __post_init__(self) -> None:
         super().__post_init__()
-        _taxel_array(self.taxels, "taxels", rows=True)
-        finite_array(self.positions_mm, "positions_mm", shape=(None,))
+        _taxel_array(self.taxels, "taxels", rows=True, max_rows=MAX_LINE_TAPS)
+        finite_array(self.positions_mm, "positions_mm", shape=(None,), max_rows=MAX_LINE_TAPS)
         if self.predict_within_mm is not None and not (
                 math.isfinite(self.predict_within_mm) and self.predict_within_mm >= 0):
             raise ValueError("predict_within_mm must be a finite distance ≥ 0 mm; "
@@ -118,11 +143,13 @@ class PredictionReply(Message):
 
 
 class PredictBatchRequest(Message):
+    """Up to MAX_BATCH_TAPS taps (k×254) predicted under one revision."""
+
     taxels: Array
 
     def __post_init__(self) -> None:
         super().__post_init__()
-        _taxel_array(self.taxels, "taxels", rows=True)
+        _taxel_array(self.taxels, "taxels", rows=True, max_rows=MAX_BATCH_TAPS)
 
 
 class PredictionBatchReply(Message):
@@ -219,8 +246,10 @@ class ModelDocument(Message):
                 f"got {self.format!r} version {self.doc_version} instead"
             )
         check_finite(sigma_n=self.sigma_n, log_l_phi=self.log_l_phi)
-        y = _taxel_array(self.taxels, "taxels", rows=True)
+        y = _taxel_array(self.taxels, "taxels", rows=True, max_rows=MAX_MODEL_TAPS)
         n = y.shape[0]
+        if len(self.lines) > MAX_MODEL_TAPS:
+            raise ValueError(f"lines must number at most {MAX_MODEL_TAPS}; got {len(self.lines)}")
         finite_array(self.r_mm, "r_mm", shape=(n,))
         line = finite_array(self.line, "line", shape=(n,))
         if n == 0 or line[0] != -1 or self.r_mm.numpy()[0] != 0.0:
