@@ -18,6 +18,8 @@ from shared.model_messages import (
     AddLineRequest,
     ExportReply,
     ImportRequest,
+    LabelLineRequest,
+    LabelsReply,
     LineReply,
     ModelDocument,
     ModelInfo,
@@ -30,11 +32,15 @@ from shared.model_messages import (
     SetReferenceRequest,
 )
 from shared.rig_messages import (
+    ClearRequest,
     Empty,
     Frame,
+    LeaseReply,
+    LeaseRequest,
     MoveRequest,
     NeutralReply,
     PoseReply,
+    ReleaseRequest,
     StopRequest,
     TapEvent,
     TapReply,
@@ -42,6 +48,7 @@ from shared.rig_messages import (
     TapTaxels,
     TaxelsRequest,
     Truth,
+    UnwindRequest,
 )
 from shared.sim_messages import SetStimulus
 
@@ -97,9 +104,9 @@ def _sample(index: int) -> str:
 
 
 def _arm(op: keys.ArmOp, request: type[Message], side_effect: str, summary: str,
-         errors: tuple[tuple[str, str], ...]) -> Endpoint:
-    return Endpoint(keys.arm, "queryable", ARM, summary, request, PoseReply if op != "tap" else TapReply,
-                    side_effect, {"op": op.value}, errors=errors)
+         errors: tuple[tuple[str, str], ...], reply: type[Message] = PoseReply) -> Endpoint:
+    return Endpoint(keys.arm, "queryable", ARM, summary, request, reply, side_effect, {"op": op.value},
+                    errors=errors)
 
 
 def _model(op: keys.ModelOp, request: type[Message], reply: type[Message], summary: str,
@@ -112,17 +119,30 @@ def _model(op: keys.ModelOp, request: type[Message], reply: type[Message], summa
 
 _UNSAFE = ("unsafe", "the pose is outside the rig's safety limits, or a stop is in force (field `stopped`)")
 _HARDWARE = ("hardware", "the controller or simulator failed (the message says how)")
+_LEASED = ("conflict", "the rig is leased to another run: the request lacks its `lease_id` (the message "
+           "names the holder)")
 
 ENDPOINTS: tuple[Endpoint, ...] = (
     _arm(keys.ArmOp.MOVE, MoveRequest, "moves the arm", "move the sensor to a pose above the work surface",
-         (_UNSAFE, _HARDWARE)),
+         (_UNSAFE, _HARDWARE, _LEASED)),
     _arm(keys.ArmOp.TAP, TapRequest, "moves the arm down and back; publishes tap events (and frames)",
          "tap: move above the pose, press to the depth, retract; the reply gives the tap's id",
-         (_UNSAFE, _HARDWARE)),
+         (_UNSAFE, _HARDWARE, _LEASED), reply=TapReply),
+    _arm(keys.ArmOp.UNWIND, UnwindRequest, "lifts the sensor and turns it back by whole turns",
+         "unwind the sensor's cable: θ += 2π·turns, in legs within the per-move limit, clear of the object",
+         (_UNSAFE, _HARDWARE, _LEASED)),
     _arm(keys.ArmOp.POSE, Empty, "", "the pose the arm holds", (_HARDWARE,)),
     _arm(keys.ArmOp.STOP, StopRequest, "latches a stop: every later motion is refused until clear",
-         "stop the arm now", (("hardware", "the stop is in force but the pose is not known yet"),)),
-    _arm(keys.ArmOp.CLEAR, Empty, "clears the stop latch", "allow motion again after a stop", (_HARDWARE,)),
+         "stop the arm now (from anyone, leased or not)",
+         (("hardware", "the stop is in force but the pose is not known yet"),)),
+    _arm(keys.ArmOp.CLEAR, ClearRequest, "clears the stop latch and a latched hardware fault",
+         "allow motion again after a stop or a fault", (_HARDWARE, _LEASED)),
+    _arm(keys.ArmOp.LEASE, LeaseRequest, "leases the rig to one run until released or its holder's "
+         "liveliness token goes", "take the rig's lease: one run drives the rig at a time",
+         (("conflict", "another run holds the lease (the message names it)"),
+          ("not_found", "the holder's liveliness token `alive_key` is not on the bus")), reply=LeaseReply),
+    _arm(keys.ArmOp.RELEASE, ReleaseRequest, "frees the rig's lease", "give the rig's lease back",
+         (("conflict", "the lease is another run's"), ("not_found", "no lease is held")), reply=LeaseReply),
     Endpoint(keys.tap_events, "publication", ARM, "a tap's start, end or failure (lossless)",
              reply=TapEvent),
     Endpoint(keys.frames, "publication", SIM, "every camera frame of a tap, between its start and end "
@@ -166,6 +186,9 @@ ENDPOINTS: tuple[Endpoint, ...] = (
             ("bad_message", "positions not strictly increasing, or fewer than 2 taps"),
             ("numerical", "the covariance stayed singular (the model is unchanged)"),
             ("store", "the store file could not be written (the model is unchanged)"))),
+    _model(keys.ModelOp.LABEL_LINE, LabelLineRequest, LabelsReply,
+           "how add_line would label a line (edge, bracketed, r labels, predicted r near the edge), the "
+           "model unchanged"),
     _model(keys.ModelOp.PREDICT, PredictRequest, PredictionReply, "(r, φ) of one tap, with r's uncertainty",
            errors=(("conflict", "the model has no line yet (a reference alone cannot predict)"),)),
     _model(keys.ModelOp.PREDICT_BATCH, PredictBatchRequest, PredictionBatchReply,

@@ -50,6 +50,9 @@ ARRAYS = {
     "ModelDocument.taxels": "float64 [n, 254]; row 0 is the reference tap",
     "positions_mm": "float [k], strictly increasing along the line",
     "LineReply.r_mm": "float64 [k]: each tap's label r = position − edge",
+    "LabelsReply.r_mm": "float64 [k]: each tap's label r = position − edge",
+    "predicted_r_mm": "float64 [k]: the model's r for taps within `predict_within_mm` of the edge, NaN "
+                      "elsewhere",
     "ModelDocument.r_mm": "float64 [n]",
     "dissimilarity": "float64 [k]: each tap's distance to the reference tap",
     "PredictionBatchReply.r_mm": "float64 [k], row i for tap i",

@@ -13,7 +13,6 @@ from typing import Any
 import numpy as np
 
 from shared.errors import ConfigError
-from shared.rig_messages import N_TAXELS
 
 RECORD_JSON = "run.json"
 RECORD_NPZ = "taps.npz"
@@ -110,7 +109,8 @@ class RunRecord:
         """Write run.json and taps.npz into ``out_dir`` (created if needed); returns the json path."""
         out = Path(out_dir)
         out.mkdir(parents=True, exist_ok=True)
-        taxels = np.array([t.taxels for t in self.taps], dtype=float).reshape(-1, N_TAXELS)
+        width = len(self.taps[0].taxels) if self.taps else 0
+        taxels = np.array([t.taxels for t in self.taps], dtype=float).reshape(-1, width)
         np.savez_compressed(out / RECORD_NPZ, taxels=taxels, commanded=_poses(self.taps, "commanded"),
                             reached=_poses(self.taps, "reached"), edges=self.edge_points())
         doc = self._header()
@@ -141,7 +141,7 @@ class RunRecord:
         if doc.get("format") != FORMAT:
             raise ValueError(f"format must be {FORMAT}; got {doc.get('format')!r}")
         taxels = arrays["taxels"]
-        if taxels.shape != (len(doc["taps"]), N_TAXELS):
+        if taxels.ndim != 2 or len(taxels) != len(doc["taps"]):
             raise ValueError(f"taxels shape {taxels.shape} does not match {len(doc['taps'])} taps")
         taps = [TapRecord(**{**t, "commanded": tuple(t["commanded"]), "reached": tuple(t["reached"]),
                              "taxels": taxels[i]}) for i, t in enumerate(doc["taps"])]

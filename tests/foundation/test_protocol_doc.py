@@ -29,6 +29,8 @@ from shared.model_messages import (
     AddLineRequest,
     ExportReply,
     ImportRequest,
+    LabelLineRequest,
+    LabelsReply,
     LineReply,
     ModelDocument,
     ModelList,
@@ -42,12 +44,16 @@ from shared.model_messages import (
 )
 from shared.rig_messages import (
     N_TAXELS,
+    ClearRequest,
     Empty,
     Frame,
+    LeaseReply,
+    LeaseRequest,
     MoveRequest,
     NeutralReply,
     Pose,
     PoseReply,
+    ReleaseRequest,
     StopRequest,
     TapEvent,
     TapReply,
@@ -55,6 +61,7 @@ from shared.rig_messages import (
     TapTaxels,
     TaxelsRequest,
     Truth,
+    UnwindRequest,
 )
 from shared.sim_messages import SetStimulus
 
@@ -66,7 +73,8 @@ MESSAGE_MODULES = ("shared.messages", "shared.rig_messages", "shared.model_messa
 ERROR_MODULES = ("shared.errors", "services.pins.errors", "services.arm.errors", "services.model.store",
                  "services.model.objective")
 SIDE_EFFECTS = {f"edgetrace/@v1/rig/{{rig}}/{k}" for k in (
-    "arm/move", "arm/tap", "arm/stop", "arm/clear", "tactip/neutral", "coordinator/run", "sim/stimulus")} | {
+    "arm/move", "arm/tap", "arm/unwind", "arm/stop", "arm/clear", "arm/lease", "arm/release",
+    "tactip/neutral", "coordinator/run", "sim/stimulus")} | {
     f"edgetrace/@v1/model/{{name}}/{op}" for op in ("reset", "import", "add_line", "set_reference")}
 
 
@@ -234,6 +242,11 @@ def _samples() -> list[Message]:
         ResetReply(name="m", removed=True),
         ModelList(models=[info], problems=[StoreProblem(file="bad.gplvm", error="truncated")]),
         TaxelsEcho(taxels=taxels), ErrorReply(code="not_found", message="no model", field="name"),
+        LabelLineRequest(taxels=line, positions_mm=k3, predict_within_mm=5.0),
+        LabelsReply(edge_mm=0.5, bracketed=True, revision=2, r_mm=k3, dissimilarity=k3, predicted_r_mm=k3),
+        UnwindRequest(turns=-1, lease_id="lease-1"), ClearRequest(lease_id="lease-1"),
+        LeaseRequest(holder="edgetrace run@host pid 1", alive_key=keys.alive("run", "host-1")),
+        LeaseReply(lease_id="lease-1", holder="edgetrace run@host pid 1"), ReleaseRequest(lease_id="lease-1"),
         decode(document, ModelDocument),
     ]
 
