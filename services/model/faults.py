@@ -243,7 +243,6 @@ def kinds() -> dict[str, Corrupt]:
         "sigma_n as text": _edited(_set("sigma_n", "1.03")),
         "lines as a number": _edited(_set("lines", 3)),
         "missing field": _edited(lambda d: d.pop("sigma_n")),
-        "unknown field": _edited(_set("extra", 1)),
         "wrong schema version": _edited(_set("v", 2)),
         "wrong document version": _edited(_set("doc_version", 2)),
         "wrong document format": _edited(_set("format", "other-gplvm")),

@@ -34,6 +34,9 @@ class RemovingRig:
             self.sim.load(None)  # type: ignore[attr-defined]
         return self.local.tap(pose, depth_mm)
 
+    def unwind(self, turns: int) -> None:
+        self.local.unwind(turns)
+
 
 def test_traces_the_circle_anticlockwise_and_closes_the_loop(tmp_path) -> None:
     stim = stimuli.load("circle")

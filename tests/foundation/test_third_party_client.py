@@ -116,7 +116,7 @@ def test_live_replies_match_the_schemas_and_wildcards_act_as_documented(router: 
         assert list(session.get("edgetrace/**", timeout=5.0)) == []
         listed = [r.ok for r in session.get("edgetrace/@v1/**", payload=empty, timeout=10.0)
                   if r.ok is not None]
-        assert [str(sample.key_expr) for sample in listed] == ["edgetrace/@v1/**"]
+        assert [str(sample.key_expr) for sample in listed] == ["edgetrace/@v1/models/list"]  # its own key
         assert [m["name"] for m in msgpack.unpackb(listed[0].payload.to_bytes())["models"]] == ["contour"]
         tokens = [str(r.ok.key_expr) for r in session.liveliness().get("edgetrace/@v1/@alive/**", timeout=5.0)
                   if r.ok is not None]

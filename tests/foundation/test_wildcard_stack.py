@@ -11,7 +11,7 @@ from pathlib import Path
 import pytest
 import zenoh
 
-from shared import keys
+from shared import keys, protocol
 from shared.bus import Bus
 from shared.coordinator_messages import RunProgress, RunStatus
 from shared.messages import ErrorReply, decode, encode
@@ -33,8 +33,8 @@ from shared.sim_messages import SetStimulus
 pytestmark = pytest.mark.integration
 RIG = "sim"
 NEUTRAL_LOGGED = "neutral frame captured"
-# every queryable of the stack that changes state: arm ×4, neutral, run, stimulus, model ops ×4
-SIDE_EFFECTS = 11
+# every queryable of the stack that changes state (the stack serves every one the protocol lists)
+SIDE_EFFECTS = sum(1 for e in protocol.ENDPOINTS if e.side_effect)
 ROOT = Path(__file__).resolve().parents[2]
 
 

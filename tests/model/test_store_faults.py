@@ -91,6 +91,15 @@ def test_table_totals_what_was_tried() -> None:
     assert "| b | NO | 2 | lost |" in text
 
 
+def test_a_file_from_a_newer_version_with_an_extra_field_loads_and_answers_the_same(
+        good: tuple[Path, dict[str, bytes]]) -> None:
+    base, baseline = good
+    path = base / "good-a.gplvm"
+    doc = msgspec.msgpack.decode(unwrap(path.read_bytes())[0])
+    path.write_bytes(wrap(msgspec.msgpack.encode({**doc, "added_in_a_later_release": 1})))
+    assert faults.answers(_server(base), "good-a") == baseline["good-a"]  # unknown fields are ignored
+
+
 def test_a_file_from_before_checksums_loads_with_a_warning_and_its_next_change_adds_one(
         good: tuple[Path, dict[str, bytes]], caplog: pytest.LogCaptureFixture) -> None:
     base, baseline = good
