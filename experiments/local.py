@@ -19,7 +19,8 @@ from services.pins.extract import TapExtractor
 from shared.errors import HardwareError
 from shared.rig_messages import Pose
 from sim.rig import SimRig
-from sim.stimuli import load
+from sim.sensor import SensorProfile
+from sim.stimuli import Stimulus, load
 
 
 class LocalRig:
@@ -47,12 +48,15 @@ class LocalRig:
         enforce the rotation limits)."""
 
 
-def run_local(stimulus: str, policy: Policy, seed: int, out_dir: str | Path, *,
+def run_local(stimulus: str | Stimulus, policy: Policy, seed: int, out_dir: str | Path, *,
+              sensor: str | SensorProfile | None = None,
               on_progress: Callable[[Progress], None] | None = None) -> RunOutcome:
-    """One run of ``policy`` on the simulated ``stimulus``; scored, and written to ``out_dir``."""
-    stim = load(stimulus)
-    with SimRig(stim, seed=seed) as sim_rig:
-        record = RunRecord(settings={}, seed=seed, stimulus=stim.name, rig="local", model="local")
+    """One run of ``policy`` on the simulated ``stimulus`` with ``sensor`` (default: the sim's own);
+    scored, and written to ``out_dir``."""
+    stim = load(stimulus) if isinstance(stimulus, str) else stimulus
+    with SimRig(stim, seed=seed, sensor=sensor) as sim_rig:
+        record = RunRecord(settings={}, seed=seed, stimulus=stim.name, rig="local", model="local",
+                           sensor=sim_rig.profile.as_dict())
         follower = ContourFollower(LocalRig(sim_rig), OnlineModel(), policy, record=record,
                                    on_progress=on_progress)
         follower.run()

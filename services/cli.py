@@ -18,6 +18,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "run": ("services.coordinator.cli_run", "trace one stimulus end to end"),
     "offline": ("experiments.cli_offline", "the paper's offline test (Table I)"),
     "paper": ("experiments.cli_paper", "every experiment of the paper beside its figures"),
+    "robustness": ("experiments.cli_robustness", "the policy on random sensors and shapes, presets side by side"),
     "schema": ("services.cli_schema", "regenerate docs/schema/*.json and docs/protocol.md's tables"),
 }
 

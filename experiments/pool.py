@@ -1,0 +1,32 @@
+"""Run independent experiment jobs in worker processes (spawned: a forked zenoh or PyBullet hangs), and
+hand each result back as it finishes."""
+
+from __future__ import annotations
+
+import multiprocessing
+from collections.abc import Callable, Sequence
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from typing import TypeVar
+
+T = TypeVar("T")
+R = TypeVar("R")
+
+
+def run_all(job: Callable[[T], R], work: Sequence[T], jobs: int,
+            done: Callable[[R], None] | None = None) -> list[R]:
+    """``job`` on every item of ``work`` (in ``jobs`` processes when > 1); results in ``work``'s order."""
+    results: dict[int, R] = {}
+    if jobs <= 1:
+        for i, item in enumerate(work):
+            results[i] = job(item)
+            if done:
+                done(results[i])
+        return [results[i] for i in range(len(work))]
+    ctx = multiprocessing.get_context("spawn")
+    with ProcessPoolExecutor(max_workers=jobs, mp_context=ctx) as pool:
+        futures = {pool.submit(job, item): i for i, item in enumerate(work)}
+        for fut in as_completed(futures):
+            results[futures[fut]] = fut.result()
+            if done:
+                done(results[futures[fut]])
+    return [results[i] for i in range(len(work))]

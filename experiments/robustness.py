@@ -1,0 +1,207 @@
+"""The robustness benchmark: seeded draws of (sensor, shape, seed) from the sim's families — sensors and
+shapes nobody tuned the policy on — traced by each preset side by side, scored, and summarised.
+
+A draw fixes the pin jitter (paper-level ≈ 1 px, or twice that) and draws everything else: the TacTip
+(sim.sensor.draw: pin count, camera, distortion, frames, magnitudes, creep, robot error) and the shape
+(sim.shapes: smooth stars and polygons with 60°–160° corners, concave stretches, rounded and soft
+edges, starts at a vertex, mid-edge or in a concave stretch).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import shutil
+import time
+from collections.abc import Callable, Iterable, Sequence
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from experiments.local import run_local
+from experiments.pool import run_all
+from services.coordinator.presets import PresetName, preset
+
+PAPER_NOISE_PX = 1.0
+WORST_SHOWN = 5
+
+
+@dataclass(frozen=True)
+class Draw:
+    """One benchmark case: a sensor seed, a shape spec, the run's noise seed, and the pin jitter."""
+
+    index: int
+    sensor_seed: int
+    shape: str
+    seed: int
+    pin_jitter_px: float
+
+    @property
+    def label(self) -> str:
+        return f"d{self.index:03d}_j{self.pin_jitter_px:g}"
+
+
+@dataclass
+class Result:
+    """One run of one draw with one preset, as the report needs it."""
+
+    draw: Draw
+    preset: str
+    completed: bool
+    tracked: bool
+    mean_error_mm: float | None
+    max_error_mm: float | None
+    taps_in_model: int
+    taps_total: int
+    taps_per_mm: float
+    lines_added: int
+    wall_s: float
+    sensor: str
+    pins: int
+    reason: str
+    plot: str
+
+    @property
+    def ok(self) -> bool:
+        """Completed and tracked: a trace that closes its loop across the object's top is a failure."""
+        return self.completed and self.tracked
+
+
+def draws(count: int, pin_jitter_px: float, first: int = 0, seed: int = 2026) -> list[Draw]:
+    """``count`` draws, reproducible from ``seed``; draw k is the same whatever ``count`` is."""
+    out = []
+    for k in range(first, first + count):
+        rng = np.random.default_rng(np.random.SeedSequence([seed, k, round(pin_jitter_px * 1000)]))
+        out.append(Draw(index=k, sensor_seed=int(rng.integers(2**31)), shape=f"shape:{int(rng.integers(2**31))}",
+                        seed=int(rng.integers(2**31)), pin_jitter_px=pin_jitter_px))
+    return out
+
+
+def sensor_of(draw: Draw) -> Any:
+    from sim import sensor
+
+    return sensor.draw(draw.sensor_seed, pin_jitter_px=draw.pin_jitter_px)
+
+
+def run_one(job: tuple[Draw, str, str]) -> Result:
+    """One draw with one preset, in this process (top level so worker processes can call it)."""
+    draw, name, out_root = job
+    from sim import shapes
+
+    profile = sensor_of(draw)
+    stimulus = shapes.load(draw.shape)
+    out = Path(out_root) / "runs" / f"{draw.label}_{name}"
+    started = time.perf_counter()
+    outcome = run_local(stimulus, preset(name), draw.seed, out, sensor=profile)
+    m = outcome.metrics
+    perimeter = _perimeter(np.asarray(stimulus.outline_mm, dtype=float))
+    return Result(draw=draw, preset=name, completed=m.completed, tracked=bool(m.tracked),
+                  mean_error_mm=m.mean_error_mm, max_error_mm=m.max_error_mm, taps_in_model=m.taps_in_model,
+                  taps_total=m.taps_total, taps_per_mm=m.taps_total / perimeter, lines_added=m.lines_added,
+                  wall_s=round(time.perf_counter() - started, 2), sensor=profile.name, pins=profile.pins,
+                  reason=m.reason, plot=str(outcome.plot))
+
+
+def _perimeter(outline: np.ndarray) -> float:
+    return float(np.hypot(*(np.roll(outline, -1, axis=0) - outline).T).sum())
+
+
+def run(cases: Sequence[Draw], presets: Sequence[str], out_root: Path, jobs: int,
+        done: Callable[[Result], None] | None = None) -> list[Result]:
+    """Every draw with every preset (the presets of one draw side by side in the results)."""
+    work = [(d, p, str(out_root)) for d in cases for p in presets]
+    return run_all(run_one, work, jobs, done)
+
+
+@dataclass(frozen=True)
+class Aggregate:
+    """One preset at one noise level over its draws."""
+
+    preset: str
+    pin_jitter_px: float
+    runs: int
+    ok: int
+    completed: int
+    median_mean_error_mm: float | None
+    p95_taps_in_model: float
+    max_taps_in_model: int
+    median_taps_per_mm: float
+    median_wall_s: float
+
+    @property
+    def ok_percent(self) -> float:
+        return 100.0 * self.ok / self.runs if self.runs else math.nan
+
+
+def aggregate(results: Iterable[Result]) -> list[Aggregate]:
+    """Per preset and pin jitter: how many runs completed and tracked, and the medians and tails."""
+    groups: dict[tuple[str, float], list[Result]] = {}
+    for r in results:
+        groups.setdefault((r.preset, r.draw.pin_jitter_px), []).append(r)
+    out = []
+    for (name, jitter), rs in sorted(groups.items(), key=lambda kv: (kv[0][1], kv[0][0])):
+        errors = [r.mean_error_mm for r in rs if r.mean_error_mm is not None]
+        model = np.array([r.taps_in_model for r in rs], dtype=float)
+        out.append(Aggregate(
+            preset=name, pin_jitter_px=jitter, runs=len(rs), ok=sum(r.ok for r in rs),
+            completed=sum(r.completed for r in rs),
+            median_mean_error_mm=float(np.median(errors)) if errors else None,
+            p95_taps_in_model=float(np.percentile(model, 95)), max_taps_in_model=int(model.max()),
+            median_taps_per_mm=float(np.median([r.taps_per_mm for r in rs])),
+            median_wall_s=float(np.median([r.wall_s for r in rs]))))
+    return out
+
+
+def worst(results: Iterable[Result], count: int = WORST_SHOWN) -> list[Result]:
+    """The runs that went worst: failures first, then by their largest error."""
+    def badness(r: Result) -> tuple[int, float]:
+        return (0 if not r.ok else 1, -(r.max_error_mm if r.max_error_mm is not None else math.inf))
+    return sorted(results, key=badness)[:count]
+
+
+def _mm(v: float | None) -> str:
+    return "—" if v is None else f"{v:.2f}"
+
+
+def report(out_root: Path, results: list[Result], command: str) -> Path:
+    """REPORT.md (aggregates, the worst runs as pictures, every run) and results.json under ``out_root``."""
+    out_root.mkdir(parents=True, exist_ok=True)
+    aggs = aggregate(results)
+    lines = ["# Robustness: sensors and shapes the policy was never tuned on", "",
+             f"Produced by `{command}`: {len({r.draw for r in results})} draws of (sensor, shape, seed) from "
+             "the sim's families (sim/sensor.py, sim/shapes.py), each traced by every preset. *OK* = "
+             "completed **and** tracked (every edge estimate within 5 mm of the true outline): a trace "
+             "that closes its loop off the edge is a failure.", "",
+             "| preset | pin jitter (px) | runs | OK | completed | median of mean errors (mm) | "
+             "model taps p95 / max | taps per mm (median) | wall s (median) |",
+             "|---|---|---|---|---|---|---|---|---|"]
+    lines += [f"| {a.preset} | {a.pin_jitter_px:g} | {a.runs} | {a.ok} ({a.ok_percent:.0f} %) | {a.completed} | "
+              f"{_mm(a.median_mean_error_mm)} | {a.p95_taps_in_model:.0f} / {a.max_taps_in_model} | "
+              f"{a.median_taps_per_mm:.2f} | {a.median_wall_s:.1f} |" for a in aggs]
+    lines += ["", "## The worst runs", ""]
+    shown = out_root / "worst"
+    shown.mkdir(exist_ok=True)
+    for r in worst(results):
+        picture = shown / f"{r.draw.label}_{r.preset}.png"
+        if Path(r.plot).exists():
+            shutil.copyfile(r.plot, picture)
+        lines += [f"**{r.draw.label} {r.preset}** — {r.draw.shape}, sensor {r.sensor} ({r.pins} pins), "
+                  f"seed {r.draw.seed}: {'OK' if r.ok else 'FAILED'}, mean {_mm(r.mean_error_mm)} mm, max "
+                  f"{_mm(r.max_error_mm)} mm, {r.taps_in_model} model taps. {r.reason}", "",
+                  f"![{r.draw.label} {r.preset}](worst/{picture.name})", ""]
+    lines += ["## Every run", "", "| draw | shape | sensor | pins | preset | OK | mean / max error (mm) | "
+              "model taps | taps | taps/mm | s |", "|---|---|---|---|---|---|---|---|---|---|---|"]
+    lines += [f"| {r.draw.label} | {r.draw.shape} | {r.sensor} | {r.pins} | {r.preset} | "
+              f"{'yes' if r.ok else 'NO'} | {_mm(r.mean_error_mm)} / {_mm(r.max_error_mm)} | {r.taps_in_model} | "
+              f"{r.taps_total} | {r.taps_per_mm:.2f} | {r.wall_s:.0f} |" for r in results]
+    path = out_root / "REPORT.md"
+    path.write_text("\n".join(lines) + "\n")
+    doc = {"command": command, "aggregates": [{**asdict(a), "ok_percent": a.ok_percent} for a in aggs],
+           "runs": [{**asdict(r), "ok": r.ok} for r in results]}
+    (out_root / "results.json").write_text(json.dumps(doc, indent=1))
+    return path
+
+
+PRESETS = tuple(str(p) for p in (PresetName.IMPROVED, PresetName.PAPER))
