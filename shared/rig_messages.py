@@ -4,12 +4,29 @@ frames, per-tap taxels from the pins service, and the sim's ground truth."""
 from __future__ import annotations
 
 import math
-from typing import Literal
+from typing import Any, Literal
 
-from shared.messages import Array, Message, check_finite
+import msgspec
+import numpy as np
 
+from shared.messages import Array, Message, check_finite, finite_array
+
+# The pin count is not part of the protocol: a sensor has P pins (127 on the paper's TacTip, 331 on the
+# larger one, any centred hexagonal number) and its taxels are 2 × P numbers. These two names only keep
+# the coordinator and model (which still assume the paper's tip) importing; nothing in shared/, sim/ or
+# services/pins uses them.
 N_PINS = 127
 N_TAXELS = 2 * N_PINS
+
+
+def taxels_array(arr: Array, name: str = "taxels", *, rows: bool = False) -> np.ndarray:
+    """``arr`` as float64 taxels [dx(P), dy(P)] (k × 2P when ``rows``) for any P ≥ 1, finite, else
+    ValueError naming ``name``: the pin count is the sensor's, not the protocol's."""
+    values = finite_array(arr, name, shape=(None, None) if rows else (None,))
+    width = values.shape[-1]
+    if width < 2 or width % 2:
+        raise ValueError(f"{name} must hold 2 × pins numbers ([dx…, dy…]); got {width}")
+    return values
 
 
 class Pose(Message):
@@ -93,7 +110,8 @@ class TaxelsRequest(Message):
 
 
 class TapTaxels(Message):
-    """One tap as the model sees it: ``taxels`` = [dx(127), dy(127)] px at the peak frame, plus quality."""
+    """One tap as the model sees it: ``taxels`` = [dx(P), dy(P)] px at the peak frame (P pins, in the pins
+    service's canonical order: 127 on the paper's tip), plus quality."""
 
     tap_id: int
     taxels: Array
@@ -108,9 +126,12 @@ class NeutralReply(Message):
 
 
 class Truth(Message):
-    """The stimulus in the work frame, for scoring only: closed CCW outline (N×2 mm)."""
+    """The stimulus in the work frame, for scoring only: closed CCW outline (N×2 mm); ``sensor`` is the sim's
+    sensor profile and ``shape`` a procedural stimulus's parameters, as plain data for the run record."""
 
     name: str
     outline_mm: Array
     height_mm: float
     start_mm: Array
+    sensor: dict[str, Any] = msgspec.field(default_factory=dict)
+    shape: dict[str, Any] = msgspec.field(default_factory=dict)

@@ -2,7 +2,9 @@
 
 Frames look like the real sensor's: white dots on a dark, unevenly lit background, the bright rim of the
 tip at the edge of the view, sensor noise. Dots are sub-pixel blurred spots whose cores saturate;
-the true centres are returned alongside so the pin extractor can be tested against them.
+the true centres are returned alongside so the pin extractor can be tested against them. Optional, per
+sensor: radial lens distortion, illumination flicker (each frame's gain) and whole-frame shake (the
+image shifted by a sub-pixel offset each frame).
 """
 
 from __future__ import annotations
@@ -11,17 +13,28 @@ import dataclasses
 
 import cv2
 import numpy as np
+from scipy.spatial import cKDTree
 
 
 @dataclasses.dataclass(frozen=True)
 class Optics:
-    """Image size and the camera's place: ``height_mm`` above the dome apex, on the dome's axis."""
+    """Image size and the camera's place: ``height_mm`` above the dome apex, on the dome's axis; radial
+    ``distortion`` k1, per-frame gain s.d. ``flicker``; ``spacing_px`` (the rest pins' smallest gap, 0 =
+    unknown) keeps dots of dense layouts apart."""
 
     width: int = 320
     height: int = 320
     height_mm: float = 40.0
     radius_mm: float = 20.0
     noise_gray: float = 3.0
+    distortion: float = 0.0
+    flicker: float = 0.01
+    spacing_px: float = 0.0
+
+    @property
+    def rim_px(self) -> float:
+        """Radius (px) of the tip's bright rim in the image."""
+        return 0.47 * min(self.width, self.height)
 
     @property
     def focal_px(self) -> float:
@@ -31,6 +44,9 @@ class Optics:
     @property
     def centre_px(self) -> tuple[float, float]:
         return self.width / 2 - 0.5 + 0.01 * self.width, self.height / 2 - 0.5 - 0.008 * self.height
+
+
+DOT_SHARE_OF_SPACING = 0.2  # dots of dense layouts shrink to keep their dark gaps (the 127-pin tip's are 0.13)
 
 
 class Camera:
@@ -47,7 +63,10 @@ class Camera:
         bank = rng.standard_normal((self.NOISE_BANK, o.height + pad, o.width + pad), dtype=np.float32)
         self._bank = bank.astype(np.float64) * o.noise_gray
         # a pin's white tip is ~1.2 mm across against ~4 mm spacing: neighbouring dots keep a dark gap
-        self.dot_sigma_px = max(1.0, 0.0065 * min(o.width, o.height))
+        sigma = 0.0065 * min(o.width, o.height)
+        if o.spacing_px > 0:
+            sigma = min(sigma, DOT_SHARE_OF_SPACING * o.spacing_px)
+        self.dot_sigma_px = max(1.0, sigma)
 
     def _background(self) -> np.ndarray:
         """Dark, unevenly lit interior with the bright rim of the tip and the black housing outside it."""
@@ -69,19 +88,34 @@ class Camera:
 
     def project(self, tips: np.ndarray) -> np.ndarray:
         """Pixel (x, y) of sensor-frame points (… × 3): image x along sensor x, image y along sensor -y."""
-        o = self.optics
-        cx, cy = self.centre_px
-        depth = o.height_mm - tips[..., 2]
-        return np.stack(
-            [cx + o.focal_px * tips[..., 0] / depth, cy - o.focal_px * tips[..., 1] / depth], axis=-1
-        )
+        return self.project_with(self.optics, tips)
 
-    def render(self, pins_px: np.ndarray) -> list[np.ndarray]:
-        """One uint8 frame per row of ``pins_px`` (F × 127 × 2): each pin a bright blurred dot.
+    @staticmethod
+    def project_with(o: Optics, tips: np.ndarray) -> np.ndarray:
+        """``project`` through optics ``o``: a pinhole, then the radial lens distortion if any."""
+        cx, cy = o.centre_px
+        depth = o.height_mm - tips[..., 2]
+        px = np.stack([cx + o.focal_px * tips[..., 0] / depth, cy - o.focal_px * tips[..., 1] / depth], axis=-1)
+        if o.distortion == 0.0:
+            return px
+        centre = np.array([cx, cy])
+        rel = px - centre
+        r2 = np.sum(rel**2, axis=-1, keepdims=True) / o.rim_px**2
+        return centre + rel * (1.0 + o.distortion * r2)
+
+    @staticmethod
+    def spacing_px(pins_px: np.ndarray) -> float:
+        """Smallest distance (px) between two of these pins (P × 2)."""
+        dist, _ = cKDTree(pins_px).query(pins_px, k=2)
+        return float(dist[:, 1].min())
+
+    def render(self, pins_px: np.ndarray, shifts_px: np.ndarray | None = None) -> list[np.ndarray]:
+        """One uint8 frame per row of ``pins_px`` (F × P × 2): each pin a bright blurred dot.
 
         Each dot is a Gaussian spot sampled exactly at its sub-pixel centre and stamped (one separable
         sprite per pin, all frames at once), bright enough that its core saturates the sensor as the real
-        pins' white tips do; its centroid is the true pin centre."""
+        pins' white tips do; its centroid is the true pin centre. ``shifts_px`` (F × 2), the whole frame's
+        shake, moves the lit background with the pins (which already include it)."""
         o = self.optics
         frames_n = pins_px.shape[0]
         sigma = self.dot_sigma_px
@@ -99,10 +133,18 @@ class Camera:
         out = []
         for f in range(frames_n):
             img = np.bincount(idx[f].ravel(), spots[f].ravel(), minlength=o.height * o.width)
-            gain = float(1.0 + 0.01 * self.rng.standard_normal())
-            lit = cv2.add(self.background, self._noise())
+            gain = float(1.0 + o.flicker * self.rng.standard_normal())
+            lit = cv2.add(self._shifted(shifts_px[f]) if shifts_px is not None else self.background,
+                          self._noise())
             out.append(cv2.addWeighted(img.reshape(o.height, o.width), gain, lit, gain, 0.0, dtype=cv2.CV_8U))
         return out
+
+    def _shifted(self, shift_px: np.ndarray) -> np.ndarray:
+        """The background moved by ``shift_px`` (x, y), sub-pixel, edges replicated."""
+        o = self.optics
+        m = np.array([[1.0, 0.0, float(shift_px[0])], [0.0, 1.0, float(shift_px[1])]])
+        return cv2.warpAffine(self.background, m, (o.width, o.height), flags=cv2.INTER_LINEAR,
+                              borderMode=cv2.BORDER_REPLICATE)
 
     def _brightness(self, pins_px: np.ndarray) -> np.ndarray:
         """Peak brightness of each dot (grey levels before saturation): lit from the centre, dimmer

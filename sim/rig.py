@@ -1,11 +1,14 @@
 """The simulated rig in-process: a kinematic TacTip over a PyBullet stimulus, tapping and rendering frames.
 
-    rig = SimRig("circle", seed=1)
+    rig = SimRig("circle", seed=1)                      # today's sensor ("default")
+    rig = SimRig("star:3", seed=1, sensor="random:12")  # a procedural shape on a randomly drawn sensor
     tap = rig.tap(Pose(x_mm=0.0, y_mm=0.0, theta_rad=0.0))   # SimTap(frames, pins_px, pose)
 
 A tap starts ``clearance_mm`` above the highest top (frame 0 is out of contact), presses to
 ``depth_mm`` below z = 0 (the stimulus top at the start point, fixed in the work frame) and comes back.
-Noise, all drawn from the seed: robot position and angle, tap depth, per-pin jitter, camera noise.
+The sensor is a ``sim.sensor.SensorProfile`` (pins, image, noise, magnitudes, skin memory, robot error).
+Noise, all drawn from the seed: robot position and angle, tap depth, per-pin jitter, camera noise, and
+with profiles that have them, whole-frame shake and the neutral's creep.
 """
 
 from __future__ import annotations
@@ -19,24 +22,32 @@ from typing import Any
 import numpy as np
 
 from shared.config import from_env
-from shared.errors import SafetyError
+from shared.errors import ConfigError, SafetyError
 from shared.messages import Array
 from shared.rig_messages import Pose, Truth
 from sim import stimuli
 from sim.camera import Camera, Optics
+from sim.sensor import MIN_SPACING_PX, REFERENCE_RINGS, SensorProfile
+from sim.sensor import profile as named_profile
 from sim.stimuli import Stimulus
 from sim.tactip import Mechanics, TacTip
 from sim.world import World
 
 ENV_PREFIX = "EDGETRACE_SIM_"
 WORKSPACE_MM = ((-150.0, 150.0), (-150.0, 150.0))
+CREEP_MEMORY = 0.99  # the neutral's drift is a slow mean-reverting walk: it wanders ~7 steps' worth
 
 
 @dataclasses.dataclass(frozen=True)
 class SimSettings:
-    """Everything tunable about the sim (env ``EDGETRACE_SIM_<FIELD>``); ``noise_scale`` scales all noise."""
+    """Everything tunable about the sim (env ``EDGETRACE_SIM_<FIELD>``); ``noise_scale`` scales all noise.
+
+    ``sensor`` picks the sensor: ``default`` is today's, built from the fields below (width … gel_push_mm);
+    a named profile (sim.sensor.PROFILES) or ``random:SEED`` replaces those sensor fields with its own,
+    except that noise_scale, grid_mm and the mechanics' base lengths (which its magnitudes multiply) apply."""
 
     stimulus: str = "circle"
+    sensor: str = "default"
     seed: int = 0
     width: int = 320
     height: int = 320
@@ -78,28 +89,42 @@ class SimSettings:
             value = getattr(self, name)
             if (isinstance(value, float) and not math.isfinite(value)) or not ok:
                 raise ValueError(f"{ENV_PREFIX}{name.upper()} must be {want}; got {value}")
+        if self.sensor.strip() != "default":
+            try:
+                named_profile(self.sensor)
+            except ConfigError as exc:
+                raise ValueError(f"{ENV_PREFIX}SENSOR: {exc.message}") from None
 
     @classmethod
     def from_env(cls, env: Mapping[str, str] | None = None, **overrides: Any) -> SimSettings:
         return from_env(cls, ENV_PREFIX, env, **overrides)
 
-    def mechanics(self) -> Mechanics:
+    def mechanics(self, profile: SensorProfile) -> Mechanics:
+        """The dome of ``profile``: its rings, these base lengths times its magnitudes; stalks and the gel's
+        sideways bound scale with the pin spacing (shorter pins on denser tips)."""
+        mag, rings = profile.magnitudes, profile.layout.rings
+        spacing = REFERENCE_RINGS / rings
         return Mechanics(
+            rings=rings,
             grid_mm=self.grid_mm,
-            membrane_sigma_mm=self.membrane_sigma_mm,
-            stalk_mm=self.stalk_mm,
-            gel_push_mm=self.gel_push_mm,
+            membrane_sigma_mm=self.membrane_sigma_mm * mag.skin,
+            stalk_mm=self.stalk_mm * mag.tilt * spacing,
+            gel_push_mm=self.gel_push_mm * mag.gel,
+            gel_max_mm=Mechanics.gel_max_mm * spacing,
         )
 
-    def optics(self) -> Optics:
+    def optics(self, profile: SensorProfile, spacing_px: float = 0.0) -> Optics:
+        """The camera of ``profile``, its noise and flicker scaled by ``noise_scale``."""
+        im, noise = profile.imaging, profile.noise
         return Optics(
-            width=self.width, height=self.height, noise_gray=self.camera_noise_gray * self.noise_scale
+            width=im.width, height=im.height, noise_gray=noise.camera_gray * self.noise_scale,
+            distortion=im.distortion, flicker=noise.flicker * self.noise_scale, spacing_px=spacing_px,
         )
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
 class SimTap:
-    """One tap: its frames (uint8 H×W), the true pin centres (F×127×2 px, x then y) and the pose reached."""
+    """One tap: its frames (uint8 H×W), the true pin centres (F×P×2 px, x then y) and the pose reached."""
 
     frames: list[np.ndarray]
     pins_px: np.ndarray
@@ -116,6 +141,11 @@ def check_pose(pose: Pose) -> None:
             )
 
 
+def sensor_profile(settings: SimSettings, spec: str | SensorProfile | None = None) -> SensorProfile:
+    """The sensor ``spec`` names (``settings.sensor`` when None); ``default`` is built from ``settings``."""
+    return named_profile(settings.sensor if spec is None else spec, settings)
+
+
 def resolve(stimulus: str | Path | Stimulus | None) -> Stimulus | None:
     """A Stimulus from a built-in name, a JSON path, an instance, or None / "none" for an empty world."""
     if stimulus is None or isinstance(stimulus, Stimulus):
@@ -125,21 +155,45 @@ def resolve(stimulus: str | Path | Stimulus | None) -> Stimulus | None:
     return stimuli.load(stimulus)
 
 
+def build_camera(settings: SimSettings, profile: SensorProfile, tips_rest: np.ndarray,
+                 rng: np.random.Generator) -> Camera:
+    """The profile's camera, refusing a layout whose pins it could not tell apart (ConfigError)."""
+    spacing = Camera.spacing_px(Camera.project_with(settings.optics(profile), tips_rest))
+    if spacing < MIN_SPACING_PX:
+        im = profile.imaging
+        raise ConfigError(
+            f"sensor {profile.name}: its {profile.pins} pins are only {spacing:.1f} px apart in a "
+            f"{im.width}×{im.height} image (at least {MIN_SPACING_PX} px needed); use a larger image, less "
+            "distortion or fewer rings", field="sensor")
+    return Camera(settings.optics(profile, spacing), rng)
+
+
 class SimRig:
-    """The simulated TacTip on a kinematic arm over one stimulus; every random draw comes from ``seed``."""
+    """The simulated TacTip on a kinematic arm over one stimulus; every random draw comes from ``seed``.
+
+    ``sensor`` (a spec for sim.sensor.profile, or a SensorProfile) overrides ``settings.sensor``."""
 
     def __init__(
-        self, stimulus: str | Path | Stimulus | None, *, seed: int = 0, settings: SimSettings | None = None
+        self, stimulus: str | Path | Stimulus | None, *, seed: int = 0, settings: SimSettings | None = None,
+        sensor: str | SensorProfile | None = None,
     ) -> None:
         self.settings = s = settings or SimSettings()
-        self.sensor = TacTip(s.mechanics())
-        robot, pins, camera = (np.random.default_rng(q) for q in np.random.SeedSequence(seed).spawn(3))
-        self._robot_rng, self._pin_rng = robot, pins
-        self.camera = Camera(s.optics(), camera)
+        self.profile = sensor_profile(s, sensor)
+        self.tactip = TacTip(s.mechanics(self.profile))
+        # the first three streams are the ones the sim always had: the default sensor's draws are unchanged
+        robot, pins, camera, drift = (np.random.default_rng(q) for q in np.random.SeedSequence(seed).spawn(4))
+        self._robot_rng, self._pin_rng, self._drift_rng = robot, pins, drift
+        self.camera = build_camera(s, self.profile, self.tactip.tips_rest, camera)
         self.stimulus = resolve(stimulus)
         self.world = World(self.stimulus, cell_mm=s.heightfield_mm)
         self.pose = Pose(x_mm=0.0, y_mm=0.0, theta_rad=0.0)
-        self.rest_px = self.camera.project(self.sensor.tips_rest)
+        self.rest_px = self.camera.project(self.tactip.tips_rest)
+        self._drift = np.zeros(4)  # the neutral's creep: shift x, y, stretch, twist (px at the rim)
+        self._residual = np.zeros_like(self.rest_px)  # what the skin still holds of the previous tap
+
+    @property
+    def frames_per_tap(self) -> int:
+        return self.profile.imaging.frames_per_tap
 
     def __enter__(self) -> SimRig:
         return self
@@ -164,10 +218,10 @@ class SimRig:
         return self.pose
 
     def _reached(self, pose: Pose) -> Pose:
-        s = self.settings
-        k = s.noise_scale
-        dx, dy = self._robot_rng.normal(0.0, s.robot_noise_mm * k, size=2) if k > 0 else (0.0, 0.0)
-        dt = self._robot_rng.normal(0.0, s.robot_noise_rad * k) if k > 0 else 0.0
+        robot = self.profile.robot
+        k = self.settings.noise_scale
+        dx, dy = self._robot_rng.normal(0.0, robot.position_mm * k, size=2) if k > 0 else (0.0, 0.0)
+        dt = self._robot_rng.normal(0.0, robot.angle_rad * k) if k > 0 else 0.0
         return Pose(
             x_mm=pose.x_mm + float(dx), y_mm=pose.y_mm + float(dy), theta_rad=pose.theta_rad + float(dt)
         )
@@ -178,7 +232,7 @@ class SimRig:
         The arm moves at constant speed (a 5 mm tap at ~25 mm/s is 0.2 s each way, six frames of a
         30 fps camera), so the apex descends linearly, dwells about two frames at depth and returns;
         frames 0 and the last are at the clearance height, out of contact."""
-        n = self.settings.frames_per_tap
+        n = self.frames_per_tap
         start = max(0.0, self.world.top_max_mm) + self.settings.clearance_mm
         step = np.minimum(np.arange(n), n - 1 - np.arange(n))  # frames from the nearer end: symmetric
         press = np.clip(1.15 * 2.0 * step / (n - 1), 0.0, 1.0)
@@ -194,44 +248,77 @@ class SimRig:
         if not (math.isfinite(depth) and 0 < depth <= 10):
             raise SafetyError(f"tap depth must be in (0, 10] mm; got {depth}", field="depth_mm")
         if s.noise_scale > 0:
-            depth += float(self._robot_rng.normal(0.0, s.depth_jitter_mm * s.noise_scale))
+            depth += float(self._robot_rng.normal(0.0, self.profile.robot.depth_mm * s.noise_scale))
         # the press goes down and up through the same heights: the mechanics of each height once
         heights, each = np.unique(self.press_profile(depth), return_inverse=True)
-        pen = self.sensor.penetration(
+        pen = self.tactip.penetration(
             self.world, np.array([reached.x_mm, reached.y_mm]), reached.theta_rad, heights
         )
         compliance = self.stimulus.compliance if self.stimulus is not None else 0.0
-        tips = self.sensor.pin_tips(pen, compliance)[each]
+        tips = self.tactip.pin_tips(pen, compliance)[each]
         self.pose = reached
-        return self._shoot(tips, reached, depth)
+        return self._shoot(self._remember(self.camera.project(tips)), reached, depth)
 
     def neutral(self) -> SimTap:
-        """One frame with the sensor out of contact."""
-        tips = self.sensor.tips_rest[None, :, :]
-        return self._shoot(tips, self.pose, 0.0)
+        """One frame with the sensor out of contact (showing the neutral's creep and the skin's residue)."""
+        pins = self.camera.project(self.tactip.tips_rest[None, :, :]) + self._residual + self._creep_field()
+        return self._shoot(pins, self.pose, 0.0)
 
-    def _shoot(self, tips: np.ndarray, pose: Pose, depth: float) -> SimTap:
+    def _remember(self, pins: np.ndarray) -> np.ndarray:
+        """A tap's pins (F × P × 2 px) with the skin's memory: the residue of the previous tap relaxing
+        over this one (hysteresis), and the neutral's creep, one random-walk step per tap."""
+        memory, k = self.profile.memory, self.settings.noise_scale
+        if memory.hysteresis > 0:
+            disp = pins - self.rest_px
+            fade = 1.0 - np.arange(len(pins)) / max(len(pins) - 1, 1)
+            pins = pins + fade[:, None, None] * self._residual
+            peak = int(np.argmax(np.linalg.norm(disp, axis=2).mean(axis=1)))
+            self._residual = memory.hysteresis * disp[peak]
+        if memory.creep_px > 0 and k > 0:
+            step = self._drift_rng.standard_normal(4)
+            self._drift = CREEP_MEMORY * self._drift + memory.creep_px * k * step
+            pins = pins + self._creep_field()
+        return pins
+
+    def _creep_field(self) -> np.ndarray:
+        """The neutral's drift at each pin (P × 2 px): a shift plus a stretch and a twist about the centre."""
+        if not self._drift.any():
+            return np.zeros_like(self.rest_px)
+        rel = (self.rest_px - np.array(self.camera.centre_px)) / self.camera.optics.rim_px
+        tx, ty, stretch, twist = self._drift
+        return np.array([tx, ty]) + stretch * rel + twist * np.c_[-rel[:, 1], rel[:, 0]]
+
+    def _shoot(self, pins: np.ndarray, pose: Pose, depth: float) -> SimTap:
+        """Add pin jitter and the whole frame's shake to the pins (F × P × 2 px) and render them."""
         s = self.settings
-        pins = self.camera.project(tips)
-        sigma = s.pin_noise_px * s.noise_scale
+        sigma = self.profile.noise.pin_jitter_px * s.noise_scale
         if sigma > 0:
             pins = pins + self._pin_rng.normal(0.0, sigma, size=pins.shape)
-        frames = self.camera.render(pins)
+        shake = self.profile.noise.shake_px * s.noise_scale
+        shifts = None
+        if shake > 0:
+            shifts = self._drift_rng.normal(0.0, shake, size=(len(pins), 2))
+            pins = pins + shifts[:, None, :]
+        frames = self.camera.render(pins, shifts)
         return SimTap(frames=frames, pins_px=pins, pose=pose, depth_mm=depth)
 
     def truth(self) -> Truth:
         """The ground truth for scoring: the outline in the work frame (empty for an empty world)."""
         st = self.stimulus
+        info = self.profile.as_dict()
         if st is None:
             return Truth(
                 name="none",
                 outline_mm=Array.of(np.zeros((0, 2))),
                 height_mm=0.0,
                 start_mm=Array.of(np.zeros(2)),
+                sensor=info,
             )
         return Truth(
             name=st.name,
             outline_mm=Array.of(st.outline_mm),
             height_mm=st.height_mm,
             start_mm=Array.of(np.zeros(2)),
+            sensor=info,
+            shape=dict(st.info),
         )

@@ -49,6 +49,7 @@ class Stimulus:
     offset_mm: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(2))
     top: TopFunction | None = None
     max_rounding_mm: float = 0.0
+    info: dict[str, Any] = dataclasses.field(default_factory=dict)  # a procedural shape's parameters
 
     def to_native(self, xy_work: np.ndarray) -> np.ndarray:
         """Work-frame points in the stimulus's own (native) coordinates."""

@@ -1,4 +1,5 @@
-"""The simulated TacTip's mechanics: where its 127 pin tips go when the dome presses on a stimulus.
+"""The simulated TacTip's mechanics: where its pin tips (127 on the paper's 6-ring tip; any hexagonal count)
+go when the dome presses on a stimulus.
 
 Sensor frame: origin at the dome's apex, z up (towards the internal camera), x/y turned by the
 sensor angle θ relative to the work frame. One tap, physically:
@@ -25,13 +26,12 @@ import math
 import cv2
 import numpy as np
 
-from shared.rig_messages import N_PINS
 from sim.world import World
 
 
 @dataclasses.dataclass(frozen=True)
 class Mechanics:
-    """Dimensions (mm) of the dome, pins and skin model."""
+    """Dimensions (mm) of the dome, pins and skin model; ``rings`` hexagonal rings give 1 + 3 r (r + 1) pins."""
 
     radius_mm: float = 20.0
     rings: int = 6
@@ -72,17 +72,9 @@ class TacTip:
 
     def __init__(self, mech: Mechanics | None = None) -> None:
         self.mech = m = mech or Mechanics()
-        lattice = hex_rings(m.rings)
-        if len(lattice) != N_PINS:
-            raise ValueError(f"{m.rings} rings give {len(lattice)} pins, not {N_PINS}")
-        polar = np.hypot(lattice[:, 0], lattice[:, 1]) / m.rings * math.radians(m.max_polar_deg)
-        azimuth = np.arctan2(lattice[:, 1], lattice[:, 0])
+        self.skin = self.skin_points(m)
+        self.tips_rest = self.rest_tips(m)
         r = m.radius_mm
-        self.skin = np.c_[
-            r * np.sin(polar) * np.cos(azimuth), r * np.sin(polar) * np.sin(azimuth), r * (1 - np.cos(polar))
-        ]
-        centre = np.array([0.0, 0.0, r])
-        self.tips_rest = self.skin + m.stalk_mm * (centre - self.skin) / r
         # membrane grid (sensor frame), big enough for every pin plus the spreading kernels
         half = r * math.sin(math.radians(m.max_polar_deg)) + 3 * m.membrane_sigma_mm
         self.n_grid = n = 2 * math.ceil(half / m.grid_mm) + 1
@@ -93,6 +85,28 @@ class TacTip:
         self.grid_r = rr
         self.dome_rise = np.where(rr < r, r - np.sqrt(np.clip(r**2 - rr**2, 0, None)), np.inf)
         self._bilinear(self.tips_rest[:, :2], axis)
+
+    @staticmethod
+    def skin_points(m: Mechanics) -> np.ndarray:
+        """Where each pin's stalk meets the dome's skin (P × 3, sensor frame), lattice spread over the dome."""
+        lattice = hex_rings(m.rings)
+        polar = np.hypot(lattice[:, 0], lattice[:, 1]) / m.rings * math.radians(m.max_polar_deg)
+        azimuth = np.arctan2(lattice[:, 1], lattice[:, 0])
+        r = m.radius_mm
+        return np.c_[
+            r * np.sin(polar) * np.cos(azimuth), r * np.sin(polar) * np.sin(azimuth), r * (1 - np.cos(polar))
+        ]
+
+    @classmethod
+    def rest_tips(cls, m: Mechanics) -> np.ndarray:
+        """Pin tips at rest (P × 3): a stalk's length in from the skin, towards the dome's centre."""
+        skin = cls.skin_points(m)
+        centre = np.array([0.0, 0.0, m.radius_mm])
+        return skin + m.stalk_mm * (centre - skin) / m.radius_mm
+
+    @property
+    def pins(self) -> int:
+        return len(self.tips_rest)
 
     def _bilinear(self, xy: np.ndarray, axis: np.ndarray) -> None:
         """Precompute bilinear interpolation of grid fields at the pins' rest positions."""
@@ -106,7 +120,7 @@ class TacTip:
         self._w = np.stack([(1 - tx) * (1 - ty), tx * (1 - ty), (1 - tx) * ty, tx * ty])
 
     def _at_pins(self, field: np.ndarray) -> np.ndarray:
-        """Field (F × n × n) sampled at the pins (F × 127)."""
+        """Field (F × n × n) sampled at the pins (F × P)."""
         flat = field.reshape(field.shape[0], -1)
         return np.einsum("fkp,kp->fp", flat[:, self._idx], self._w)
 
@@ -141,7 +155,7 @@ class TacTip:
         return blur(pen, self.mech.membrane_sigma_mm / g)
 
     def pin_tips(self, pen: np.ndarray, compliance: float) -> np.ndarray:
-        """Pin tip positions (F × 127 × 3, sensor frame) for the given penetration fields."""
+        """Pin tip positions (F × P × 3, sensor frame) for the given penetration fields."""
         m = self.mech
         g = m.grid_mm
         defl = self.skin_deflection(pen, compliance)
@@ -161,7 +175,7 @@ class TacTip:
         # the gel is confined by the skin: what the contact squeezes sideways is bounded by its volume
         px, py = m.gel_push_mm * qx, m.gel_push_mm * qy
         bound = 1.0 / np.sqrt(1.0 + (px**2 + py**2) / m.gel_max_mm**2)
-        tips = np.broadcast_to(self.tips_rest, (pen.shape[0], N_PINS, 3)).copy()
+        tips = np.broadcast_to(self.tips_rest, (pen.shape[0], self.pins, 3)).copy()
         tips[..., 0] += -swing * wx - px * bound
         tips[..., 1] += -swing * wy - py * bound
         tips[..., 2] += w + m.stalk_mm * (1.0 - np.cos(tilt))
