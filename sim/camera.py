@@ -46,7 +46,7 @@ class Optics:
         return self.width / 2 - 0.5 + 0.01 * self.width, self.height / 2 - 0.5 - 0.008 * self.height
 
 
-DOT_SHARE_OF_SPACING = 0.2  # dots of dense layouts shrink to keep their dark gaps (the 127-pin tip's are 0.13)
+DOT_SHARE_OF_SPACING = 0.13  # dots of dense layouts shrink to keep the 127-pin tip's dark gaps (2.08 / 16.1 px)
 
 
 class Camera:

@@ -58,7 +58,7 @@ def run(quick: bool = False) -> list[Measurement]:
         sequence = extractor.tracker.sequence()
         out.append(summarise(SECTION, f"track {size}", time_calls(_cycle(sequence.update, points),
                                                                   repeat=repeat),
-                             note="gated linear_sum_assignment, 127 pins"))
+                             note=f"gated linear_sum_assignment, {extractor.pins} pins"))
         per_frame = time_calls(_cycle(_detect_and_track(extractor), frames), repeat=repeat)
         out.append(summarise(SECTION, f"detect+track {size}", per_frame,
                              note="default detector; target <= 5 ms at 320x320"))

@@ -1,5 +1,7 @@
-"""One tap's frames → 254 taxels, as the authors' code did: pin displacement relative to the tap's first
-frame, taken at the frame where the mean displacement over the pins peaks, laid out [dx(127), dy(127)].
+"""One tap's frames → 2P taxels, as the authors' code did: pin displacement relative to the tap's first
+frame, taken at the frame where the mean displacement over the pins peaks, laid out [dx(P), dy(P)] in the
+tracker's canonical order. P is the sensor's pin count, read from the neutral frame (127 on the paper's
+tip: 254 taxels).
 
 Lost pins (the policy): a frame showing fewer than ``min_pins`` pins fails the tap with TooFewPins naming
 the tap, the frame and the count. Otherwise a pin missing from a frame is filled by linear interpolation
@@ -18,12 +20,11 @@ from services.pins.detect import Detector, make_detector
 from services.pins.errors import BadFrame, NoFrames, TooFewPins
 from services.pins.settings import DetectorSettings, TrackSettings
 from services.pins.tracker import PinSequence, PinTracker
-from shared.rig_messages import N_PINS, N_TAXELS
 
 
 @dataclasses.dataclass(frozen=True)
 class TapResult:
-    """The taxels of one tap and their quality; ``positions`` are the tracked pins (F×127×2, NaN = lost)."""
+    """The taxels of one tap and their quality; ``positions`` are the tracked pins (F×P×2, NaN = lost)."""
 
     taxels: np.ndarray
     pins_found: int
@@ -65,12 +66,21 @@ class TapExtractor:
         self.shape = image.shape
         self.detector: Detector = make_detector(detect)
         self.tracker = PinTracker(self.detector.detect(image), gate_px=self.track_settings.gate_px,
-                                  previous=previous)
+                                  previous=previous, expected=self.track_settings.pins)
+        self.min_pins = self.track_settings.min_pins_for(self.pins)
+        if self.min_pins > self.pins:
+            raise TooFewPins(f"EDGETRACE_PINS_MIN_PINS is {self.min_pins} but the neutral frame shows a "
+                             f"{self.pins}-pin sensor: every tap would fail", field="neutral")
 
     @property
     def neutral_pins(self) -> np.ndarray:
-        """The neutral frame's pins (127×2) in canonical order."""
+        """The neutral frame's pins (P×2) in canonical order."""
         return self.tracker.neutral
+
+    @property
+    def pins(self) -> int:
+        """The sensor's pin count, as the neutral frame shows it."""
+        return len(self.tracker.neutral)
 
     def begin(self, label: str = "tap") -> TapTrack:
         """Start a tap whose frames arrive one at a time; ``label`` names it in errors."""
@@ -98,14 +108,14 @@ class TapTrack:
         return len(self._positions)
 
     def add(self, image: np.ndarray) -> np.ndarray:
-        """Detect and track one frame; returns its pins (127×2, NaN = lost). Raises BadFrame or TooFewPins."""
+        """Detect and track one frame; returns its pins (P×2, NaN = lost). Raises BadFrame or TooFewPins."""
         where = f"{self.label} frame {len(self._positions)}"
-        settings = self._ex.track_settings
-        check_frame(image, shape=self._ex.shape, track=settings, where=where)
-        pins = self._sequence.update(self._ex.detector.detect(image))
+        ex = self._ex
+        check_frame(image, shape=ex.shape, track=ex.track_settings, where=where)
+        pins = self._sequence.update(ex.detector.detect(image))
         found = int(np.count_nonzero(np.isfinite(pins[:, 0])))
-        if found < settings.min_pins:
-            raise TooFewPins(f"{where}: found {found} of {N_PINS} pins, fewer than the {settings.min_pins} "
+        if found < ex.min_pins:
+            raise TooFewPins(f"{where}: found {found} of {ex.pins} pins, fewer than the {ex.min_pins} "
                              "needed (EDGETRACE_PINS_MIN_PINS)", field="image")
         self._positions.append(pins)
         return pins
@@ -120,10 +130,9 @@ class TapTrack:
         disp = filled - filled[0]
         peak = int(np.argmax(np.linalg.norm(disp, axis=2).mean(axis=1)))
         taxels = np.concatenate([disp[peak, :, 0], disp[peak, :, 1]]).astype(np.float64)
-        assert taxels.shape == (N_TAXELS,)
         return TapResult(
             taxels=taxels,
-            pins_found=int(N_PINS - lost.sum(axis=1).max()),
+            pins_found=int(positions.shape[1] - lost.sum(axis=1).max()),
             frames_used=len(positions),
             peak_frame=peak,
             filled_pins=int(np.count_nonzero(lost[0] | lost[peak])),

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import math
 from collections.abc import Mapping
 
 from shared.config import from_env
@@ -10,6 +11,7 @@ from shared.config import from_env
 ENV_PREFIX = "EDGETRACE_PINS_"
 SOURCES = ("zenoh", "usb", "replay")
 DETECTORS = ("components", "blob")
+MIN_PINS_SHARE = 0.944  # a frame must show 94.4 % of the pins: 120 of the paper tip's 127, as before
 
 
 @dataclasses.dataclass(frozen=True)
@@ -48,20 +50,31 @@ class DetectorSettings:
 
 @dataclasses.dataclass(frozen=True)
 class TrackSettings:
-    """Tracking and per-tap quality: ``gate_px`` 0 = half the neutral pin spacing; a frame with fewer than
-    ``min_pins`` pins fails its tap; a blank frame has max−min below ``blank_contrast``; a saturated one
-    has more than ``saturated_fraction`` of its pixels at 255."""
+    """Tracking and per-tap quality: ``gate_px`` 0 = half the neutral pin spacing; ``pins`` 0 = as many
+    pins as the neutral frame shows (any hexagonal count), else the count it must show; a frame with fewer
+    than ``min_pins`` pins fails its tap (0 = auto, MIN_PINS_SHARE of the neutral's: 120 of 127, 313 of
+    331); a blank frame has max−min below ``blank_contrast``; a saturated one has more than
+    ``saturated_fraction`` of its pixels at 255."""
 
     gate_px: float = 0.0
-    min_pins: int = 120
+    pins: int = 0
+    min_pins: int = 0
     blank_contrast: int = 20
     saturated_fraction: float = 0.3
 
     def __post_init__(self) -> None:
         if self.gate_px < 0:
             raise ValueError(f"EDGETRACE_PINS_GATE_PX must be >= 0 (0 = auto); got {self.gate_px} instead")
-        if not 1 <= self.min_pins <= 127:
-            raise ValueError(f"EDGETRACE_PINS_MIN_PINS must be in 1..127; got {self.min_pins} instead")
+        if self.pins < 0:
+            raise ValueError(f"EDGETRACE_PINS_PINS must be >= 0 (0 = what the neutral shows); got {self.pins} "
+                             "instead")
+        if self.min_pins < 0 or (self.pins and self.min_pins > self.pins):
+            raise ValueError(f"EDGETRACE_PINS_MIN_PINS must be 0 (auto) or 1..EDGETRACE_PINS_PINS; "
+                             f"got {self.min_pins} instead")
+
+    def min_pins_for(self, pins: int) -> int:
+        """Fewest pins a frame of a ``pins``-pin sensor may show: the setting, or MIN_PINS_SHARE of them."""
+        return self.min_pins if self.min_pins else math.ceil(MIN_PINS_SHARE * pins)
         if not 0.0 < self.saturated_fraction <= 1.0:
             raise ValueError("EDGETRACE_PINS_SATURATED_FRACTION must be in (0, 1]; "
                              f"got {self.saturated_fraction} instead")

@@ -1,5 +1,10 @@
 """Pin tracking: a neutral frame's pins in a canonical order, then a gated one-to-one assignment per frame.
 
+The pin count is the sensor's, read from the neutral frame: any centred hexagonal number (1 + 3k(k+1):
+127 on the paper's 6-ring tip, 331 on the 10-ring one). A few extra detections (glints on the dome's
+rim, outside the pin array) are dropped; a neutral frame whose count is short of a whole layout by more
+than that (pins missing) is refused.
+
 Canonical order (stable when the neutral frame is recaptured): the centre pin first, then ring by ring
 outwards, each ring in increasing image angle starting at the pin nearest the lattice direction
 (the mean direction of the centre's six neighbours, modulo 60°). Rings are hop counts in the pins'
@@ -18,12 +23,21 @@ from scipy.optimize import linear_sum_assignment
 from scipy.spatial import Delaunay, cKDTree
 
 from services.pins.errors import TooFewPins
-from shared.rig_messages import N_PINS
 
 _FAR = 1e9
+WIDE_GATE = 1.5  # leftover pins may match leftover detections up to 0.75 pin spacings away (by default)
 
 
-def ring_sizes(n: int = N_PINS) -> list[int]:
+def hexagonal_counts(up_to: int) -> list[int]:
+    """The centred hexagonal numbers 1, 7, 19, 37, 61, 91, 127, … not above ``up_to``."""
+    out, k = [], 0
+    while 1 + 3 * k * (k + 1) <= up_to:
+        out.append(1 + 3 * k * (k + 1))
+        k += 1
+    return out
+
+
+def ring_sizes(n: int) -> list[int]:
     """Pins per ring of a hex TacTip: 1, 6, 12, … summing to ``n`` (127 → six rings)."""
     sizes, total, k = [1], 1, 1
     while total < n:
@@ -42,7 +56,7 @@ def pin_spacing(points: np.ndarray) -> float:
 
 
 def canonical_order(points: np.ndarray) -> np.ndarray:
-    """Indices that put ``points`` (127×2) in the canonical order described in the module docstring."""
+    """Indices that put ``points`` (P×2) in the canonical order described in the module docstring."""
     sizes = ring_sizes(len(points))
     centre = int(np.argmin(np.linalg.norm(points - points.mean(axis=0), axis=1)))
     rings = _graph_rings(points, centre)
@@ -114,38 +128,59 @@ def assign(reference: np.ndarray, points: np.ndarray, gate_px: float) -> np.ndar
     return match
 
 
-def _innermost(points: np.ndarray) -> np.ndarray:
-    """The 127 detections nearest the pattern's median centre: extra ones (glints on the dome's rim)
-    lie outside the pin array."""
-    if len(points) <= N_PINS:
+def neutral_pins(points: np.ndarray, expected: int = 0) -> np.ndarray:
+    """The pins of a neutral frame's detections: all of them when they make a whole hexagonal layout, else
+    the largest whole layout nearest the pattern's median centre when the rest are a few strays (glints on
+    the rim: fewer than half the next ring). Raises TooFewPins when pins look missing, or when the layout
+    is not of ``expected`` pins (0 = any)."""
+    found = _whole_layout(points)
+    if expected and len(found) != expected:
+        raise TooFewPins(f"the neutral frame shows a {len(found)}-pin layout ({len(points)} detections) but "
+                         f"{expected} pins are expected (EDGETRACE_PINS_PINS)", field="neutral")
+    return found
+
+
+def _whole_layout(points: np.ndarray) -> np.ndarray:
+    """See ``neutral_pins``."""
+    counts = hexagonal_counts(len(points))
+    if len(points) < 7:
+        raise TooFewPins(f"the neutral frame must show a whole pin layout (7, 19, 37, … 127, … pins); found "
+                         f"{len(points)}", field="neutral")
+    n = counts[-1]
+    extra = len(points) - n
+    if extra == 0:
         return points
+    next_ring = 6 * len(counts)
+    if extra >= next_ring / 2:
+        raise TooFewPins(
+            f"the neutral frame shows {len(points)} pins: {n} make a whole {len(counts) - 1}-ring layout and "
+            f"{extra} more do not — is a {n + next_ring}-pin tip missing {n + next_ring - len(points)} pins?",
+            field="neutral")
     dist = np.linalg.norm(points - np.median(points, axis=0), axis=1)
-    return points[np.sort(np.argsort(dist, kind="stable")[:N_PINS])]
+    return points[np.sort(np.argsort(dist, kind="stable")[:n])]
 
 
 class PinTracker:
-    """Pins locked to a neutral frame's canonical order; ``sequence()`` follows them frame by frame.
+    """Pins locked to a neutral frame's canonical order; ``sequence()`` follows them frame by frame. The
+    pin count is the neutral's (``expected`` > 0 insists on one).
 
     Each frame is matched one-to-one to the pins' last known positions (gated by ``gate_px``, default half
     the neutral pin spacing); a pin with no match within the gate is NaN for that frame, never guessed.
     """
 
     def __init__(self, neutral_points: np.ndarray, *, gate_px: float = 0.0,
-                 previous: np.ndarray | None = None) -> None:
-        points = _innermost(np.asarray(neutral_points, dtype=np.float64))
-        if len(points) != N_PINS:
-            raise TooFewPins(f"the neutral frame must show all {N_PINS} pins; found {len(points)}",
-                             field="neutral")
+                 previous: np.ndarray | None = None, expected: int = 0) -> None:
+        points = neutral_pins(np.asarray(neutral_points, dtype=np.float64).reshape(-1, 2), expected)
         self.spacing = pin_spacing(points)
         self.gate_px = gate_px if gate_px > 0 else 0.5 * self.spacing
         self.neutral = self._ordered(points, previous)
         near = cKDTree(self.neutral).query_pairs(1.6 * self.spacing, output_type="ndarray")
-        self.neighbours = np.eye(N_PINS)
+        self.neighbours = np.eye(len(points))
         self.neighbours[near[:, 0], near[:, 1]] = self.neighbours[near[:, 1], near[:, 0]] = 1.0
 
     def _ordered(self, points: np.ndarray, previous: np.ndarray | None) -> np.ndarray:
         """Canonical order, or the previous neutral's order when every pin matches it within the gate."""
-        if previous is not None:
+        if previous is not None and len(previous) == len(points):
             match = assign(previous, points, self.gate_px)
             if np.all(match >= 0):
                 return points[match]
@@ -170,16 +205,32 @@ class PinSequence:
         self._neighbours = np.eye(len(start)) if neighbours is None else neighbours
 
     def update(self, points: np.ndarray) -> np.ndarray:
-        """This frame's pins (127×2, canonical order; NaN rows where a pin was not found)."""
+        """This frame's pins (P×2, canonical order; NaN rows where a pin was not found)."""
         match = assign(self._last, points, self._gate_px)
         found = match >= 0
         if not found.all() and found.any():
-            again = assign(self._predicted(points, match), points, self._gate_px)
+            predicted = self._predicted(points, match)
+            again = assign(predicted, points, self._gate_px)
             if np.count_nonzero(again >= 0) > np.count_nonzero(found):
                 match, found = again, again >= 0
+            match = self._leftovers(predicted, points, match)
+            found = match >= 0
         out = np.full_like(self._last, np.nan)
         out[found] = points[match[found]]
         self._last[found] = out[found]
+        return out
+
+    def _leftovers(self, predicted: np.ndarray, points: np.ndarray, match: np.ndarray) -> np.ndarray:
+        """``match`` with the pins still unmatched matched, within WIDE_GATE × the gate of their predicted
+        place, to the detections no pin took: a noisy sensor's pins jitter further than the gate between
+        two frames, and a detection left over next to a pin left over is that pin."""
+        lost = np.flatnonzero(match < 0)
+        free = np.setdiff1d(np.arange(len(points)), match[match >= 0])
+        if len(lost) == 0 or len(free) == 0:
+            return match
+        extra = assign(predicted[lost], points[free], WIDE_GATE * self._gate_px)
+        out = match.copy()
+        out[lost[extra >= 0]] = free[extra[extra >= 0]]
         return out
 
     def _predicted(self, points: np.ndarray, match: np.ndarray) -> np.ndarray:

@@ -69,8 +69,28 @@ def test_recaptured_neutral_keeps_the_previous_order():
 
 
 def test_neutral_needs_every_pin():
-    with pytest.raises(TooFewPins, match="found 120"):
+    with pytest.raises(TooFewPins, match="shows 120 pins.*a 127-pin tip missing 7 pins"):
         PinTracker(hex_pins(320, 320)[:120])
+
+
+@pytest.mark.parametrize("rings", [4, 6, 10])
+def test_the_pin_count_is_the_neutral_frames(rings: int):
+    """Any whole hexagonal layout is tracked at its own count, in the canonical ring order; a few rim
+    glints are dropped; a required count (EDGETRACE_PINS_PINS) refuses another layout."""
+    base = hex_pins(640, 640, rings=rings)
+    count = 1 + 3 * rings * (rings + 1)
+    assert len(base) == count
+    glints = np.array([[320 + 300 * np.cos(a), 320 + 300 * np.sin(a)] for a in (0.3, 2.0, 4.1)])
+    tracker = PinTracker(np.vstack([glints[:2], base[::-1], glints[2:]]))
+    assert tracker.neutral.shape == (count, 2)
+    centre = base[np.argmin(np.linalg.norm(base - base.mean(axis=0), axis=1))]
+    np.testing.assert_allclose(tracker.neutral[0], centre)  # the centre pin first
+    radius = np.linalg.norm(tracker.neutral - centre, axis=1)
+    assert radius[-1] > radius[count // 2] > radius[1] > 0  # ring by ring outwards
+    assert PinTracker(base, expected=count).neutral.shape == (count, 2)
+    other = 331 if count == 127 else 127
+    with pytest.raises(TooFewPins, match=f"shows a {count}-pin layout .* but {other} pins are expected"):
+        PinTracker(base, expected=other)
 
 
 def test_lost_pin_is_nan_and_never_taken_by_a_neighbour():

@@ -11,7 +11,7 @@ import pytest
 from services.pins.extract import TapExtractor
 from services.pins.settings import TrackSettings
 from services.pins.tracker import assign
-from shared.rig_messages import N_PINS, Pose
+from shared.rig_messages import Pose
 
 sim_rig = pytest.importorskip("sim.rig")
 
@@ -80,8 +80,8 @@ def test_tracked_displacements_match_on_every_frame(run):
 
 def test_all_pins_found_on_nearly_every_frame(run):
     found = np.array(run.found)
-    share = float(np.mean(found == N_PINS))
-    print(f"all {N_PINS} pins found on {share:.2%} of {len(found)} frames (fewest {found.min()}); "
+    share = float(np.mean(found == 127))
+    print(f"all {127} pins found on {share:.2%} of {len(found)} frames (fewest {found.min()}); "
           f"{run.failed_at_default} taps fail at the default min_pins")
     assert share >= 0.999
 
@@ -106,5 +106,5 @@ def test_a_fast_press_keeps_every_pin_and_its_identity():
             true = tap.pins_px[:, order]
             seen = np.isfinite(result.positions[..., 0])
             err.append((result.positions - true)[seen].ravel())
-    assert np.mean(np.array(found) == N_PINS) >= 0.99
+    assert np.mean(np.array(found) == 127) >= 0.99
     assert float(np.max(np.abs(np.concatenate(err)))) < 1.0  # no pin took a neighbour's track

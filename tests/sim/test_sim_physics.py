@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from sim_helpers import square, taxels
 
-from shared.rig_messages import N_PINS, Pose
+from shared.rig_messages import Pose
 from sim.rig import SimRig, SimSettings
 
 ANGLES_DEG = (-45, -30, -15, 0, 15, 30, 45)
@@ -39,7 +39,7 @@ def test_tap_shape_and_frames(noisy: SimRig) -> None:
     tap = noisy.tap(Pose(x_mm=0.0, y_mm=0.0))
     s = noisy.settings
     assert len(tap.frames) == s.frames_per_tap >= 5
-    assert tap.pins_px.shape == (s.frames_per_tap, N_PINS, 2)
+    assert tap.pins_px.shape == (s.frames_per_tap, 127, 2) and noisy.tactip.pins == 127
     assert all(f.dtype == np.uint8 and f.shape == (s.height, s.width) for f in tap.frames)
     # bright dots at the true pin centres, dark background between them
     frame, pins = tap.frames[3], np.rint(tap.pins_px[3]).astype(int)
@@ -155,6 +155,6 @@ def test_measured_taxel_scatter_is_about_one_pixel(noisy: SimRig) -> None:
 
 def test_neutral_is_one_frame_out_of_contact(noisy: SimRig) -> None:
     neutral = noisy.neutral()
-    assert len(neutral.frames) == 1 and neutral.pins_px.shape == (1, N_PINS, 2)
+    assert len(neutral.frames) == 1 and neutral.pins_px.shape == (1, 127, 2)
     rest = noisy.rest_px
     assert np.abs(neutral.pins_px[0] - rest).max() < 6 * noisy.settings.pin_noise_px
