@@ -5,14 +5,18 @@ from __future__ import annotations
 from shared.messages import Message
 
 MAX_SPEC_CHARS = 1_000_000
+MAX_SENSOR_CHARS = 64
 
 
 class SetStimulus(Message):
-    """Load a stimulus: a built-in name (circle, flower, foam_brick, banana), a user stimulus's JSON text,
-    or "none" for an empty world; ``seed`` restarts every random draw of the sim. Replied with Truth."""
+    """Load a stimulus: a built-in name (circle, flower, foam_brick, banana), a procedural one (star:SEED,
+    polygon:SEED, shape:SEED), a user stimulus's JSON text, or "none" for an empty world; ``seed`` restarts
+    every random draw of the sim; ``sensor`` (default, random:SEED or a named profile) changes the sensor,
+    empty keeps the one in force. Replied with Truth."""
 
     stimulus: str
     seed: int = 0
+    sensor: str = ""
 
     def __post_init__(self) -> None:
         super().__post_init__()
@@ -23,3 +27,5 @@ class SetStimulus(Message):
             raise ValueError(f"stimulus must be at most {MAX_SPEC_CHARS} characters; got {size}")
         if not 0 <= self.seed < 2**63:
             raise ValueError(f"seed must be in [0, 2**63); got {self.seed}")
+        if len(self.sensor) > MAX_SENSOR_CHARS:
+            raise ValueError(f"sensor must be at most {MAX_SENSOR_CHARS} characters; got {len(self.sensor)}")

@@ -101,10 +101,16 @@ class SimSettings:
 
     def mechanics(self, profile: SensorProfile) -> Mechanics:
         """The dome of ``profile``: its rings, these base lengths times its magnitudes; stalks and the gel's
-        sideways bound scale with the pin spacing (shorter pins on denser tips)."""
+        sideways bound scale with the pin spacing (shorter pins on denser tips). A longer stalk (tilt > 1)
+        answers a gentle slope more but saturates at the same sideways swing (a smaller tilt limit), so
+        neighbouring pins still never pass through each other."""
         mag, rings = profile.magnitudes, profile.layout.rings
         spacing = REFERENCE_RINGS / rings
+        max_tilt = Mechanics.max_tilt_deg
+        if mag.tilt > 1:
+            max_tilt = math.degrees(math.asin(math.sin(math.radians(max_tilt)) / mag.tilt))
         return Mechanics(
+            max_tilt_deg=max_tilt,
             rings=rings,
             grid_mm=self.grid_mm,
             membrane_sigma_mm=self.membrane_sigma_mm * mag.skin,

@@ -4,7 +4,10 @@
     arm/stop  StopRequest → PoseReply(stopped=True)                           arm/clear Empty → PoseReply
     arm/tap_event  TapEvent start / end (frames = count) / failed
     camera/frames  every Frame of a tap, lossless, between its start and end events
-    sim/truth      Empty → Truth          sim/stimulus  SetStimulus → Truth
+    sim/truth      Empty → Truth          sim/stimulus  SetStimulus → Truth (stimulus, seed, sensor)
+
+The sensor is ``EDGETRACE_SIM_SENSOR`` (default, random:SEED or a named profile; sim.sensor) until a
+SetStimulus names another; Truth carries the sensor profile in force, so a run records its sensor.
 
 The arm keys are shared.arm_server's over a SimArm (the ABB bridge serves the same over an AbbArm);
 requests are served one at a time (a lock around the rig); a stop takes effect at once for every later
@@ -26,8 +29,8 @@ from shared.rig_messages import (
     Truth,
 )
 from shared.sim_messages import SetStimulus
-from sim import stimuli
-from sim.rig import SimRig, SimSettings
+from sim import shapes, stimuli
+from sim.rig import SimRig, SimSettings, sensor_profile
 from sim.sim_arm import SimArm
 from sim.stimuli import Stimulus
 
@@ -35,7 +38,8 @@ log = logging.getLogger(__name__)
 
 
 def parse_stimulus(text: str) -> Stimulus | None:
-    """A stimulus from a request: a built-in name, JSON text, or "none"; file paths are not accepted."""
+    """A stimulus from a request: a built-in name, a procedural one (star:SEED, polygon:SEED, shape:SEED),
+    JSON text, or "none"; file paths are not accepted."""
     spec = text.strip()
     if spec == "none":
         return None
@@ -43,11 +47,21 @@ def parse_stimulus(text: str) -> Stimulus | None:
         return stimuli.from_json(spec, source="stimulus JSON")
     if spec in stimuli.BUILT_IN:
         return stimuli.BUILT_IN[spec]()
+    if shapes.is_spec(spec):
+        return shapes.load(spec)
     raise ConfigError(
-        f"must be a built-in ({', '.join(sorted(stimuli.BUILT_IN))}), a JSON stimulus, or 'none'; "
-        f"got {spec[:60]!r}",
+        f"must be a built-in ({', '.join(sorted(stimuli.BUILT_IN))}), a procedural star:SEED, polygon:SEED "
+        f"or shape:SEED, a JSON stimulus, or 'none'; got {spec[:60]!r}",
         field="stimulus",
     )
+
+
+def parse_setting(text: str) -> Stimulus | None:
+    """The stimulus of ``EDGETRACE_SIM_STIMULUS``: as a request's, or a JSON file's path."""
+    spec = text.strip()
+    if spec == "none" or spec.startswith("{") or spec in stimuli.BUILT_IN or shapes.is_spec(spec):
+        return parse_stimulus(spec)
+    return stimuli.load(spec)
 
 
 class SimService:
@@ -56,7 +70,7 @@ class SimService:
     def __init__(self, bus: Bus, rig: str, settings: SimSettings) -> None:
         self.rig_name = rig
         self.settings = settings
-        self.arm = SimArm(SimRig(settings.stimulus, seed=settings.seed, settings=settings),
+        self.arm = SimArm(SimRig(parse_setting(settings.stimulus), seed=settings.seed, settings=settings),
                           bus.publisher(keys.frames(rig)))
         ArmServer(self.arm, bus.publisher(keys.tap_events(rig))).declare(bus, rig)
         bus.serve(keys.sim_truth(rig), Empty, self.truth)
@@ -66,9 +80,12 @@ class SimService:
         return self.arm.rig.truth()
 
     def set_stimulus(self, req: SetStimulus) -> Truth:
+        """Load the stimulus (and the sensor, when named) afresh; a bad request changes nothing."""
         stimulus = parse_stimulus(req.stimulus)
-        rig = self.arm.replace(SimRig(stimulus, seed=req.seed, settings=self.settings))
-        log.info("stimulus now %s (seed %d)", stimulus.name if stimulus else "none", req.seed)
+        profile = sensor_profile(self.settings, req.sensor) if req.sensor.strip() else self.arm.rig.profile
+        rig = self.arm.replace(SimRig(stimulus, seed=req.seed, settings=self.settings, sensor=profile))
+        log.info("stimulus now %s (seed %d) on sensor %s", stimulus.name if stimulus else "none", req.seed,
+                 profile.name)
         return rig.truth()
 
     def close(self) -> None:

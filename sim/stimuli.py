@@ -5,10 +5,17 @@ Placement convention (every stimulus, built-in or user): the start point is at t
 moving in +y. The object therefore lies on the -x side of the start (its inside), free space on +x,
 and z = 0 is the top of the stimulus at the start point (the table is at z = -height_mm).
 
-User JSON format (optional fields take these defaults; ``start_mm`` defaults to the first point)::
+User JSON format (optional fields take these defaults)::
 
     {"name": "disc", "outline_mm": [[x, y], ...], "height_mm": 10, "edge_radius_mm": 0.5,
      "compliance": 0.0, "start_mm": [x, y]}
+
+``start_mm`` is any point on the outline (within 2 mm; a vertex is fine). Without it the trace starts
+at ``default_start``: the middle of the longest stretch that is nearly straight within 10 mm either side
+(turning by less than 10°), so never at a sharp vertex — mid-way along a triangle's longest side, a
+rounded square's side; on an outline curved everywhere (a small disc), its least curved point.
+
+Procedural stimuli (``sim.shapes``) load by name too: ``star:SEED``, ``polygon:SEED``, ``shape:SEED``.
 """
 
 from __future__ import annotations
@@ -32,6 +39,8 @@ MAX_POINTS = 5000
 MAX_EXTENT_MM = 280.0
 MIN_AREA_MM2 = 25.0
 START_SNAP_MM = 2.0
+DEFAULT_START_REACH_MM = 10.0  # a tap line and the first steps reach this far along the edge
+DEFAULT_START_TURN = math.radians(10.0)
 _OPTIONAL: dict[str, Any] = {"height_mm": 10.0, "edge_radius_mm": 0.5, "compliance": 0.0}
 _FIELDS = {"name", "outline_mm", "start_mm", *_OPTIONAL}
 
@@ -151,7 +160,10 @@ def check_outline(points: Any, field: str = "outline_mm") -> np.ndarray:
 
 
 def _start_on_outline(outline: np.ndarray, start: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Insert the projection of ``start`` onto the outline as vertex 0; return (outline, CCW tangent)."""
+    """Insert the projection of ``start`` onto the outline as vertex 0; return (outline, CCW tangent).
+
+    A start on a vertex (within 1 µm, whichever of its two edges it was projected on) keeps that vertex
+    as vertex 0, its tangent the bisector of the incoming and outgoing edges."""
     a = outline
     b = np.roll(outline, -1, axis=0)
     ab = b - a
@@ -166,13 +178,11 @@ def _start_on_outline(outline: np.ndarray, start: np.ndarray) -> tuple[np.ndarra
         )
     point = proj[i]
     seg_len = float(np.linalg.norm(ab[i]))
-    if t[i] * seg_len < 1e-6:  # at vertex i: tangent bisects the incoming and outgoing edges
-        before, after = a[i] - a[i - 1], ab[i]
+    vertex = i if t[i] * seg_len < 1e-6 else (i + 1) % len(a) if (1 - t[i]) * seg_len < 1e-6 else None
+    if vertex is not None:  # at a vertex: tangent bisects the incoming and outgoing edges
+        before, after = a[vertex] - a[vertex - 1], ab[vertex]
         tangent = before / np.linalg.norm(before) + after / np.linalg.norm(after)
-        order = np.r_[np.arange(i, len(a)), np.arange(0, i)]
-        ring = a[order]
-    elif (1 - t[i]) * seg_len < 1e-6:  # at vertex i+1
-        return _start_on_outline(outline, b[i])
+        ring = np.roll(a, -vertex, axis=0)
     else:
         tangent = ab[i]
         order = np.r_[np.arange(i + 1, len(a)), np.arange(0, i + 1)]
@@ -181,6 +191,55 @@ def _start_on_outline(outline: np.ndarray, start: np.ndarray) -> tuple[np.ndarra
     if norm < 1e-9:
         raise ConfigError("the outline doubles back at the start point", field="start_mm")
     return ring, tangent / norm
+
+
+def _dense(outline: np.ndarray, step_mm: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Points along the closed outline at most ``step_mm`` apart (every vertex among them), the arc length
+    at each, and the turn (rad, + left) at each (0 between vertices)."""
+    b = np.roll(outline, -1, axis=0)
+    counts = np.maximum(1, np.ceil(np.linalg.norm(b - outline, axis=1) / step_mm).astype(int))
+    pts = np.vstack([outline[i] + (b[i] - outline[i]) * (np.arange(c)[:, None] / c) for i, c in enumerate(counts)])
+    seg = np.roll(pts, -1, axis=0) - pts
+    heading = np.arctan2(seg[:, 1], seg[:, 0])
+    turn = np.mod(heading - np.roll(heading, 1) + np.pi, 2 * np.pi) - np.pi
+    arc = np.r_[0.0, np.cumsum(np.linalg.norm(seg, axis=1))[:-1]]
+    return pts, arc, turn
+
+
+def default_start(outline: np.ndarray) -> np.ndarray:
+    """Where a stimulus without ``start_mm`` starts: the middle of the longest stretch of the outline that
+    is nearly straight (within a sensor's reach, ±DEFAULT_START_REACH_MM, it turns by less than
+    DEFAULT_START_TURN), so never on or next to a sharp vertex; on an outline curved everywhere (a small
+    disc), its least curved point. Ties go to the earliest point."""
+    pts, arc, turn = _dense(outline, 0.5)
+    total = arc[-1] + float(np.linalg.norm(pts[0] - pts[-1]))
+    reach = DEFAULT_START_REACH_MM
+    three = np.r_[arc - total, arc, arc + total]
+    cum = np.r_[0.0, np.cumsum(np.tile(turn, 3))]
+    lo = np.searchsorted(three, arc - reach, side="left")
+    hi = np.searchsorted(three, arc + reach, side="right")
+    bend = np.abs(cum[hi] - cum[lo])  # net turn within reach of each point
+    straight = bend < DEFAULT_START_TURN
+    if straight.all() or not straight.any():
+        return pts[int(np.argmin(bend))]
+    # runs of straight points, cyclic: rotate so the outline starts at a bent point
+    first_bent = int(np.argmax(~straight))
+    order = np.roll(np.arange(len(pts)), -first_bent)
+    run_start, best, best_len = None, (0, 0), -1.0
+    for k, idx in enumerate(np.r_[order, order[0]]):
+        if straight[idx] and k < len(order):
+            run_start = k if run_start is None else run_start
+        elif run_start is not None:
+            length = float(np.mod(arc[order[k - 1]] - arc[order[run_start]], total))
+            if length > best_len:
+                best, best_len = (run_start, k - 1), length
+            run_start = None
+    middle = np.mod(arc[order[best[0]]] + best_len / 2, total)
+    j = int(np.searchsorted(arc, middle, side="right") - 1)
+    nxt = pts[(j + 1) % len(pts)]
+    seg_len = float(np.linalg.norm(nxt - pts[j]))
+    frac = (middle - arc[j]) / seg_len if seg_len > 0 else 0.0
+    return pts[j] + frac * (nxt - pts[j])
 
 
 def place(outline: np.ndarray, start: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -347,7 +406,7 @@ def from_dict(doc: Any) -> Stimulus:
     if edge > height:
         raise ConfigError(f"must not exceed height_mm ({height}); got {edge}", field="edge_radius_mm")
     compliance = _number(doc, "compliance", 0.0, 0.9)
-    start = np.asarray(doc.get("start_mm", outline[0].tolist()), dtype=object)
+    start = np.asarray(doc.get("start_mm", default_start(outline).tolist()), dtype=object)
     if start.shape != (2,) or not all(isinstance(v, int | float) and not isinstance(v, bool) for v in start):
         raise ConfigError(f"must be [x, y] in mm; got {doc.get('start_mm')!r}", field="start_mm")
     start_xy = start.astype(np.float64)
@@ -371,14 +430,20 @@ def from_json(text: str, source: str = "stimulus") -> Stimulus:
 
 
 def load(name_or_path: str | Path) -> Stimulus:
-    """A built-in stimulus by name (circle, flower, foam_brick, banana) or a user JSON file by path."""
+    """A built-in stimulus by name (circle, flower, foam_brick, banana), a procedural one (``star:SEED``,
+    ``polygon:SEED``, ``shape:SEED``; see sim.shapes) or a user JSON file by path."""
+    from sim import shapes
+
     key = str(name_or_path)
     if key in BUILT_IN:
         return BUILT_IN[key]()
+    if shapes.is_spec(key):
+        return shapes.load(key)
     path = Path(key)
     if path.suffix.lower() != ".json" and not path.exists():
         raise ConfigError(
-            f"unknown stimulus {key!r}: built-ins are {sorted(BUILT_IN)}, or give a .json file",
+            f"unknown stimulus {key!r}: built-ins are {sorted(BUILT_IN)}, procedural ones star:SEED, "
+            "polygon:SEED or shape:SEED, or give a .json file",
             field="stimulus",
         )
     try:
