@@ -92,3 +92,60 @@ def test_unreadable_or_unknown_stimulus(tmp_path: Path) -> None:
         stimuli.load(tmp_path / "missing.json")
     with pytest.raises(ConfigError, match="built-ins"):
         stimuli.load("octopus")
+
+
+HEXAGON = (40.0 * np.c_[np.cos(np.radians(np.arange(0, 360, 60))), np.sin(np.radians(np.arange(0, 360, 60)))])
+
+
+@pytest.mark.parametrize("vertex", range(6))
+def test_a_start_on_any_vertex_starts_there(vertex: int) -> None:
+    """Every vertex, the first or not, is a valid start (it crashed with RecursionError): the outline
+    keeps its vertices, starts at that one, and leaves it along the bisector of its two edges."""
+    st = stimuli.from_dict({"name": "hex", "outline_mm": HEXAGON.tolist(), "start_mm": HEXAGON[vertex].tolist()})
+    out = st.outline_mm
+    assert len(out) == 6 and np.allclose(out[0], 0.0, atol=1e-9)
+    assert np.allclose(st.to_native(out[:1]), HEXAGON[vertex], atol=1e-9)
+    assert np.isclose(np.linalg.norm(out[1]), np.linalg.norm(out[-1]))  # symmetric about the +y tangent
+    assert out[1][1] > 0 and out[-1][1] < 0
+
+
+def test_a_start_projected_onto_a_vertex_from_either_edge() -> None:
+    for nudge in ([0.3, 0.2], [-0.2, 0.3], [0.0, 0.0]):
+        start = HEXAGON[2] + np.array(nudge)
+        st = stimuli.from_dict({"name": "hex", "outline_mm": HEXAGON.tolist(), "start_mm": start.tolist()})
+        assert len(st.outline_mm) in (6, 7)
+
+
+def _rounded_square(side: float, radius: float) -> np.ndarray:
+    h = side / 2 - radius
+    pts = []
+    for (cx, cy), a0 in zip([(h, h), (-h, h), (-h, -h), (h, -h)], (0, 90, 180, 270), strict=True):
+        for a in np.radians(np.arange(a0, a0 + 90, 5)):
+            pts.append([cx + radius * np.cos(a), cy + radius * np.sin(a)])
+    return np.array(pts)
+
+
+@pytest.mark.parametrize(
+    ("outline", "expected"),
+    [
+        ([[0, 0], [40, 0], [0, 30]], [20.0, 15.0]),  # the middle of the longest side, not vertex 0
+        (HEXAGON.tolist(), None),  # some side's middle
+        (_rounded_square(60, 5).tolist(), None),
+    ],
+    ids=["triangle", "hexagon", "rounded square"],
+)
+def test_without_start_mm_the_start_is_mid_way_along_a_straight_stretch(outline, expected) -> None:
+    outline = np.asarray(outline, dtype=float)
+    start = stimuli.default_start(outline)
+    corners = np.linalg.norm(outline - start, axis=1).min()
+    assert corners > 12.0  # far from every vertex (the rounded square's arcs count as its corners)
+    if expected is not None:
+        assert np.allclose(start, expected, atol=0.5)
+    st = stimuli.from_dict({"name": "user", "outline_mm": outline.tolist()})
+    assert np.allclose(st.to_native(np.zeros((1, 2))), start, atol=1e-9)
+
+
+def test_a_disc_without_start_mm_starts_on_its_rim() -> None:
+    a = np.linspace(0, 2 * np.pi, 360, endpoint=False)
+    disc = 20.0 * np.c_[np.cos(a), np.sin(a)]
+    assert np.linalg.norm(stimuli.default_start(disc)) == pytest.approx(20.0, abs=1e-6)
