@@ -31,7 +31,7 @@ class SetReferenceRequest(Message):
 
 
 class AddLineRequest(Message):
-    """A line of k taps (k × 2P taxels; 254 on the 127-pin tip) at increasing positions along the line (k, mm)."""
+    """A line of k taps (k × 2P taxels, 254 on the 127-pin tip) at increasing positions along it (k, mm)."""
 
     taxels: Array
     positions_mm: Array

@@ -39,12 +39,12 @@ def in_process(quick: bool) -> list[Measurement]:
         out.append(tap)
         heights, each = np.unique(rig.press_profile(rig.settings.depth_mm), return_inverse=True)
         xy = np.array([pose.x_mm, pose.y_mm])
-        pen = rig.sensor.penetration(rig.world, xy, pose.theta_rad, heights)
-        tips = rig.sensor.pin_tips(pen, 0.0)
+        pen = rig.tactip.penetration(rig.world, xy, pose.theta_rad, heights)
+        tips = rig.tactip.pin_tips(pen, 0.0)
         pins = rig.camera.project(tips[each])
         stages = {
-            "ray casts + penetration": lambda: rig.sensor.penetration(rig.world, xy, pose.theta_rad, heights),
-            f"membrane + pins ({len(heights)} heights)": lambda: rig.sensor.pin_tips(pen, 0.0),
+            "ray casts + penetration": lambda: rig.tactip.penetration(rig.world, xy, pose.theta_rad, heights),
+            f"membrane + pins ({len(heights)} heights)": lambda: rig.tactip.pin_tips(pen, 0.0),
             f"render {len(each)} frames": lambda: rig.camera.render(pins),
         }
         for name, fn in stages.items():

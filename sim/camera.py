@@ -46,7 +46,7 @@ class Optics:
         return self.width / 2 - 0.5 + 0.01 * self.width, self.height / 2 - 0.5 - 0.008 * self.height
 
 
-DOT_SHARE_OF_SPACING = 0.13  # dots of dense layouts shrink to keep the 127-pin tip's dark gaps (2.08 / 16.1 px)
+DOT_SHARE_OF_SPACING = 0.13  # dense layouts' dots shrink to keep the 127-pin tip's gaps (2.08 / 16.1 px)
 
 
 class Camera:
@@ -95,7 +95,9 @@ class Camera:
         """``project`` through optics ``o``: a pinhole, then the radial lens distortion if any."""
         cx, cy = o.centre_px
         depth = o.height_mm - tips[..., 2]
-        px = np.stack([cx + o.focal_px * tips[..., 0] / depth, cy - o.focal_px * tips[..., 1] / depth], axis=-1)
+        px = np.stack(
+            [cx + o.focal_px * tips[..., 0] / depth, cy - o.focal_px * tips[..., 1] / depth], axis=-1
+        )
         if o.distortion == 0.0:
             return px
         centre = np.array([cx, cy])

@@ -168,7 +168,8 @@ class SensorProfile:
             name="default",
             imaging=Imaging(width=s.width, height=s.height, frames_per_tap=s.frames_per_tap),
             noise=Noise(pin_jitter_px=s.pin_noise_px, camera_gray=s.camera_noise_gray),
-            robot=Robot(position_mm=s.robot_noise_mm, angle_rad=s.robot_noise_rad, depth_mm=s.depth_jitter_mm),
+            robot=Robot(position_mm=s.robot_noise_mm, angle_rad=s.robot_noise_rad,
+                        depth_mm=s.depth_jitter_mm),
         )
 
 
@@ -243,7 +244,8 @@ def draw(seed: int) -> SensorProfile:
         magnitudes=Magnitudes(tilt=_log_uniform(rng, 0.5, 2.0), gel=_log_uniform(rng, 0.5, 2.0),
                               skin=_log_uniform(rng, 0.5, 2.0)),
         memory=Memory(creep_px=float(rng.uniform(0.0, 0.1)), hysteresis=float(rng.uniform(0.0, 0.1))),
-        robot=Robot(position_mm=float(rng.uniform(0.0, 0.2)), angle_rad=float(rng.uniform(0.0, math.radians(0.5))),
+        robot=Robot(position_mm=float(rng.uniform(0.0, 0.2)),
+                    angle_rad=float(rng.uniform(0.0, math.radians(0.5))),
                     depth_mm=float(rng.uniform(0.0, 0.3))),
     )
 

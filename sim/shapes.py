@@ -130,7 +130,8 @@ def polygon(seed: int, start: str | None = None) -> Stimulus:
         sides = int(rng.integers(4, 8))
         concave = sides >= 5 and rng.random() < 0.5
         scale = float(rng.uniform(35.0, 60.0))
-        angles = np.sort(rng.uniform(0, 2 * np.pi / sides, sides) * 0.8 + np.arange(sides) * 2 * np.pi / sides)
+        step = 2 * np.pi / sides
+        angles = np.sort(rng.uniform(0, step, sides) * 0.8 + np.arange(sides) * step)
         radii = scale * rng.uniform(0.55, 1.0, sides)
         if concave:
             radii[int(rng.integers(sides))] *= rng.uniform(0.35, 0.6)

@@ -198,7 +198,9 @@ def _dense(outline: np.ndarray, step_mm: float) -> tuple[np.ndarray, np.ndarray,
     at each, and the turn (rad, + left) at each (0 between vertices)."""
     b = np.roll(outline, -1, axis=0)
     counts = np.maximum(1, np.ceil(np.linalg.norm(b - outline, axis=1) / step_mm).astype(int))
-    pts = np.vstack([outline[i] + (b[i] - outline[i]) * (np.arange(c)[:, None] / c) for i, c in enumerate(counts)])
+    pts = np.vstack(
+        [outline[i] + (b[i] - outline[i]) * (np.arange(c)[:, None] / c) for i, c in enumerate(counts)]
+    )
     seg = np.roll(pts, -1, axis=0) - pts
     heading = np.arctan2(seg[:, 1], seg[:, 0])
     turn = np.mod(heading - np.roll(heading, 1) + np.pi, 2 * np.pi) - np.pi

@@ -31,7 +31,7 @@ from sim.world import World
 
 @dataclasses.dataclass(frozen=True)
 class Mechanics:
-    """Dimensions (mm) of the dome, pins and skin model; ``rings`` hexagonal rings give 1 + 3 r (r + 1) pins."""
+    """Dimensions (mm) of the dome, pins and skin model; ``rings`` hex rings give 1 + 3 r (r + 1) pins."""
 
     radius_mm: float = 20.0
     rings: int = 6
@@ -88,7 +88,7 @@ class TacTip:
 
     @staticmethod
     def skin_points(m: Mechanics) -> np.ndarray:
-        """Where each pin's stalk meets the dome's skin (P × 3, sensor frame), lattice spread over the dome."""
+        """Where each pin's stalk meets the dome's skin (P × 3, sensor frame): the lattice over the dome."""
         lattice = hex_rings(m.rings)
         polar = np.hypot(lattice[:, 0], lattice[:, 1]) / m.rings * math.radians(m.max_polar_deg)
         azimuth = np.arctan2(lattice[:, 1], lattice[:, 0])

@@ -66,8 +66,8 @@ class TrackSettings:
         if self.gate_px < 0:
             raise ValueError(f"EDGETRACE_PINS_GATE_PX must be >= 0 (0 = auto); got {self.gate_px} instead")
         if self.pins < 0:
-            raise ValueError(f"EDGETRACE_PINS_PINS must be >= 0 (0 = what the neutral shows); got {self.pins} "
-                             "instead")
+            raise ValueError("EDGETRACE_PINS_PINS must be >= 0 (0 = what the neutral shows); "
+                             f"got {self.pins} instead")
         if self.min_pins < 0 or (self.pins and self.min_pins > self.pins):
             raise ValueError(f"EDGETRACE_PINS_MIN_PINS must be 0 (auto) or 1..EDGETRACE_PINS_PINS; "
                              f"got {self.min_pins} instead")

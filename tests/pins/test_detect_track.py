@@ -69,7 +69,7 @@ def test_recaptured_neutral_keeps_the_previous_order():
 
 
 def test_neutral_needs_every_pin():
-    with pytest.raises(TooFewPins, match="shows 120 pins.*a 127-pin tip missing 7 pins"):
+    with pytest.raises(TooFewPins, match=r"shows 120 pins.*a 127-pin tip missing 7 pins"):
         PinTracker(hex_pins(320, 320)[:120])
 
 

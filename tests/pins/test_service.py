@@ -79,3 +79,25 @@ def test_a_restarted_sim_service_begins_tap_ids_afresh(router, bus):
     assert again.tap_id == first.tap_id == after.tap_id
     assert after.frames_used == again.frames
     assert not np.allclose(after.taxels.numpy(), before.taxels.numpy())
+
+
+def test_the_pin_count_is_whatever_the_sensor_has(router, bus):
+    """On a 331-pin sim the taxels are 662 numbers; after the sim changes to a 91-pin sensor and the
+    neutral is recaptured, 182."""
+    router.spawn("sim", wait_for="sim", EDGETRACE_SIM_SENSOR="tactip-331", EDGETRACE_SIM_STIMULUS="circle")
+    router.spawn("services.pins", wait_for="pins", **PINS_ENV)
+    truth = bus.request(keys.sim_truth(RIG), Empty(), Truth, timeout_s=10.0)
+    assert truth.sensor["pins"] == 331
+    _, dense = tap_taxels(bus, Pose(x_mm=-2.0, y_mm=0.0))
+    assert dense.taxels.shape == [662] and dense.pins_found == 331
+    assert np.abs(dense.taxels.numpy()).max() > 0.5
+    truth = bus.request(keys.sim_stimulus(RIG), SetStimulus(stimulus="polygon:4@mid", seed=2,
+                                                            sensor="stiff-small"), Truth, timeout_s=20.0)
+    assert truth.sensor["pins"] == 91 and truth.name == "polygon-4" and truth.shape["family"] == "polygon"
+    bus.request(keys.neutral(RIG), Empty(), NeutralReply, timeout_s=10.0)
+    _, coarse = tap_taxels(bus, Pose(x_mm=-2.0, y_mm=0.0))
+    assert coarse.taxels.shape == [182] and coarse.pins_found == 91
+    with pytest.raises(RemoteError) as err:
+        bus.request(keys.sim_stimulus(RIG), SetStimulus(stimulus="circle", sensor="tactip-999"), Truth)
+    assert err.value.code == "bad_config" and err.value.field == "sensor"
+    assert bus.request(keys.sim_truth(RIG), Empty(), Truth).sensor["name"] == "stiff-small"  # unchanged

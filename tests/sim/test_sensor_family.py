@@ -39,13 +39,13 @@ def test_random_draws_are_seeded_valid_and_span_the_family() -> None:
     assert sensor.draw(7) == sensor.profile("random:7") == draws[7]
     assert draws[1] != draws[2]
     assert {d.pins for d in draws} >= {91, 127, 331}
-    assert all(240 <= min(d.imaging.width, d.imaging.height) and max(d.imaging.width, d.imaging.height) <= 640
+    assert all(min(d.imaging.width, d.imaging.height) >= 240 and max(d.imaging.width, d.imaging.height) <= 640
                for d in draws)
     assert all(5 <= d.imaging.frames_per_tap <= 30 for d in draws)
     assert all(0.2 <= d.noise.pin_jitter_px <= 2.0 for d in draws)
     assert all(0.5 <= m <= 2.0 for d in draws for m in dataclasses.astuple(d.magnitudes))
-    assert all(d.robot.position_mm <= 0.2 and d.robot.angle_rad <= math.radians(0.5) and d.robot.depth_mm <= 0.3
-               for d in draws)
+    assert all(d.robot.position_mm <= 0.2 and d.robot.angle_rad <= math.radians(0.5)
+               and d.robot.depth_mm <= 0.3 for d in draws)
     assert all(sensor.min_spacing_px(d.layout.rings, min(d.imaging.width, d.imaging.height),
                                      d.imaging.distortion) >= sensor.MIN_SPACING_PX for d in draws)
 
@@ -87,12 +87,12 @@ def test_the_sensor_comes_from_the_environment_and_is_recorded_in_truth() -> Non
 
 def test_too_dense_a_layout_for_its_image_is_refused() -> None:
     dense = SensorProfile(name="dense", layout=Layout(rings=10), imaging=Imaging(width=160, height=160))
-    with pytest.raises(ConfigError, match="331 pins are only .* px apart in a 160×160 image"):
+    with pytest.raises(ConfigError, match=r"331 pins are only .* px apart in a 160×160 image"):
         SimRig(None, sensor=dense)
 
 
 def _quiet(**parts: object) -> SensorProfile:
-    """The default sensor without pin jitter or robot error (so one effect shows alone), changed by ``parts``."""
+    """The default sensor without pin jitter or robot error (one effect shows alone), changed by ``parts``."""
     base = SensorProfile(noise=Noise(pin_jitter_px=0.0, flicker=0.0), robot=sensor.Robot(0.0, 0.0, 0.0))
     return dataclasses.replace(base, **parts)  # type: ignore[arg-type]
 
@@ -109,7 +109,8 @@ def test_distortion_pulls_the_rim_pins_in_and_leaves_the_centre() -> None:
 
 
 def test_shake_moves_every_pin_of_a_frame_together() -> None:
-    with SimRig(None, seed=3, sensor=_quiet(noise=Noise(pin_jitter_px=0.0, shake_px=1.0, flicker=0.0))) as rig:
+    shaky = _quiet(noise=Noise(pin_jitter_px=0.0, shake_px=1.0, flicker=0.0))
+    with SimRig(None, seed=3, sensor=shaky) as rig:
         tap = rig.tap(Pose(x_mm=0.0, y_mm=0.0))
     shift = tap.pins_px - rig.rest_px
     assert np.allclose(shift, shift[:, :1, :], atol=1e-9)  # one offset per frame, the same for all pins

@@ -101,7 +101,8 @@ HEXAGON = (40.0 * np.c_[np.cos(np.radians(np.arange(0, 360, 60))), np.sin(np.rad
 def test_a_start_on_any_vertex_starts_there(vertex: int) -> None:
     """Every vertex, the first or not, is a valid start (it crashed with RecursionError): the outline
     keeps its vertices, starts at that one, and leaves it along the bisector of its two edges."""
-    st = stimuli.from_dict({"name": "hex", "outline_mm": HEXAGON.tolist(), "start_mm": HEXAGON[vertex].tolist()})
+    doc = {"name": "hex", "outline_mm": HEXAGON.tolist(), "start_mm": HEXAGON[vertex].tolist()}
+    st = stimuli.from_dict(doc)
     out = st.outline_mm
     assert len(out) == 6 and np.allclose(out[0], 0.0, atol=1e-9)
     assert np.allclose(st.to_native(out[:1]), HEXAGON[vertex], atol=1e-9)
