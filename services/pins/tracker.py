@@ -25,6 +25,7 @@ from scipy.spatial import Delaunay, cKDTree
 from services.pins.errors import TooFewPins
 
 _FAR = 1e9
+PREDICTION_ROUNDS = 3
 WIDE_GATE = 1.5  # leftover pins may match leftover detections up to 0.75 pin spacings away (by default)
 
 
@@ -195,30 +196,46 @@ class PinSequence:
     """One run of frames: each frame matched to where every pin was last seen in this run.
 
     When some pins find no match within the gate (a fast press moves them further than the gate between
-    frames), the frame is matched again to a prediction: each pin's last position moved by the mean step
-    of itself and its neutral neighbours that did match (the skin is continuous, so neighbours move
-    together); the second matching is kept when it finds more pins."""
+    frames), the frame is matched again, keeping whichever matching finds more pins: to where each pin's
+    last step would take it (the press is steady), then, up to PREDICTION_ROUNDS times, to each pin's
+    last position moved by the mean step of itself and its neutral neighbours that did match (the skin
+    is continuous, so neighbours move together; each round reaches a ring of neighbours further). Pins
+    still unmatched then take leftover detections near their predicted place (``_leftovers``)."""
 
     def __init__(self, start: np.ndarray, gate_px: float, neighbours: np.ndarray | None = None) -> None:
         self._last = start
+        self._step = np.zeros_like(start)
         self._gate_px = gate_px
         self._neighbours = np.eye(len(start)) if neighbours is None else neighbours
 
     def update(self, points: np.ndarray) -> np.ndarray:
         """This frame's pins (P×2, canonical order; NaN rows where a pin was not found)."""
         match = assign(self._last, points, self._gate_px)
+        if not np.all(match >= 0) and len(points):
+            match = self._recover(points, match)
         found = match >= 0
-        if not found.all() and found.any():
-            predicted = self._predicted(points, match)
-            again = assign(predicted, points, self._gate_px)
-            if np.count_nonzero(again >= 0) > np.count_nonzero(found):
-                match, found = again, again >= 0
-            match = self._leftovers(predicted, points, match)
-            found = match >= 0
         out = np.full_like(self._last, np.nan)
         out[found] = points[match[found]]
+        self._step[found] = out[found] - self._last[found]
         self._last[found] = out[found]
         return out
+
+    def _recover(self, points: np.ndarray, match: np.ndarray) -> np.ndarray:
+        """A better matching than ``match`` from the predictions described in the class docstring."""
+        best = match
+        steady = assign(self._last + self._step, points, self._gate_px)
+        if np.count_nonzero(steady >= 0) > np.count_nonzero(best >= 0):
+            best = steady
+        for _ in range(PREDICTION_ROUNDS):
+            if np.all(best >= 0) or not np.any(best >= 0):
+                break
+            again = assign(self._predicted(points, best), points, self._gate_px)
+            if np.count_nonzero(again >= 0) <= np.count_nonzero(best >= 0):
+                break
+            best = again
+        if not np.any(best >= 0):
+            return best
+        return self._leftovers(self._predicted(points, best), points, best)
 
     def _leftovers(self, predicted: np.ndarray, points: np.ndarray, match: np.ndarray) -> np.ndarray:
         """``match`` with the pins still unmatched matched, within WIDE_GATE × the gate of their predicted

@@ -113,3 +113,17 @@ def test_assignment_is_one_to_one_and_gated():
     assert match[0] in (0, 1)
     assert match[2] == -1
     assert len({m for m in match if m >= 0}) == int(np.sum(match >= 0))
+
+
+def test_a_steady_press_faster_than_the_gate_keeps_every_pin():
+    """Every pin steps further than the gate between two frames (a fast, steady press): matched to where
+    its last step would take it, each keeps its own track."""
+    base = hex_pins(320, 320)
+    tracker = PinTracker(base)
+    seq = tracker.sequence()
+    spacing = tracker.spacing
+    direction = np.array([0.6, 0.8])
+    offsets = [0.0, 0.3, 0.9, 1.5]  # steps 0.3, 0.6, 0.6 spacings: the last two beyond the 0.5 gate
+    for k in offsets:
+        out = seq.update((tracker.neutral + k * spacing * direction)[::-1])
+        np.testing.assert_allclose(out, tracker.neutral + k * spacing * direction)
