@@ -117,6 +117,7 @@ class SimSettings:
             stalk_mm=self.stalk_mm * mag.tilt * spacing,
             gel_push_mm=self.gel_push_mm * mag.gel,
             gel_max_mm=Mechanics.gel_max_mm * spacing,
+            coupling_mm=self.membrane_sigma_mm * spacing,
         )
 
     def optics(self, profile: SensorProfile, spacing_px: float = 0.0) -> Optics:

@@ -212,6 +212,8 @@ PROFILES: dict[str, SensorProfile] = {
 
 RINGS_DRAWN = (5, 6, 6, 6, 7, 8, 10)  # real tips: mostly the 127-pin one, then denser and coarser ones
 MIN_SPACING_PX = 6.0  # neighbouring pins closer than this in the image cannot be told apart
+JITTER_SPACINGS = 8.0  # a drawn camera resolves the pins to an eighth of their spacing (jitter ≤ spacing / 8)
+MIN_FRAMES_PER_RING = 2  # frames per tap ≥ 2 × rings − 6 (a 331-pin tip's pins step less per frame)
 
 
 def _log_uniform(rng: np.random.Generator, lo: float, hi: float) -> float:
@@ -220,26 +222,30 @@ def _log_uniform(rng: np.random.Generator, lo: float, hi: float) -> float:
 
 def draw(seed: int) -> SensorProfile:
     """A random TacTip from ``seed`` (the same seed, the same sensor), spanning real tips: 91–331 pins,
-    240–640 px images (square or 4:3) large enough to resolve the pins, distortion −0.12…0.05, 5–30 frames
-    per tap, pin jitter 0.2–2 px, displacements ×0.5–2, creep and hysteresis, robot error ≤ 0.2 mm and
-    0.5°, depth error ≤ 0.3 mm."""
+    240–640 px images (square or 4:3), distortion −0.12…0.05, 5–30 frames per tap, pin jitter 0.2–2 px,
+    displacements ×0.5–2, creep and hysteresis, robot error ≤ 0.2 mm and 0.5°, depth error ≤ 0.3 mm.
+    Drawn as real sensors are built: the image resolves the pins (neighbours at least MIN_SPACING_PX and
+    JITTER_SPACINGS × the jitter apart) and a denser tip has a faster camera (MIN_FRAMES_PER_RING)."""
     if isinstance(seed, bool) or not isinstance(seed, int) or not 0 <= seed < 2**63:
         raise ConfigError(f"a sensor seed must be an integer in [0, 2**63); got {seed!r}", field="sensor")
     rng = np.random.default_rng(np.random.SeedSequence([0x5E5, seed]))
     rings = int(rng.choice(RINGS_DRAWN))
     distortion = float(rng.uniform(-0.12, 0.05))
+    jitter = _log_uniform(rng, 0.2, 2.0)
     square = bool(rng.random() < 0.5)
     lowest = 240
-    while lowest < 640 and min_spacing_px(rings, lowest, distortion) < MIN_SPACING_PX:
-        lowest += 40
-    width = int(rng.integers(max(lowest, 240) if square else max(lowest * 4 // 3, 320), 641))
+    need = max(MIN_SPACING_PX, JITTER_SPACINGS * jitter)
+    while lowest < 640 and min_spacing_px(rings, lowest, distortion) < need:
+        lowest += 20
+    square = square or lowest * 4 // 3 > 640  # a 4:3 image's shorter side would not reach ``lowest``
+    width = int(rng.integers(lowest if square else max(lowest * 4 // 3, 320), 641))
     height = width if square else max(240, round(width * 3 / 4))
+    frames = int(rng.integers(max(5, min(30, MIN_FRAMES_PER_RING * rings - 6)), 31))
     return SensorProfile(
         name=f"random:{seed}",
         layout=Layout(rings=rings),
-        imaging=Imaging(width=width, height=height, distortion=distortion,
-                        frames_per_tap=int(rng.integers(5, 31))),
-        noise=Noise(pin_jitter_px=_log_uniform(rng, 0.2, 2.0), camera_gray=float(rng.uniform(1.0, 8.0)),
+        imaging=Imaging(width=width, height=height, distortion=distortion, frames_per_tap=frames),
+        noise=Noise(pin_jitter_px=jitter, camera_gray=float(rng.uniform(1.0, 8.0)),
                     shake_px=float(rng.uniform(0.0, 1.0)), flicker=float(rng.uniform(0.0, 0.05))),
         magnitudes=Magnitudes(tilt=_log_uniform(rng, 0.5, 2.0), gel=_log_uniform(rng, 0.5, 2.0),
                               skin=_log_uniform(rng, 0.5, 2.0)),

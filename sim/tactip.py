@@ -44,6 +44,7 @@ class Mechanics:
     gel_max_mm: float = 0.5  # the skin-confined gel shifts tips sideways by well under a pin spacing (~4 mm)
     object_sigma_mm: float = 3.0
     grid_mm: float = 0.5
+    coupling_mm: float = 0.0  # stalks tilt with the skin's slope averaged over at least this (see _coupled)
 
 
 def hex_rings(rings: int) -> np.ndarray:
@@ -154,12 +155,20 @@ class TacTip:
             pen = (1.0 - compliance) * blur(pen, compliance * self.mech.object_sigma_mm / g)
         return blur(pen, self.mech.membrane_sigma_mm / g)
 
+    def _coupled(self, defl: np.ndarray) -> np.ndarray:
+        """The deflection whose slope tilts the stalks: the gel couples neighbouring stalks, so they tilt
+        with the skin's slope averaged over at least ``coupling_mm`` (the paper tip's membrane spread per
+        pin spacing); a skin that spreads less than that would make neighbours cross."""
+        m = self.mech
+        extra = m.coupling_mm**2 - m.membrane_sigma_mm**2
+        return defl if extra <= 1e-12 else blur(defl, math.sqrt(extra) / m.grid_mm)
+
     def pin_tips(self, pen: np.ndarray, compliance: float) -> np.ndarray:
         """Pin tip positions (F × P × 3, sensor frame) for the given penetration fields."""
         m = self.mech
         g = m.grid_mm
         defl = self.skin_deflection(pen, compliance)
-        dy, dx = np.gradient(defl, g, axis=(1, 2))
+        dy, dx = np.gradient(self._coupled(defl), g, axis=(1, 2))
         gel_sig = m.gel_sigma_mm / g
         squeeze = blur(pen, gel_sig)
         sy, sx = np.gradient(squeeze, g, axis=(1, 2))

@@ -14,7 +14,7 @@ sim_rig = pytest.importorskip("sim.rig")
 sensor = pytest.importorskip("sim.sensor")
 
 TAPS = 12
-DISTORTED_AND_SHAKEN = "random:2"  # 127 pins, 511×383, k1 −0.10, shake 0.3 px, 13 frames
+DISTORTED_AND_SHAKEN = "random:13"  # 217 pins, 462×346, k1 −0.10, shake 0.46 px, jitter 0.58 px, 13 frames
 
 
 def _taps(spec: str) -> tuple[int, list[int], np.ndarray]:

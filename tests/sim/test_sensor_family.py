@@ -145,3 +145,35 @@ def test_magnitudes_scale_the_displacements() -> None:
     normal = peak(_quiet())
     large = peak(_quiet(magnitudes=sensor.Magnitudes(tilt=2.0, gel=2.0, skin=1.0)))
     assert small < normal < large
+
+
+@pytest.mark.parametrize("rings", [6, 10])
+@pytest.mark.parametrize("mag", [(2.0, 0.5, 0.5), (2.0, 2.0, 0.5)], ids=["long stalks", "long stalks, much gel"])
+def test_neighbouring_pins_never_pass_through_each_other(rings: int, mag: tuple[float, float, float]) -> None:
+    """At the family's extremes (stalk tilt ×2 on a skin that spreads half as far) neighbours still keep
+    half their rest distance in presses across the edge (the default sensor keeps 0.58 of it)."""
+    from scipy.spatial import cKDTree
+
+    profile = _quiet(layout=Layout(rings=rings), imaging=Imaging(width=480, height=480),
+                     magnitudes=sensor.Magnitudes(*mag))
+    with SimRig("circle", seed=0, sensor=profile) as rig:
+        tree = cKDTree(rig.rest_px)
+        spacing = float(np.median(tree.query(rig.rest_px, k=2)[0][:, 1]))
+        pairs = tree.query_pairs(1.6 * spacing, output_type="ndarray")
+        rest = np.linalg.norm(rig.rest_px[pairs[:, 0]] - rig.rest_px[pairs[:, 1]], axis=1)
+        closest = 1.0
+        for x in (-3.0, -1.0, 0.0, 1.0, 3.0):
+            tap = rig.tap(Pose(x_mm=x, y_mm=0.0, theta_rad=0.4))
+            gaps = np.linalg.norm(tap.pins_px[:, pairs[:, 0]] - tap.pins_px[:, pairs[:, 1]], axis=2) / rest
+            closest = min(closest, float(gaps.min()))
+    assert closest > 0.45
+
+
+def test_drawn_cameras_resolve_their_pins_and_dense_tips_take_more_frames() -> None:
+    for seed in range(200):
+        d = sensor.draw(seed)
+        side = min(d.imaging.width, d.imaging.height)
+        spacing = sensor.min_spacing_px(d.layout.rings, side, d.imaging.distortion)
+        need = max(sensor.MIN_SPACING_PX, sensor.JITTER_SPACINGS * d.noise.pin_jitter_px)
+        assert spacing >= need - 0.5 or side >= 620  # (the sampled size is at least the one that resolves)
+        assert d.imaging.frames_per_tap >= min(30, sensor.MIN_FRAMES_PER_RING * d.layout.rings - 6)
