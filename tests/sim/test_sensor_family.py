@@ -148,7 +148,7 @@ def test_magnitudes_scale_the_displacements() -> None:
 
 
 @pytest.mark.parametrize("rings", [6, 10])
-@pytest.mark.parametrize("mag", [(2.0, 0.5, 0.5), (2.0, 2.0, 0.5)], ids=["long stalks", "long stalks, much gel"])
+@pytest.mark.parametrize("mag", [(2.0, 0.5, 0.5), (2.0, 2.0, 0.5)], ids=["long stalks", "and much gel"])
 def test_neighbouring_pins_never_pass_through_each_other(rings: int, mag: tuple[float, float, float]) -> None:
     """At the family's extremes (stalk tilt ×2 on a skin that spreads half as far) neighbours still keep
     half their rest distance in presses across the edge (the default sensor keeps 0.58 of it)."""
