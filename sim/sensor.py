@@ -193,7 +193,7 @@ PROFILES: dict[str, SensorProfile] = {
     # a soft, worn tip on a poor camera and a sloppy arm
     "soft-noisy": SensorProfile(
         name="soft-noisy",
-        imaging=Imaging(width=320, height=320, distortion=-0.1, frames_per_tap=12),
+        imaging=Imaging(width=400, height=400, distortion=-0.1, frames_per_tap=12),
         noise=Noise(pin_jitter_px=1.8, camera_gray=6.0, shake_px=0.6, flicker=0.05),
         magnitudes=Magnitudes(tilt=1.3, gel=1.5, skin=1.6),
         memory=Memory(creep_px=0.1, hysteresis=0.1),
