@@ -11,7 +11,7 @@ import math
 import msgspec
 
 from shared.messages import Array, Message, check_finite, finite_array
-from shared.rig_messages import taxels_array
+from shared.rig_messages import N_TAXELS
 
 DOCUMENT_FORMAT = "edgetrace-gplvm"
 DOCUMENT_VERSION = 1
@@ -25,20 +25,20 @@ class SetReferenceRequest(Message):
 
     def __post_init__(self) -> None:
         super().__post_init__()
-        taxels_array(self.taxels)
+        finite_array(self.taxels, "taxels", shape=(N_TAXELS,))
         if self.sigma_n is not None and not (math.isfinite(self.sigma_n) and self.sigma_n > 0):
             raise ValueError(f"sigma_n must be a positive number; got {self.sigma_n} instead")
 
 
 class AddLineRequest(Message):
-    """A line of k taps (k × 2P taxels, 254 on the 127-pin tip) at increasing positions along it (k, mm)."""
+    """A line of k taps (k×254) at increasing positions along the line (k, mm)."""
 
     taxels: Array
     positions_mm: Array
 
     def __post_init__(self) -> None:
         super().__post_init__()
-        taxels_array(self.taxels, rows=True)
+        finite_array(self.taxels, "taxels", shape=(None, N_TAXELS))
         finite_array(self.positions_mm, "positions_mm", shape=(None,))
 
 
@@ -61,7 +61,7 @@ class PredictRequest(Message):
 
     def __post_init__(self) -> None:
         super().__post_init__()
-        taxels_array(self.taxels)
+        finite_array(self.taxels, "taxels", shape=(N_TAXELS,))
 
 
 class PredictionReply(Message):
@@ -79,7 +79,7 @@ class PredictBatchRequest(Message):
 
     def __post_init__(self) -> None:
         super().__post_init__()
-        taxels_array(self.taxels, rows=True)
+        finite_array(self.taxels, "taxels", shape=(None, N_TAXELS))
 
 
 class PredictionBatchReply(Message):
@@ -176,7 +176,7 @@ class ModelDocument(Message):
                 f"got {self.format!r} version {self.doc_version} instead"
             )
         check_finite(sigma_n=self.sigma_n, log_l_phi=self.log_l_phi)
-        y = taxels_array(self.taxels, rows=True)
+        y = finite_array(self.taxels, "taxels", shape=(None, N_TAXELS))
         n = y.shape[0]
         finite_array(self.r_mm, "r_mm", shape=(n,))
         line = finite_array(self.line, "line", shape=(n,))

@@ -12,9 +12,9 @@ import numpy as np
 from shared.messages import Array, Message, check_finite, finite_array
 
 # The pin count is not part of the protocol: a sensor has P pins (127 on the paper's TacTip, 331 on the
-# larger one, any centred hexagonal number) and its taxels are 2 × P numbers. These two names only keep
-# the coordinator and model (which still assume the paper's tip) importing; nothing in shared/, sim/ or
-# services/pins uses them.
+# larger one, any centred hexagonal number) and its taxels are 2 × P numbers (see ``taxels_array``). These
+# two names are compatibility names only, for the model's messages (shared/model_messages.py), the model
+# and the coordinator, which still assume the paper's tip; sim/ and services/pins do not use them.
 N_PINS = 127
 N_TAXELS = 2 * N_PINS
 
