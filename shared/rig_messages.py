@@ -119,6 +119,12 @@ class TapTaxels(Message):
     frames_used: int
     peak_frame: int
 
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        pins = taxels_array(self.taxels).size // 2
+        if not 0 <= self.pins_found <= pins:
+            raise ValueError(f"pins_found must be in 0..{pins} (the taxels' pins); got {self.pins_found}")
+
 
 class NeutralReply(Message):
     pins_found: int
