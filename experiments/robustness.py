@@ -74,8 +74,9 @@ def draws(count: int, pin_jitter_px: float, first: int = 0, seed: int = 2026) ->
     out = []
     for k in range(first, first + count):
         rng = np.random.default_rng(np.random.SeedSequence([seed, k, round(pin_jitter_px * 1000)]))
-        out.append(Draw(index=k, sensor_seed=int(rng.integers(2**31)), shape=f"shape:{int(rng.integers(2**31))}",
-                        seed=int(rng.integers(2**31)), pin_jitter_px=pin_jitter_px))
+        sensor_seed, shape_seed, run_seed = (int(v) for v in rng.integers(2**31, size=3))
+        out.append(Draw(index=k, sensor_seed=sensor_seed, shape=f"shape:{shape_seed}", seed=run_seed,
+                        pin_jitter_px=pin_jitter_px))
     return out
 
 
@@ -177,9 +178,9 @@ def report(out_root: Path, results: list[Result], command: str) -> Path:
              "| preset | pin jitter (px) | runs | OK | completed | median of mean errors (mm) | "
              "model taps p95 / max | taps per mm (median) | wall s (median) |",
              "|---|---|---|---|---|---|---|---|---|"]
-    lines += [f"| {a.preset} | {a.pin_jitter_px:g} | {a.runs} | {a.ok} ({a.ok_percent:.0f} %) | {a.completed} | "
-              f"{_mm(a.median_mean_error_mm)} | {a.p95_taps_in_model:.0f} / {a.max_taps_in_model} | "
-              f"{a.median_taps_per_mm:.2f} | {a.median_wall_s:.1f} |" for a in aggs]
+    lines += [f"| {a.preset} | {a.pin_jitter_px:g} | {a.runs} | {a.ok} ({a.ok_percent:.0f} %) | "
+              f"{a.completed} | {_mm(a.median_mean_error_mm)} | {a.p95_taps_in_model:.0f} / "
+              f"{a.max_taps_in_model} | {a.median_taps_per_mm:.2f} | {a.median_wall_s:.1f} |" for a in aggs]
     lines += ["", "## The worst runs", ""]
     shown = out_root / "worst"
     shown.mkdir(exist_ok=True)
@@ -194,8 +195,8 @@ def report(out_root: Path, results: list[Result], command: str) -> Path:
     lines += ["## Every run", "", "| draw | shape | sensor | pins | preset | OK | mean / max error (mm) | "
               "model taps | taps | taps/mm | s |", "|---|---|---|---|---|---|---|---|---|---|---|"]
     lines += [f"| {r.draw.label} | {r.draw.shape} | {r.sensor} | {r.pins} | {r.preset} | "
-              f"{'yes' if r.ok else 'NO'} | {_mm(r.mean_error_mm)} / {_mm(r.max_error_mm)} | {r.taps_in_model} | "
-              f"{r.taps_total} | {r.taps_per_mm:.2f} | {r.wall_s:.0f} |" for r in results]
+              f"{'yes' if r.ok else 'NO'} | {_mm(r.mean_error_mm)} / {_mm(r.max_error_mm)} | "
+              f"{r.taps_in_model} | {r.taps_total} | {r.taps_per_mm:.2f} | {r.wall_s:.0f} |" for r in results]
     path = out_root / "REPORT.md"
     path.write_text("\n".join(lines) + "\n")
     doc = {"command": command, "aggregates": [{**asdict(a), "ok_percent": a.ok_percent} for a in aggs],

@@ -4,15 +4,32 @@ frames, per-tap taxels from the pins service, and the sim's ground truth."""
 from __future__ import annotations
 
 import math
-from typing import Literal
+from typing import Any, Literal
+
+import msgspec
+import numpy as np
 
 from shared import keys
 from shared.errors import EdgetraceError
 from shared.limits import check_tap_depth, check_unwind_turns
-from shared.messages import Array, Message, check_finite
+from shared.messages import Array, Message, check_finite, finite_array
 
+# The pin count is not part of the protocol: a sensor has P pins (127 on the paper's TacTip, 331 on the
+# larger one, any centred hexagonal number) and its taxels are 2 × P numbers (see ``taxels_array``). These
+# two names are compatibility names only, for the model's messages (shared/model_messages.py), the model
+# and the coordinator, which still assume the paper's tip; sim/ and services/pins do not use them.
 N_PINS = 127
 N_TAXELS = 2 * N_PINS
+
+
+def taxels_array(arr: Array, name: str = "taxels", *, rows: bool = False) -> np.ndarray:
+    """``arr`` as float64 taxels [dx(P), dy(P)] (k × 2P when ``rows``) for any P ≥ 1, finite, else
+    ValueError naming ``name``: the pin count is the sensor's, not the protocol's."""
+    values = finite_array(arr, name, shape=(None, None) if rows else (None,))
+    width = values.shape[-1]
+    if width < 2 or width % 2:
+        raise ValueError(f"{name} must hold 2 × pins numbers ([dx…, dy…]); got {width}")
+    return values
 
 
 class Pose(Message):
@@ -170,13 +187,20 @@ class TaxelsRequest(Message):
 
 
 class TapTaxels(Message):
-    """One tap as the model sees it: ``taxels`` = [dx(127), dy(127)] px at the peak frame, plus quality."""
+    """One tap as the model sees it: ``taxels`` = [dx(P), dy(P)] px at the peak frame (P pins, in the pins
+    service's canonical order: 127 on the paper's tip), plus quality."""
 
     tap_id: int
     taxels: Array
     pins_found: int
     frames_used: int
     peak_frame: int
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        pins = taxels_array(self.taxels).size // 2
+        if not 0 <= self.pins_found <= pins:
+            raise ValueError(f"pins_found must be in 0..{pins} (the taxels' pins); got {self.pins_found}")
 
 
 class NeutralReply(Message):
@@ -185,9 +209,12 @@ class NeutralReply(Message):
 
 
 class Truth(Message):
-    """The stimulus in the work frame, for scoring only: closed CCW outline (N×2 mm)."""
+    """The stimulus in the work frame, for scoring only: closed CCW outline (N×2 mm); ``sensor`` is the sim's
+    sensor profile and ``shape`` a procedural stimulus's parameters, as plain data for the run record."""
 
     name: str
     outline_mm: Array
     height_mm: float
     start_mm: Array
+    sensor: dict[str, Any] = msgspec.field(default_factory=dict)
+    shape: dict[str, Any] = msgspec.field(default_factory=dict)

@@ -69,8 +69,28 @@ def test_recaptured_neutral_keeps_the_previous_order():
 
 
 def test_neutral_needs_every_pin():
-    with pytest.raises(TooFewPins, match="found 120"):
+    with pytest.raises(TooFewPins, match=r"shows 120 pins.*a 127-pin tip missing 7 pins"):
         PinTracker(hex_pins(320, 320)[:120])
+
+
+@pytest.mark.parametrize("rings", [4, 6, 10])
+def test_the_pin_count_is_the_neutral_frames(rings: int):
+    """Any whole hexagonal layout is tracked at its own count, in the canonical ring order; a few rim
+    glints are dropped; a required count (EDGETRACE_PINS_PINS) refuses another layout."""
+    base = hex_pins(640, 640, rings=rings)
+    count = 1 + 3 * rings * (rings + 1)
+    assert len(base) == count
+    glints = np.array([[320 + 300 * np.cos(a), 320 + 300 * np.sin(a)] for a in (0.3, 2.0, 4.1)])
+    tracker = PinTracker(np.vstack([glints[:2], base[::-1], glints[2:]]))
+    assert tracker.neutral.shape == (count, 2)
+    centre = base[np.argmin(np.linalg.norm(base - base.mean(axis=0), axis=1))]
+    np.testing.assert_allclose(tracker.neutral[0], centre)  # the centre pin first
+    radius = np.linalg.norm(tracker.neutral - centre, axis=1)
+    assert radius[-1] > radius[count // 2] > radius[1] > 0  # ring by ring outwards
+    assert PinTracker(base, expected=count).neutral.shape == (count, 2)
+    other = 331 if count == 127 else 127
+    with pytest.raises(TooFewPins, match=f"shows a {count}-pin layout .* but {other} pins are expected"):
+        PinTracker(base, expected=other)
 
 
 def test_lost_pin_is_nan_and_never_taken_by_a_neighbour():
@@ -93,3 +113,17 @@ def test_assignment_is_one_to_one_and_gated():
     assert match[0] in (0, 1)
     assert match[2] == -1
     assert len({m for m in match if m >= 0}) == int(np.sum(match >= 0))
+
+
+def test_a_steady_press_faster_than_the_gate_keeps_every_pin():
+    """Every pin steps further than the gate between two frames (a fast, steady press): matched to where
+    its last step would take it, each keeps its own track."""
+    base = hex_pins(320, 320)
+    tracker = PinTracker(base)
+    seq = tracker.sequence()
+    spacing = tracker.spacing
+    direction = np.array([0.6, 0.8])
+    offsets = [0.0, 0.3, 0.9, 1.5]  # steps 0.3, 0.6, 0.6 spacings: the last two beyond the 0.5 gate
+    for k in offsets:
+        out = seq.update((tracker.neutral + k * spacing * direction)[::-1])
+        np.testing.assert_allclose(out, tracker.neutral + k * spacing * direction)
