@@ -34,7 +34,7 @@ from services.coordinator.actions import (
 )
 from services.coordinator.presets import Policy
 from services.coordinator.rules import TurnRecovery
-from services.coordinator.trace import Contact, EdgeSource, Frame, Levels, TraceState
+from services.coordinator.trace import Calibration, Contact, EdgeSource, Frame, Levels, TraceState
 from shared.limits import turns_to_unwind
 from shared.rig_messages import Pose
 
@@ -46,6 +46,19 @@ def begin(policy: Policy, start: Pose | None = None) -> TraceState:
 
 def reference_pose(state: TraceState) -> Pose:
     return state.start
+
+
+def reference_taps(policy: Policy) -> int:
+    """How many times the reference pose is tapped (once, unless a rule measures the noise there)."""
+    return max((rule.reference_taps() for rule in policy.rules), default=1)
+
+
+def calibrate(policy: Policy, taps: Sequence[np.ndarray]) -> Calibration:
+    """The reference tap and σn from the reference pose's taps: a rule's measurement, or the first tap
+    and the model's default σn (the paper)."""
+    stacked = np.stack([np.asarray(t, dtype=float) for t in taps])
+    found = (c for rule in policy.rules if (c := rule.calibrate(stacked)) is not None)
+    return next(found, Calibration(reference=stacked[0]))
 
 
 # Algorithm 4 -------------------------------------------------------------------------------------------

@@ -101,15 +101,22 @@ class ContourFollower:
 
     # Algorithm 4 ---------------------------------------------------------------------------------------
     def _bootstrap(self) -> None:
-        ref = self._tap(core.reference_pose(self.state), Phase.REFERENCE, 0)
-        self.model.set_reference(ref.taxels)
+        at = core.reference_pose(self.state)
+        refs = [self._tap(at, Phase.REFERENCE, 0) for _ in range(core.reference_taps(self.policy))]
+        cal = core.calibrate(self.policy, [t.taxels for t in refs])
+        self.model.set_reference(cal.reference, sigma_n=cal.sigma_n_px)
+        self.record.calibration = {"reference_taps": len(refs), "sigma_n_px": cal.sigma_n_px}
         triangle = [self._tap(p, Phase.TRIANGLE, 0) for p in core.triangle(self.state, self.policy)]
         seen = [t.taxels for t in triangle]
-        descent, poses = core.bootstrap_line(self.state, self.policy, ref.taxels, seen)
+        descent, poses = core.bootstrap_line(self.state, self.policy, cal.reference, seen)
         taps = [self._tap(p, Phase.BOOTSTRAP_LINE, 0) for p in poses]
         norms = np.array([np.linalg.norm(t.taxels) for t in taps])
-        reference_norm = float(np.linalg.norm(ref.taxels))
+        reference_norm = float(np.linalg.norm(cal.reference))
         self.state, frame, reverse = core.orient(self.state, descent, norms, reference_norm)
+        levels = self.state.levels
+        assert levels is not None
+        self.record.calibration.update(free_level_px=levels.free, pressing_level_px=levels.pressing,
+                                       reference_level_px=levels.reference)
         if reverse:
             taps.reverse()
         edge = self._line(frame, 0, Phase.BOOTSTRAP_LINE, final=True, taken=taps)

@@ -77,6 +77,8 @@ class RunRecord:
     model: str = ""
     sensor: dict[str, Any] | None = None
     """The simulated sensor's profile when the rig reported one (None on a real rig)."""
+    calibration: dict[str, Any] = field(default_factory=dict)
+    """What the run measured of its sensor at bootstrap: σn, the pin-movement levels, the taps it took."""
     start: tuple[float, float, float] = (0.0, 0.0, 0.0)
     taps: list[TapRecord] = field(default_factory=list)
     lines: list[CollectedLine] = field(default_factory=list)
@@ -152,8 +154,8 @@ class RunRecord:
         edges = [EdgeRecord(**e) for e in doc["edges"]]
         fields = {k: doc[k] for k in ("settings", "seed", "stimulus", "rig", "model", "steps", "completed",
                                       "reason", "started_s", "ended_s", "timings_s")}
-        return cls(**fields, sensor=doc.get("sensor"), start=tuple(doc["start"]), taps=taps, lines=lines,
-                   edges=edges)
+        return cls(**fields, sensor=doc.get("sensor"), calibration=doc.get("calibration", {}),
+                   start=tuple(doc["start"]), taps=taps, lines=lines, edges=edges)
 
 
 def _poses(taps: list[TapRecord], which: str) -> np.ndarray:

@@ -4,6 +4,8 @@ The decision core (``core.py``) asks its rules, in order, at a few fixed decisio
 with an opinion decides, and with none the paper's Algorithms 1–4 decide. A rule overrides only the
 hooks it cares about:
 
+    reference_taps()                   → how many times to tap the reference pose (the paper: once)
+    calibrate(taps)                    → the reference tap and the taxel noise σn from those taps, or None
     explore(state, step_mm)            → the next exploration point and direction, or None
     tolerance(pred, tolerance_mm)      → the localisation tolerance for this prediction
     after_bootstrap(state)             → the state the trace starts from
@@ -38,7 +40,7 @@ from services.coordinator.actions import (
     Retake,
     Turn,
 )
-from services.coordinator.trace import Contact, EdgeSource, TraceState
+from services.coordinator.trace import Calibration, Contact, EdgeSource, TraceState
 from shared.errors import ConfigError
 
 
@@ -46,6 +48,12 @@ class Rule:
     """A departure from the paper; every hook's default is "no opinion"."""
 
     name: ClassVar[str] = ""
+
+    def reference_taps(self) -> int:
+        return 1
+
+    def calibrate(self, taps: np.ndarray) -> Calibration | None:
+        return None
 
     def explore(self, state: TraceState, step_mm: float) -> tuple[np.ndarray, np.ndarray] | None:
         return None
@@ -80,6 +88,29 @@ class Rule:
 def _check(ok: bool, rule: str, what: str, value: object) -> None:
     if not ok:
         raise ConfigError(f"rule {rule}: {what}; got {value!r} instead")
+
+
+@dataclass(frozen=True)
+class MeasureNoise(Rule):
+    """The taxel noise σn of the model is measured, not assumed: the reference pose is tapped ``taps``
+    times; σn is the pooled standard deviation of every taxel over those taps, and the reference tap is
+    their mean (a sensor's noise is a property of the sensor, not a constant of this code)."""
+
+    name: ClassVar[str] = "measure_noise"
+    taps: int = 3
+    floor_px: float = 0.05
+
+    def __post_init__(self) -> None:
+        _check(2 <= self.taps <= 20, self.name, "taps must be in [2, 20]", self.taps)
+        _check(math.isfinite(self.floor_px) and self.floor_px > 0, self.name, "floor_px must be positive",
+               self.floor_px)
+
+    def reference_taps(self) -> int:
+        return self.taps
+
+    def calibrate(self, taps: np.ndarray) -> Calibration:
+        sigma = float(np.sqrt(np.mean(np.var(taps, axis=0, ddof=1))))
+        return Calibration(reference=taps.mean(axis=0), sigma_n_px=max(self.floor_px, sigma))
 
 
 @dataclass(frozen=True)
@@ -237,7 +268,7 @@ class AdaptiveTolerance(Rule):
 
 
 RULES: dict[str, type[Rule]] = {cls.name: cls for cls in (
-    ContactGate, TurnRecovery, RetakeUnbracketed, SkipExplained, ArcExploration, RealignStart,
+    MeasureNoise, ContactGate, TurnRecovery, RetakeUnbracketed, SkipExplained, ArcExploration, RealignStart,
     AdaptiveTolerance)}
 
 

@@ -75,6 +75,15 @@ class Levels:
 
 
 @dataclass(frozen=True)
+class Calibration:
+    """What the run measured of its sensor at the reference pose: the reference tap, and the taxel noise
+    σn (px; None: the model's default)."""
+
+    reference: np.ndarray
+    sigma_n_px: float | None = None
+
+
+@dataclass(frozen=True)
 class TraceState:
     """Everything the decisions depend on; changed only by returning a new state."""
 

@@ -241,7 +241,8 @@ def test_realign_start_takes_the_tangent_from_the_first_two_edges() -> None:
 def test_the_paper_preset_is_the_default_settings_with_no_rules() -> None:
     assert PAPER.rules == () and PAPER.settings == PolicySettings()
     assert [rule.name for rule in IMPROVED.rules] == [
-        "contact_gate", "turn_recovery", "retake_unbracketed", "skip_explained", "arc_exploration",
+        "measure_noise", "contact_gate", "turn_recovery", "retake_unbracketed", "skip_explained",
+        "arc_exploration",
         "realign_start", "adaptive_tolerance"]
 
 
@@ -285,3 +286,15 @@ def test_the_sensor_turns_at_most_its_limit_between_two_moves() -> None:
     hairpin = _state((0, 0), (0, 5), (1, 0))  # the last step went back down: a 180° turn
     action = core.explore(hairpin, PAPER)
     assert math.degrees(action.frame.theta - hairpin.theta) == pytest.approx(-85.0)
+
+
+def test_measure_noise_takes_the_reference_pose_again_and_pools_the_scatter() -> None:
+    rng = np.random.default_rng(4)
+    truth = rng.normal(size=254) * 5
+    taps = [truth + rng.normal(scale=1.5, size=254) for _ in range(3)]
+    assert core.reference_taps(PAPER) == 1 and core.reference_taps(IMPROVED) == 3
+    measured = core.calibrate(IMPROVED, taps)
+    assert measured.sigma_n_px == pytest.approx(1.5, rel=0.1)
+    np.testing.assert_allclose(measured.reference, np.mean(taps, axis=0))
+    paper = core.calibrate(PAPER, taps[:1])
+    assert paper.sigma_n_px is None and np.array_equal(paper.reference, taps[0])
