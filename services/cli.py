@@ -19,6 +19,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "offline": ("experiments.cli_offline", "the paper's offline test (Table I)"),
     "paper": ("experiments.cli_paper", "every experiment of the paper beside its figures"),
     "schema": ("services.cli_schema", "regenerate docs/schema/*.json and docs/protocol.md's tables"),
+    "status": ("services.cli_status", "list every service live on the bus, by rig"),
 }
 
 

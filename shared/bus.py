@@ -27,7 +27,7 @@ from typing import Any, Literal, TypeVar
 import zenoh
 
 from shared import keys
-from shared.config import from_env
+from shared.config import from_env, rig_name
 from shared.errors import (
     BusError,
     ConfigError,
@@ -157,6 +157,19 @@ def _zenoh_message(exc: zenoh.ZError) -> str:
 def default_instance() -> str:
     host = "".join(c if c.isalnum() or c in "_.-" else "-" for c in socket.gethostname())[:40] or "host"
     return f"{host}-{os.getpid()}"
+
+
+def token_rig(service: str, rig: str | None = None) -> str | None:
+    """The rig of ``service``'s liveliness token: ``rig`` if given; else EDGETRACE_RIG (the rig the process
+    serves, as its keys use) for the rig services of shared.keys.RIG_SERVICES, and none for the others."""
+    if rig is not None:
+        return rig
+    return rig_name() if service in keys.RIG_SERVICES else None
+
+
+def alive_key(service: str, instance: str | None = None, rig: str | None = None) -> str:
+    """The key ``Bus.announce(service, instance, rig=rig)`` declares in this process."""
+    return keys.alive(service, instance or default_instance(), rig=token_rig(service, rig))
 
 
 class Bus:
@@ -309,17 +322,24 @@ class Bus:
 
         self._entities.append(self.session.declare_subscriber(key, on_sample))
 
-    def announce(self, service: str, instance: str | None = None) -> str:
-        """Declare this process's liveliness token; returns its key."""
-        key = keys.alive(service, instance or default_instance())
+    def announce(self, service: str, instance: str | None = None, *, rig: str | None = None) -> str:
+        """Declare this process's liveliness token; returns its key. ``rig``: see ``token_rig`` (a rig
+        service takes EDGETRACE_RIG unless told; a tool's token is rig-less unless given one)."""
+        key = alive_key(service, instance, rig)
         self._entities.append(self.session.liveliness().declare_token(key))
         return key
 
     def alive(self, timeout_s: float = 2.0) -> list[keys.AliveKey]:
-        """Every liveliness token currently declared under the edgetrace prefix."""
-        found = [keys.parse_alive(str(r.ok.key_expr)) for r in
-                 self.session.liveliness().get(keys.alive_all(), timeout=timeout_s) if r.ok is not None]
-        return sorted(set(found), key=lambda a: (a.service, a.instance))
+        """Every liveliness token currently declared under the edgetrace prefix, rig-less ones first, then
+        by rig, service and instance. Tokens that are not edgetrace's layout are left out."""
+        found: set[keys.AliveKey] = set()
+        for reply in self.session.liveliness().get(keys.alive_all(), timeout=timeout_s):
+            if reply.ok is not None:
+                try:
+                    found.add(keys.parse_alive(str(reply.ok.key_expr)))
+                except EdgetraceError:
+                    log.debug("ignored a foreign liveliness token %s", reply.ok.key_expr)
+        return sorted(found, key=lambda a: (a.rig or keys.NO_RIG, a.service, a.instance))
 
     def watch_alive(self, callback: Callable[[keys.AliveKey, bool], None]) -> None:
         """Call ``callback(token, present)`` for every liveliness token already declared and every
@@ -341,20 +361,27 @@ class Bus:
         sub = self.session.liveliness().declare_subscriber(keys.alive_all(), on_token, history=True)
         self._entities.append(sub)
 
-    def wait_alive(self, services: Iterable[str], timeout_s: float = 30.0) -> set[str]:
-        """Block until every service named has a liveliness token; return them. Raises RequestTimeout."""
+    def wait_alive(self, services: Iterable[str], timeout_s: float = 30.0, *,
+                   rig: str | None = None) -> set[str]:
+        """Block until every service named has a liveliness token; return them. Raises RequestTimeout.
+
+        ``rig``: only that rig's tokens count, and rig-less ones (the model server serves every rig), so
+        ``wait_alive(["sim", "pins", "model"], rig="a")`` waits for what a run on rig a needs; None: any
+        rig's token counts."""
         wanted = set(services)
+        if rig is not None:
+            keys.check_name(rig, "rig")
         present: set[str] = set()
         changed = threading.Condition()
 
         def on_token(sample: zenoh.Sample) -> None:
             with changed:
                 try:
-                    name = keys.parse_alive(str(sample.key_expr)).service
+                    token = keys.parse_alive(str(sample.key_expr))
                 except EdgetraceError:
                     return
-                if sample.kind == zenoh.SampleKind.PUT:
-                    present.add(name)
+                if sample.kind == zenoh.SampleKind.PUT and (rig is None or token.rig in (None, rig)):
+                    present.add(token.service)
                 changed.notify_all()
 
         sub = self.session.liveliness().declare_subscriber(keys.alive_all(), on_token, history=True)
@@ -362,7 +389,8 @@ class Bus:
             with changed:
                 if not changed.wait_for(lambda: wanted <= present, timeout=timeout_s):
                     missing = sorted(wanted - present)
-                    raise RequestTimeout(f"services not alive after {timeout_s} s: {missing}")
+                    where = f" on rig {rig}" if rig is not None else ""
+                    raise RequestTimeout(f"services not alive{where} after {timeout_s} s: {missing}")
         finally:
             sub.undeclare()
         return wanted

@@ -15,7 +15,13 @@ Layout (``{prefix}`` is ``edgetrace/@v1``):
     {prefix}/bench/{name}                                queryable: benchmark echo (edgetrace bench)
     {prefix}/rig/{rig}/coordinator/{run|status}          queryables of the coordinator (start a run, state)
     {prefix}/rig/{rig}/coordinator/progress              publications: one per step of a run
-    {prefix}/@alive/{service}/{instance}                 liveliness tokens
+    {prefix}/@alive/{rig}/{service}/{instance}           liveliness tokens
+
+Liveliness tokens carry the rig, so several rigs can share one router and a tool can tell whose ``pins``
+is up: the services that serve or drive one rig (RIG_SERVICES: sim, arm, pins, coordinator, and
+``edgetrace run``) announce ``@alive/{rig}/{service}/{instance}``; the rig-less ones (RIGLESS_SERVICES:
+the model server, the router; and any tool by default) announce ``@alive/-/{service}/{instance}``.
+``-`` (NO_RIG) can never be a rig's name (a name starts with a letter or digit), so the two never meet.
 """
 
 from __future__ import annotations
@@ -125,11 +131,24 @@ def bench(name: str) -> str:
     return f"{PREFIX}/bench/{check_name(name, 'bench name')}"
 
 
-def alive(service: str, instance: str = "*") -> str:
-    """Liveliness token key; ``instance='*'`` gives a selector for every instance of ``service``."""
-    seg = "*" if instance == "*" else check_name(instance, "instance")
+NO_RIG = "-"
+"""The rig segment of a rig-less service's liveliness token: never a valid rig name."""
+RIG_SERVICES = frozenset({"sim", "arm", "pins", "coordinator", "run"})
+"""Services that serve or drive one rig: their tokens must name it."""
+RIGLESS_SERVICES = frozenset({"model", "router"})
+"""Services that serve every rig: their tokens must not name one."""
+
+
+def alive(service: str, instance: str = "*", *, rig: str | None = None) -> str:
+    """Liveliness token key of ``service`` on ``rig`` (None: rig-less, segment NO_RIG). ``'*'`` in any
+    segment gives a selector: ``alive("*", rig="a")`` is every token of rig a. Raises InvalidName for a
+    rig service without a rig or a rig-less service with one (a token nobody would look for)."""
     svc = "*" if service == "*" else check_name(service, "service")
-    return f"{PREFIX}/@alive/{svc}/{seg}"
+    seg = "*" if instance == "*" else check_name(instance, "instance")
+    where = NO_RIG if rig is None else "*" if rig == "*" else check_name(rig, "rig")
+    if rig != "*":
+        _check_rig_of(svc, rig)
+    return f"{PREFIX}/@alive/{where}/{svc}/{seg}"
 
 
 def alive_all() -> str:
@@ -138,8 +157,16 @@ def alive_all() -> str:
 
 @dataclass(frozen=True)
 class AliveKey:
+    """One liveliness token: its rig (None for a rig-less service), service and instance."""
+
+    rig: str | None
     service: str
     instance: str
+
+    @property
+    def key(self) -> str:
+        """The token's key expression (what ``alive`` builds and ``parse_alive`` reads)."""
+        return alive(self.service, self.instance, rig=self.rig)
 
 
 @dataclass(frozen=True)
@@ -149,8 +176,22 @@ class ModelKey:
 
 
 def parse_alive(key: str) -> AliveKey:
-    parts = _split(key, f"{PREFIX}/@alive/", 2)
-    return AliveKey(check_name(parts[0], "service"), check_name(parts[1], "instance"))
+    """The token of a ``@alive/{rig}/{service}/{instance}`` key; InvalidName for anything else."""
+    parts = _split(key, f"{PREFIX}/@alive/", 3)
+    rig = None if parts[0] == NO_RIG else check_name(parts[0], "rig")
+    service = check_name(parts[1], "service")
+    _check_rig_of(service, rig)
+    return AliveKey(rig, service, check_name(parts[2], "instance"))
+
+
+def _check_rig_of(service: str, rig: str | None) -> None:
+    """A rig service's token names its rig; a rig-less service's does not."""
+    if rig is None and service in RIG_SERVICES:
+        raise InvalidName(f"{service} serves one rig: its liveliness token must name the rig "
+                          f"(@alive/{{rig}}/{service}/...), not {NO_RIG!r}")
+    if rig is not None and service in RIGLESS_SERVICES:
+        raise InvalidName(f"{service} serves every rig: its liveliness token has {NO_RIG!r} for the rig "
+                          f"(@alive/{NO_RIG}/{service}/...), not {rig!r}")
 
 
 def parse_model(key: str) -> ModelKey:

@@ -8,7 +8,7 @@ holder). Stop is always accepted from anyone. The lease ends on release, or when
 without a lease_id are served as before (manual jogging tools); a request carrying a lease_id that is not
 held is refused, so a holder that lost its lease (the arm server restarted) finds out at its next motion.
 
-    with rig_lease(bus, rig, holder_name("edgetrace run"), bus.announce("run")) as lease_id:
+    with rig_lease(bus, rig, holder_name("edgetrace run"), bus.announce("run", rig=rig)) as lease_id:
         bus.request(keys.arm(rig, ArmOp.TAP), TapRequest(pose=pose, lease_id=lease_id), TapReply)
 """
 
@@ -70,7 +70,7 @@ class LeaseTable:
 
     def on_alive(self, token: keys.AliveKey, present: bool) -> None:
         """Track liveliness tokens; free the lease when its holder's token goes."""
-        key = keys.alive(token.service, token.instance)
+        key = token.key
         with self._changed:
             if present:
                 self._present.add(key)

@@ -209,9 +209,11 @@ ENDPOINTS: tuple[Endpoint, ...] = (
     Endpoint(keys.bench, "queryable", "`edgetrace bench` (`python -m services.bench_bus`, only while the "
              "bench runs)", "echo 254 taxels back negated (bus round-trip benchmark)", TaxelsEcho, TaxelsEcho,
              fixed={"name": "echo"}),
-    Endpoint(keys.alive, "liveliness", "every service, under its service name", "liveliness token: present "
-             "while the process runs (service names: router, model, pins, sim, arm, coordinator, bench-echo; "
-             "instance: host-pid unless EDGETRACE_INSTANCE is set)"),
+    Endpoint(keys.alive, "liveliness", "every service, under its rig and service name", "liveliness token: "
+             "present while the process runs. rig: the rig a rig service serves or drives (sim, arm, pins, "
+             "coordinator, run: `edgetrace run`), `-` for the rig-less ones (router, model, bench-echo, "
+             "tools); instance: host-pid unless EDGETRACE_INSTANCE is set. `edgetrace/@v1/@alive/a/**` is "
+             "rig a's services; `edgetrace status` lists them all"),
 )
 
 SELECTORS: dict[Callable[[], str], str] = {

@@ -95,8 +95,9 @@ class LeaseRequest(Message):
         try:
             keys.parse_alive(self.alive_key)
         except EdgetraceError as exc:
-            shape = keys.alive("service", "instance")
-            raise ValueError(f"alive_key must be a liveliness token key ({shape}); {exc}") from None
+            shape = keys.alive("service", "instance", rig="rig")
+            raise ValueError(f"alive_key must be a liveliness token key ({shape}, rig '{keys.NO_RIG}' for a"
+                             f" rig-less holder); {exc}") from None
 
 
 class LeaseReply(Message):

@@ -16,8 +16,7 @@ import threading
 from collections.abc import Callable
 from typing import Any
 
-from shared import keys
-from shared.bus import Bus, BusConfig, default_instance
+from shared.bus import Bus, BusConfig, alive_key, default_instance
 
 log = logging.getLogger(__name__)
 
@@ -47,8 +46,9 @@ def instance_name() -> str:
 
 
 def token_key(service: str) -> str:
-    """The liveliness key ``run_service`` announces for ``service`` in this process."""
-    return keys.alive(service, instance_name())
+    """The liveliness key ``run_service`` announces for ``service`` in this process: under EDGETRACE_RIG
+    for a rig service (shared.keys.RIG_SERVICES), rig-less for the others."""
+    return alive_key(service, instance_name())
 
 
 def run_service(
@@ -72,7 +72,7 @@ def run_service(
         closer = None
         try:
             closer = setup(bus)
-            token = bus.announce(service, instance_name())
+            token = bus.announce(service, instance_name())  # the key token_key(service) gives
             log.info("%s ready (%s)", service, token)
             stop.wait()
         finally:

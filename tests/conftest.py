@@ -12,6 +12,7 @@ from pathlib import Path
 import pytest
 
 from shared.bus import Bus, BusConfig
+from shared.config import rig_name
 from shared.router import free_port
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -38,12 +39,13 @@ class Router:
         self, module: str, *args: str, wait_for: str | None = None, **env: str
     ) -> subprocess.Popen[bytes]:
         """Start ``python -m module`` joined to this router; with ``wait_for``, block until that
-        service's liveliness token appears."""
-        proc = subprocess.Popen([sys.executable, "-m", module, *args], env=self.env(**env), cwd=ROOT)
+        service's liveliness token appears on the process's rig (EDGETRACE_RIG, or rig-less)."""
+        full = self.env(**env)
+        proc = subprocess.Popen([sys.executable, "-m", module, *args], env=full, cwd=ROOT)
         self.children.append(proc)
         if wait_for:
             with Bus(self.config) as bus:
-                bus.wait_alive([wait_for], timeout_s=60.0)
+                bus.wait_alive([wait_for], timeout_s=60.0, rig=rig_name(full))
         return proc
 
 

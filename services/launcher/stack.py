@@ -34,7 +34,7 @@ from services.launcher.restart import RestartPolicy
 from services.launcher.secure import config_for, identity_config, router_config
 from shared.bus import Bus, BusConfig
 from shared.errors import EdgetraceError
-from shared.keys import AliveKey, alive
+from shared.keys import AliveKey
 from shared.router import free_port
 
 STOP_TIMEOUT_S = 5.0
@@ -115,11 +115,11 @@ class _Tokens:
 
     def on_token(self, token: AliveKey, present: bool) -> None:
         with self.changed:
-            instances = self.present.setdefault(token.service, set())
+            tokens = self.present.setdefault(token.service, set())  # their keys, by service
             if present:
-                instances.add(token.instance)
+                tokens.add(token.key)
             else:
-                instances.discard(token.instance)
+                tokens.discard(token.key)
             self.changed.notify_all()
 
     def up(self, service: str) -> bool:
@@ -127,10 +127,10 @@ class _Tokens:
 
     def key(self, service: str, pid: int) -> str | None:
         """The token of ``service`` whose instance is that pid (``host-pid``), else any of its tokens."""
-        instances = sorted(self.present.get(service, ()))
-        mine = [i for i in instances if i.endswith(f"-{pid}")]
-        chosen = mine or instances
-        return alive(service, chosen[0]) if chosen else None
+        tokens = sorted(self.present.get(service, ()))
+        mine = [t for t in tokens if t.endswith(f"-{pid}")]
+        chosen = mine or tokens
+        return chosen[0] if chosen else None
 
 
 class LocalStack:

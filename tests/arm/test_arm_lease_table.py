@@ -11,12 +11,12 @@ from shared import keys
 from shared.errors import Conflict, NotFound
 from shared.lease import LeaseTable, holder_name
 
-RUN = keys.AliveKey("run", "host-101")
-COORD = keys.AliveKey("coordinator", "host-202")
+RUN = keys.AliveKey("sim", "run", "host-101")
+COORD = keys.AliveKey("sim", "coordinator", "host-202")
 
 
 def key(token: keys.AliveKey) -> str:
-    return keys.alive(token.service, token.instance)
+    return token.key
 
 
 @pytest.fixture
@@ -73,7 +73,7 @@ def test_the_lease_goes_with_its_holders_token_and_only_with_it(table):
 
 def test_an_acquire_waits_for_a_token_declared_a_moment_before():
     table = LeaseTable(token_wait_s=30.0)
-    late = keys.AliveKey("run", "host-303")
+    late = keys.AliveKey("sim", "run", "host-303")
     got: list[str] = []
     waiter = threading.Thread(target=lambda: got.append(table.acquire("late", key(late)).holder))
     waiter.start()
@@ -84,8 +84,8 @@ def test_an_acquire_waits_for_a_token_declared_a_moment_before():
 
 def test_an_acquire_without_a_token_is_refused():
     table = LeaseTable(token_wait_s=0.05)
-    with pytest.raises(NotFound, match="no liveliness token at edgetrace/@v1/@alive/run/host-1") as info:
-        table.acquire("ghost", keys.alive("run", "host-1"))
+    with pytest.raises(NotFound, match="no liveliness token at edgetrace/@v1/@alive/sim/run/host-1") as info:
+        table.acquire("ghost", keys.alive("run", "host-1", rig="sim"))
     assert info.value.field == "alive_key" and table.held is None
 
 

@@ -96,9 +96,11 @@ def test_bad_rotation_limits_are_refused(per_move, total, says):
 
 
 @pytest.mark.parametrize(("holder", "alive_key", "field"), [
-    ("", "edgetrace/@v1/@alive/run/host-1", "holder"),
-    ("run\n", "edgetrace/@v1/@alive/run/host-1", "holder"),
+    ("", "edgetrace/@v1/@alive/sim/run/host-1", "holder"),
+    ("run\n", "edgetrace/@v1/@alive/sim/run/host-1", "holder"),
     ("run", "edgetrace/@v1/@alive/**", "alive_key"),
+    ("run", "edgetrace/@v1/@alive/run/host-1", "alive_key"),
+    ("run", "edgetrace/@v1/@alive/-/run/host-1", "alive_key"),
     ("run", "edgetrace/@v1/rig/sim/arm/tap", "alive_key"),
 ])
 def test_a_lease_request_checks_its_holder_and_token_key(holder, alive_key, field):

@@ -15,8 +15,39 @@ def test_model_key_round_trip(op: keys.ModelOp) -> None:
     assert keys.parse_model(key) == keys.ModelKey("circle-1.v2", op)
 
 
-def test_alive_key_round_trip() -> None:
-    assert keys.parse_alive(keys.alive("model", "host-42")) == keys.AliveKey("model", "host-42")
+@pytest.mark.parametrize(("rig", "service"), [(None, "model"), (None, "router"), (None, "lease-tool"),
+                                            ("a", "pins"), ("irb120", "arm"), ("b.2", "coordinator"),
+                                            ("a", "run"), ("a", "lease-tool")])
+def test_alive_key_round_trip(rig: str | None, service: str) -> None:
+    key = keys.alive(service, "host-42", rig=rig)
+    token = keys.parse_alive(key)
+    assert token == keys.AliveKey(rig, service, "host-42") and token.key == key
+    assert key == f"{keys.PREFIX}/@alive/{rig or '-'}/{service}/host-42"
+
+
+def test_rig_services_name_their_rig_and_rigless_ones_do_not() -> None:
+    for service in keys.RIG_SERVICES:
+        with pytest.raises(InvalidName, match=f"{service} serves one rig"):
+            keys.alive(service, "host-1")
+        with pytest.raises(InvalidName, match="must name the rig"):
+            keys.parse_alive(f"{keys.PREFIX}/@alive/-/{service}/host-1")
+    for service in keys.RIGLESS_SERVICES:
+        with pytest.raises(InvalidName, match=f"{service} serves every rig"):
+            keys.alive(service, "host-1", rig="a")
+        with pytest.raises(InvalidName, match="serves every rig"):
+            keys.parse_alive(f"{keys.PREFIX}/@alive/a/{service}/host-1")
+
+
+@pytest.mark.parametrize("key", [
+    f"{keys.PREFIX}/@alive/model/host-1",  # the layout before tokens carried the rig
+    f"{keys.PREFIX}/@alive/a/pins/host-1/x",
+    f"{keys.PREFIX}/@alive/*/pins/host-1",
+    f"{keys.PREFIX}/@alive/--/pins/host-1",
+    f"{keys.PREFIX}/rig/a/pins/host-1",
+])
+def test_parse_alive_refuses_what_alive_does_not_build(key: str) -> None:
+    with pytest.raises(InvalidName):
+        keys.parse_alive(key)
 
 
 @pytest.mark.parametrize("tap_id", [0, 7, 123456])
@@ -27,7 +58,9 @@ def test_tap_taxels_key_round_trip(tap_id: int) -> None:
 def test_wildcards_only_where_declared() -> None:
     assert keys.tap_taxels("sim").endswith("/tactip/taps/*")
     assert keys.model("*", "predict") == f"{keys.PREFIX}/model/*/predict"
-    assert keys.alive("*") == f"{keys.PREFIX}/@alive/*/*"
+    assert keys.alive("*") == f"{keys.PREFIX}/@alive/-/*/*"
+    assert keys.alive("*", rig="a") == f"{keys.PREFIX}/@alive/a/*/*"
+    assert keys.alive("pins", rig="*") == f"{keys.PREFIX}/@alive/*/pins/*"
 
 
 def test_every_rig_key_is_under_its_rig() -> None:

@@ -22,7 +22,7 @@ from services.launcher.restart import RestartPolicy
 from services.launcher.stack import LocalStack, Process, StackError
 from services.launcher.state import Recorded, StackState
 from shared.bus import Bus
-from shared.keys import alive
+from shared.keys import parse_alive
 from shared.messages import Array
 
 pytestmark = pytest.mark.integration
@@ -70,7 +70,7 @@ def test_stack_starts_in_order_serves_and_stops_everything(tmp_path: Path, two_s
         assert [p.name for p in stack.processes] == ["router", "alpha", "beta"]
         statuses = stack.statuses()
         assert all(s.running for s in statuses)
-        assert all(s.key == alive(s.name, s.key.rsplit("/", 1)[1]) for s in statuses if s.key)
+        assert all(parse_alive(s.key).service == s.name for s in statuses if s.key)
         assert all(s.key is not None and s.key.endswith(f"-{s.pid}") for s in statuses)
         table = stack.table()
         assert all(str(s.pid) in table and s.key in table for s in statuses if s.key)

@@ -120,6 +120,6 @@ def test_live_replies_match_the_schemas_and_wildcards_act_as_documented(router: 
         assert [m["name"] for m in msgpack.unpackb(listed[0].payload.to_bytes())["models"]] == ["contour"]
         tokens = [str(r.ok.key_expr) for r in session.liveliness().get("edgetrace/@v1/@alive/**", timeout=5.0)
                   if r.ok is not None]
-        assert any(t.startswith("edgetrace/@v1/@alive/model/") for t in tokens)
+        assert any(t.startswith("edgetrace/@v1/@alive/-/model/") for t in tokens)  # rig-less
         hidden = session.liveliness().get("edgetrace/@v1/**", timeout=5.0)
         assert [r for r in hidden if r.ok is not None] == []
