@@ -245,7 +245,7 @@ def _samples() -> list[Message]:
         LabelLineRequest(taxels=line, positions_mm=k3, predict_within_mm=5.0),
         LabelsReply(edge_mm=0.5, bracketed=True, revision=2, r_mm=k3, dissimilarity=k3, predicted_r_mm=k3),
         UnwindRequest(turns=-1, lease_id="lease-1"), ClearRequest(lease_id="lease-1"),
-        LeaseRequest(holder="edgetrace run@host pid 1", alive_key=keys.alive("run", "host-1")),
+        LeaseRequest(holder="edgetrace run@host pid 1", alive_key=keys.alive("run", "host-1", rig="sim")),
         LeaseReply(lease_id="lease-1", holder="edgetrace run@host pid 1"), ReleaseRequest(lease_id="lease-1"),
         decode(document, ModelDocument),
     ]
