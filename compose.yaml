@@ -49,6 +49,7 @@ services:
       EDGETRACE_MODEL_STORE_DIR: /data/models
     volumes:
       - models:/data/models
+    # healthchecks look for the service's token on this stack's rig (EDGETRACE_RIG); the model's is rig-less
     healthcheck:
       test: ["CMD", "python", "-m", "services.launcher.health", "model"]
       interval: 15s

@@ -29,7 +29,7 @@ from shared.coordinator_messages import RunProgress, RunReply, RunRequest
 from shared.errors import RemoteError
 from shared.rig_messages import Frame, TapEvent, TapTaxels, TaxelsRequest
 
-pytestmark = pytest.mark.integration
+pytestmark = [pytest.mark.integration, pytest.mark.timeout(600)]
 ROOT = Path(__file__).resolve().parents[2]
 RIG_SERVICES = ["sim", "pins", "coordinator"]
 
