@@ -20,6 +20,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "paper": ("experiments.cli_paper", "every experiment of the paper beside its figures"),
     "robustness": ("experiments.cli_robustness", "the policy on random sensors and shapes, both presets"),
     "schema": ("services.cli_schema", "regenerate docs/schema/*.json and docs/protocol.md's tables"),
+    "status": ("services.cli_status", "list every service live on the bus, by rig"),
 }
 
 
