@@ -113,8 +113,7 @@ class RunRecord:
         """Write run.json and taps.npz into ``out_dir`` (created if needed); returns the json path."""
         out = Path(out_dir)
         out.mkdir(parents=True, exist_ok=True)
-        width = len(self.taps[0].taxels) if self.taps else 0
-        taxels = np.array([t.taxels for t in self.taps], dtype=float).reshape(-1, width)
+        taxels = np.array([t.taxels for t in self.taps], dtype=float) if self.taps else np.zeros((0, 0))
         np.savez_compressed(out / RECORD_NPZ, taxels=taxels, commanded=_poses(self.taps, "commanded"),
                             reached=_poses(self.taps, "reached"), edges=self.edge_points())
         doc = self._header()

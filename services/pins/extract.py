@@ -1,6 +1,6 @@
 """One tap's frames → 2P taxels, as the authors' code did: pin displacement relative to the tap's first
 frame, taken at the frame where the mean displacement over the pins peaks, laid out [dx(P), dy(P)] in the
-tracker's canonical order. P is the sensor's pin count, read from the neutral frame (127 on the paper's
+tracker's canonical order; each frame's camera shake, measured on the rim (register.py), is taken out. P is the sensor's pin count, read from the neutral frame (127 on the paper's
 tip: 254 taxels).
 
 Lost pins (the policy): a frame showing fewer than ``min_pins`` pins fails the tap with TooFewPins naming
@@ -18,6 +18,7 @@ import numpy as np
 
 from services.pins.detect import Detector, make_detector
 from services.pins.errors import BadFrame, NoFrames, TooFewPins
+from services.pins.register import RimRegistration
 from services.pins.settings import DetectorSettings, TrackSettings
 from services.pins.tracker import PinSequence, PinTracker
 
@@ -68,6 +69,8 @@ class TapExtractor:
         self.tracker = PinTracker(self.detector.detect(image), gate_px=self.track_settings.gate_px,
                                   previous=previous, expected=self.track_settings.pins)
         self.min_pins = self.track_settings.min_pins_for(self.pins)
+        self.registration = (RimRegistration(image, self.neutral_pins) if self.track_settings.register_rim
+                             else None)
         if self.min_pins > self.pins:
             raise TooFewPins(f"EDGETRACE_PINS_MIN_PINS is {self.min_pins} but the neutral frame shows a "
                              f"{self.pins}-pin sensor: every tap would fail", field="neutral")
@@ -102,6 +105,7 @@ class TapTrack:
         self.label = label
         self._sequence: PinSequence = extractor.tracker.sequence()
         self._positions: list[np.ndarray] = []
+        self._shifts: list[np.ndarray] = []
 
     @property
     def frames(self) -> int:
@@ -118,6 +122,8 @@ class TapTrack:
             raise TooFewPins(f"{where}: found {found} of {ex.pins} pins, fewer than the {ex.min_pins} "
                              "needed (EDGETRACE_PINS_MIN_PINS)", field="image")
         self._positions.append(pins)
+        reg = ex.registration
+        self._shifts.append(reg.shift(image) if reg is not None else np.zeros(2))
         return pins
 
     def result(self) -> TapResult:
@@ -126,7 +132,7 @@ class TapTrack:
             raise NoFrames(f"{self.label} has no frames: nothing to extract")
         positions = np.stack(self._positions)
         lost = ~np.isfinite(positions[:, :, 0])
-        filled = _fill_in_time(positions, lost, self.label)
+        filled = _fill_in_time(positions, lost, self.label) - np.stack(self._shifts)[:, None, :]
         disp = filled - filled[0]
         peak = int(np.argmax(np.linalg.norm(disp, axis=2).mean(axis=1)))
         taxels = np.concatenate([disp[peak, :, 0], disp[peak, :, 1]]).astype(np.float64)

@@ -61,6 +61,9 @@ class TrackSettings:
     min_pins: int = 0
     blank_contrast: int = 20
     saturated_fraction: float = 0.3
+    register_rim: bool = True
+    """Subtract each frame's camera shake, measured on the dome's rim outside the pins (register.py);
+    off where the rim is not in view (then the shift is taken as zero anyway)."""
 
     def __post_init__(self) -> None:
         if self.gate_px < 0:
@@ -72,12 +75,13 @@ class TrackSettings:
             raise ValueError(f"EDGETRACE_PINS_MIN_PINS must be 0 (auto) or 1..EDGETRACE_PINS_PINS; "
                              f"got {self.min_pins} instead")
 
-    def min_pins_for(self, pins: int) -> int:
-        """Fewest pins a frame of a ``pins``-pin sensor may show: the setting, or MIN_PINS_SHARE of them."""
-        return self.min_pins if self.min_pins else math.ceil(MIN_PINS_SHARE * pins)
         if not 0.0 < self.saturated_fraction <= 1.0:
             raise ValueError("EDGETRACE_PINS_SATURATED_FRACTION must be in (0, 1]; "
                              f"got {self.saturated_fraction} instead")
+
+    def min_pins_for(self, pins: int) -> int:
+        """Fewest pins a frame of a ``pins``-pin sensor may show: the setting, or MIN_PINS_SHARE of them."""
+        return self.min_pins if self.min_pins else math.ceil(MIN_PINS_SHARE * pins)
 
 
 @dataclasses.dataclass(frozen=True)
