@@ -12,6 +12,7 @@ import sys
 COMMANDS: dict[str, tuple[str, str]] = {
     "up": ("services.launcher.cli_up", "start the local stack from compose.yaml (no Docker needed)"),
     "down": ("services.launcher.cli_down", "stop a local stack started by 'edgetrace up'"),
+    "status": ("services.launcher.cli_status", "list the local stacks 'edgetrace up' runs"),
     "secure": ("services.launcher.secure", "make the certificates, passwords and configs of a secure bus"),
     "bench": ("services.bench", "run the benchmarks; write DIR/bench.json"),
     "model": ("services.model.cli", "query a model server: list, info, predict, export, import, reset"),

@@ -57,6 +57,15 @@ def _stop(proc: subprocess.Popen[bytes]) -> None:
             proc.wait()
 
 
+@pytest.fixture(autouse=True)
+def edgetrace_home(tmp_path_factory: pytest.TempPathFactory, monkeypatch: pytest.MonkeyPatch) -> Path:
+    """Each test's own launcher folder (stack state files, volumes, stack logs): nothing a test starts
+    writes into the checkout's .edgetrace/ or runs/, where 'make up' and 'make demo' keep theirs."""
+    home = tmp_path_factory.mktemp("edgetrace-home")
+    monkeypatch.setenv("EDGETRACE_HOME", str(home))
+    return home
+
+
 @pytest.fixture
 def router() -> Iterator[Router]:
     """A Python zenoh router on a free loopback port, and cleanup of every process spawned through it."""

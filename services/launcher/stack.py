@@ -26,12 +26,16 @@ import subprocess
 import sys
 import threading
 import time
-from collections.abc import Callable, Iterable, Mapping
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from pathlib import Path
 
-from services.launcher.compose import DEFAULT_FILE, ROOT, ROUTER, Compose, Service, load
+from services.launcher.compose import DEFAULT_FILE, ROUTER, Compose, Service, load
+from services.launcher.datalock import DataLock
+from services.launcher.paths import runs_dir, volumes_dir
+from services.launcher.ports import busy
 from services.launcher.restart import RestartPolicy
 from services.launcher.secure import config_for, identity_config, router_config
+from services.launcher.state import holder_of
 from shared.bus import Bus, BusConfig
 from shared.errors import EdgetraceError
 from shared.keys import AliveKey, alive
@@ -134,7 +138,13 @@ class _Tokens:
 
 
 class LocalStack:
-    """A profile of compose.yaml as local processes; on exit all stop (reverse order, TERM then KILL)."""
+    """A profile of compose.yaml as local processes; on exit all stop (reverse order, TERM then KILL).
+
+    ``port`` fixes the router's loopback port (None: a free one); ``name`` picks the data folder
+    (paths.volumes_dir) unless ``data_dir`` is given, which the stack locks while it runs. ``base_env``
+    (default: this process's environment), ``cwd`` and ``exec_prefix`` (e.g. ``setpriv --reuid ...``)
+    let a test run the processes as a container would: another user, another folder, compose's env only.
+    """
 
     def __init__(
         self,
@@ -147,12 +157,24 @@ class LocalStack:
         timeout_s: float = 120.0,
         python: str = sys.executable,
         secure_dir: Path | str | None = None,
+        port: int | None = None,
+        name: str | None = None,
+        base_env: Mapping[str, str] | None = None,
+        cwd: Path | str | None = None,
+        exec_prefix: Sequence[str] = (),
     ) -> None:
         self.profile = profile
         self.compose_file = Path(compose_file).resolve()
         self.log_dir = Path(log_dir) if log_dir else None
-        self.data_dir = Path(data_dir) if data_dir else ROOT / ".edgetrace" / "volumes"
+        self.name = name
+        self.data_dir = Path(data_dir) if data_dir else volumes_dir(name)
+        self.port = port
+        if port is not None and not 0 < port < 65536:
+            raise StackError(f"--port must be in 1..65535; got {port}")
         self.env = dict(env or {})
+        self.base_env = dict(os.environ if base_env is None else base_env)
+        self.cwd = Path(cwd) if cwd else self.compose_file.parent
+        self.exec_prefix = list(exec_prefix)
         self.timeout_s = timeout_s
         self.python = python
         self.secure_dir = Path(secure_dir) if secure_dir else None
@@ -163,6 +185,7 @@ class LocalStack:
         self._bus: Bus | None = None
         self._tokens = _Tokens()
         self._stopped = False
+        self._lock: DataLock | None = None
 
     def __enter__(self) -> LocalStack:
         self.start()
@@ -185,11 +208,14 @@ class LocalStack:
         """Start the router, then each service once its dependencies are up; wait for every token."""
         compose = load(self.compose_file)
         services = compose.select(self.profile)
-        if self.log_dir is None:
-            self.log_dir = _new_run_dir(ROOT / "runs")
-        self.log_dir.mkdir(parents=True, exist_ok=True)
+        self._check_port()
+        self._lock = DataLock(self.data_dir, f"edgetrace stack {self.name or self.port or '(unnamed)'}")
         try:
+            if self.log_dir is None:
+                self.log_dir = _new_run_dir(runs_dir())
+            self.log_dir.mkdir(parents=True, exist_ok=True)
             self._start_router()
+            self._lock.note(f"edgetrace stack {self.name or self.port or '(unnamed)'} on {self.endpoint}")
             started: set[str] = set()
             for service in services:
                 self._wait_up([d for d in service.depends_on if d in started or d == ROUTER])
@@ -276,14 +302,26 @@ class LocalStack:
             self._bus.close()
         for proc in routers:
             terminate(proc.popen, _share(deadline, 1))
+        if self._lock is not None:
+            self._lock.release()
+
+    def local_path(self, service: str, value: str) -> str:
+        """``value`` (a path inside ``service``'s container) as the local folder its mount maps to."""
+        compose = load(self.compose_file)
+        return self._local_path(compose, compose.services[service], value)
+
+    def _check_port(self) -> None:
+        if self.port is not None and busy(self.port):
+            raise StackError(f"port {self.port} is already in use, by {holder_of(self.port)}; "
+                             "stop that or choose another '--port'")
 
     def _start_router(self) -> None:
         scheme = "tls" if self.secure_dir is not None else "tcp"
-        self.endpoint = f"{scheme}/127.0.0.1:{free_port()}"
+        self.endpoint = f"{scheme}/127.0.0.1:{self.port or free_port()}"
         cmd = [self.python, "-m", "shared.router", "--listen", self.endpoint]
         if self.secure_dir is not None:
             cmd += ["--config", str(router_config(self.secure_dir))]
-        env = {**os.environ, **_ONE_THREAD, "PYTHONUNBUFFERED": "1"}
+        env = {**self.base_env, **_ONE_THREAD, "PYTHONUNBUFFERED": "1"}
         self._spawn(ROUTER, cmd, env)
         self._bus = Bus(self.bus_config, workers=1)
         self._bus.watch_alive(self._tokens.on_token)
@@ -292,7 +330,7 @@ class LocalStack:
     def _spawn(self, name: str, cmd: list[str], env: Mapping[str, str]) -> None:
         assert self.log_dir is not None
         log = self.log_dir / f"{name}.log"
-        self.processes.append(Process.start(name, cmd, env, self.compose_file.parent, log))
+        self.processes.append(Process.start(name, [*self.exec_prefix, *cmd], env, self.cwd, log))
 
     def _command(self, service: Service) -> list[str]:
         cmd = list(service.command)
@@ -303,7 +341,7 @@ class LocalStack:
         return cmd
 
     def _service_env(self, compose: Compose, service: Service) -> dict[str, str]:
-        env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+        env = {**self.base_env, "PYTHONUNBUFFERED": "1"}
         mapped = {k: self._local_path(compose, service, v) for k, v in service.environment.items()}
         env.update(mapped)
         env["EDGETRACE_ZENOH_CONNECT"] = self.endpoint

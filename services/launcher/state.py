@@ -1,4 +1,5 @@
-"""The state file of a running ``edgetrace up``: who to stop, so ``edgetrace down`` works from any shell.
+"""The state files of running ``edgetrace up`` stacks, one per stack (paths.stacks_dir): who to stop, so
+``edgetrace down`` and ``edgetrace status`` work from any shell, and stacks side by side stay apart.
 
 Each pid is recorded with its start time (from /proc) so a pid reused by another program is never signalled.
 """
@@ -10,10 +11,9 @@ import json
 import os
 from pathlib import Path
 
-from services.launcher.compose import ROOT
+from services.launcher.paths import stacks_dir
+from services.launcher.ports import describe_holder
 from shared.errors import ConfigError
-
-DEFAULT_STATE = ROOT / ".edgetrace" / "stack.json"
 
 
 @dataclasses.dataclass(frozen=True)
@@ -34,6 +34,19 @@ class StackState:
     endpoint: str
     log_dir: str
     processes: list[Recorded]
+    name: str = ""
+    data_dir: str = ""
+    profile: str | None = None
+
+    @property
+    def port(self) -> int | None:
+        """The router's port, from its endpoint (``tcp/127.0.0.1:7447``)."""
+        tail = self.endpoint.rsplit(":", 1)[-1]
+        return int(tail) if tail.isdigit() else None
+
+    def running(self) -> list[Recorded]:
+        """The launcher and the processes of the stack still running."""
+        return [p for p in [self.launcher, *self.processes] if p.running()]
 
     def save(self, path: Path) -> None:
         path.parent.mkdir(parents=True, exist_ok=True)
@@ -50,9 +63,33 @@ class StackState:
                 endpoint=str(doc["endpoint"]),
                 log_dir=str(doc["log_dir"]),
                 processes=[Recorded(**p) for p in doc["processes"]],
+                name=str(doc.get("name") or path.stem),
+                data_dir=str(doc.get("data_dir") or ""),
+                profile=doc.get("profile"),
             )
         except (OSError, ValueError, KeyError, TypeError) as exc:
             raise ConfigError(f"{path} is not a stack state file: {exc}") from exc
+
+
+def stacks(folder: Path | None = None) -> list[tuple[Path, StackState]]:
+    """Every readable state file in ``folder`` (default paths.stacks_dir), by name; unreadable ones are
+    skipped (``edgetrace status`` names them)."""
+    found = []
+    for path in sorted((folder or stacks_dir()).glob("*.json")):
+        try:
+            found.append((path, StackState.load(path)))
+        except ConfigError:
+            continue
+    return found
+
+
+def holder_of(port: int) -> str:
+    """Who listens on ``port``: a running stack of ours by name, else what /proc shows."""
+    for _, state in stacks():
+        if state.port == port and state.running():
+            return (f"the stack {state.name!r} (edgetrace up, pid {state.launcher.pid}; "
+                    f"'edgetrace down --name {state.name}' stops it)")
+    return describe_holder(port)
 
 
 def record(name: str, pid: int) -> Recorded:

@@ -24,6 +24,7 @@ from services.launcher.state import Recorded, StackState
 from shared.bus import Bus
 from shared.keys import alive
 from shared.messages import Array
+from shared.router import free_port
 
 pytestmark = pytest.mark.integration
 HELPER = str(Path(__file__).resolve().parent / "stack_services.py")
@@ -217,7 +218,7 @@ def test_a_service_ignoring_sigterm_is_killed_within_the_stop_budget(tmp_path: P
 def _up_command(tmp_path: Path, compose: Path, state: Path) -> list[str]:
     """``edgetrace up`` on ``compose`` with its state, logs and data under ``tmp_path``."""
     return [sys.executable, "-m", "services.cli", "up", "--file", str(compose), "--state", str(state),
-            "--logs", str(tmp_path / "logs"), "--data", str(tmp_path / "data")]
+            "--logs", str(tmp_path / "logs"), "--data", str(tmp_path / "data"), "--port", str(free_port())]
 
 
 def _up(tmp_path: Path, compose: Path) -> tuple[subprocess.Popen[str], StackState]:
