@@ -1,4 +1,6 @@
 # One image for every Python service of compose.yaml (the command picks the service).
+# It runs as uid 10001 with the code read-only: HOME and MPLCONFIGDIR point into /tmp (a tmpfs under
+# compose), results and models go to the volumes /data/results and /data/models (docs/compose.md).
 FROM python:3.11-slim
 
 ENV PYTHONDONTWRITEBYTECODE=1 \
@@ -7,10 +9,12 @@ ENV PYTHONDONTWRITEBYTECODE=1 \
     PIP_DISABLE_PIP_VERSION_CHECK=1 \
     OMP_NUM_THREADS=1 \
     OPENBLAS_NUM_THREADS=1 \
-    MKL_NUM_THREADS=1
+    MKL_NUM_THREADS=1 \
+    HOME=/tmp \
+    MPLCONFIGDIR=/tmp/matplotlib
 
 RUN groupadd --system --gid 10001 edgetrace \
- && useradd --system --uid 10001 --gid edgetrace --home-dir /app --shell /usr/sbin/nologin edgetrace \
+ && useradd --system --uid 10001 --gid edgetrace --home-dir /tmp --no-create-home --shell /usr/sbin/nologin edgetrace \
  && mkdir -p /data/models /data/results \
  && chown -R edgetrace:edgetrace /data
 
@@ -25,7 +29,10 @@ RUN pip install -c constraints.txt -r /tmp/requirements.txt
 COPY shared ./shared
 COPY services ./services
 COPY sim ./sim
-RUN pip install --no-deps -c constraints.txt . && python -c "import shared, services, sim"
+COPY experiments ./experiments
+COPY compose.yaml compose.secure.yaml ./
+RUN pip install --no-deps -c constraints.txt . && python -c "import shared, services, sim, experiments" \
+ && rm -rf build *.egg-info
 
 USER edgetrace
 VOLUME ["/data/models", "/data/results"]

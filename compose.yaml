@@ -1,7 +1,11 @@
 # The edgetrace stack: a zenoh router and every service, one image for all Python services.
+# docs/compose.md has every command: bring it up, start a run, read the results, switch to the rig.
 #   docker compose --profile sim up     simulated rig (CI, laptops)
 #   docker compose --profile rig up     ABB IRB120 + USB camera (set EDGETRACE_ARM_HOST, EDGETRACE_PINS_SOURCE=usb)
+#   docker compose up                   NO rig: the model, pins and coordinator only; rig-check says so
 #   edgetrace up --profile sim          the same services as local processes, no Docker needed
+# The containers run as uid 10001 on a read-only root filesystem: they write only to the volumes
+# (/data/models, /data/results) and to a private /tmp (matplotlib's cache, MPLCONFIGDIR).
 # The router listens on every interface of the compose network only; the host sees it on loopback.
 # Plain tcp without authentication, for one machine. The secure bus (TLS, a password per service, access
 # control) is compose.secure.yaml on top: edgetrace secure init .edgetrace/secure, then
@@ -14,6 +18,9 @@ x-python-service: &python-service
   build: .
   init: true
   restart: unless-stopped
+  read_only: true
+  tmpfs:
+    - /tmp
   depends_on:
     router:
       condition: service_healthy
@@ -25,6 +32,7 @@ x-common-env: &common-env
   OMP_NUM_THREADS: "1"
   OPENBLAS_NUM_THREADS: "1"
   MKL_NUM_THREADS: "1"
+  MPLCONFIGDIR: /tmp/matplotlib
 
 services:
   router:
@@ -85,6 +93,7 @@ services:
       arm:
         condition: service_healthy
         required: false
+    working_dir: /data/results
     environment:
       <<: *common-env
       EDGETRACE_RESULTS_DIR: /data/results
@@ -124,6 +133,14 @@ services:
       timeout: 10s
       retries: 3
       start_period: 30s
+
+  # one-shot: exits 0 once a sim or arm joins the bus, else (plain 'docker compose up') says no rig runs
+  rig-check:
+    <<: *python-service
+    restart: "no"
+    command: ["python", "-m", "services.launcher.rigcheck", "--wait-s", "120"]
+    environment:
+      <<: *common-env
 
 volumes:
   models:

@@ -52,7 +52,8 @@ def run_local(stimulus: str, policy: Policy, seed: int, out_dir: str | Path, *,
     """One run of ``policy`` on the simulated ``stimulus``; scored, and written to ``out_dir``."""
     stim = load(stimulus)
     with SimRig(stim, seed=seed) as sim_rig:
-        record = RunRecord(settings={}, seed=seed, stimulus=stim.name, rig="local", model="local")
+        record = RunRecord(settings=policy.as_dict(), seed=seed, stimulus=stim.name, rig="local",
+                           model="local")
         follower = ContourFollower(LocalRig(sim_rig), OnlineModel(), policy, record=record,
                                    on_progress=on_progress)
         follower.run()

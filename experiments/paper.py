@@ -1,6 +1,10 @@
 """Every experiment of the paper on the simulated rig, repeated over seeds, and a report that puts our
 figures beside the paper's. Runs in process (the same policy, sim, extractor and model as the stack),
-optionally in parallel worker processes."""
+optionally in parallel worker processes.
+
+Resumable: each run is saved as it finishes (``runs/<label>_seed<k>/``: run.json, metrics.json, then the
+plot), and Table I after each seed (``offline.json``); a run whose folder lacks any of them, or was made with
+other settings, is run again, so an interrupted paper picks up where it stopped."""
 
 from __future__ import annotations
 
@@ -24,7 +28,13 @@ from experiments.paper_targets import (
     PAPER_TABLE_I,
 )
 from services.coordinator import presets
+from services.coordinator.record import RECORD_JSON
+from services.coordinator.runner import METRICS_JSON, PLOT_PNG
 from services.coordinator.scoring import TRACKED_MAX_ERROR_MM
+from shared.errors import EdgetraceError
+
+OFFLINE_JSON = "offline.json"
+_PNG_END = b"IEND\xaeB`\x82"  # the last chunk of every complete PNG file
 
 
 @dataclass(frozen=True)
@@ -62,12 +72,50 @@ class RunResult:
     plot: str
 
 
+def run_dir(out_root: Path | str, config: Config, seed: int) -> Path:
+    """Where the run of ``config`` with ``seed`` keeps its record, metrics and plot."""
+    return Path(out_root) / "runs" / f"{config.label}_seed{seed}"
+
+
+def _policy(config: Config, preset: str) -> presets.Policy:
+    return presets.preset(preset, step_mm=config.step_mm, taps_per_line=config.taps_per_line)
+
+
+def saved_result(out_root: Path, config: Config, seed: int, preset: str) -> RunResult | None:
+    """The result of a run that finished under ``out_root`` with these settings (record, metrics and plot
+    all written: the plot is the last), else None: that run is still to do."""
+    folder = run_dir(out_root, config, seed)
+    try:
+        if not (folder / PLOT_PNG).read_bytes().endswith(_PNG_END):
+            return None  # cut short while the plot was written
+        metrics = json.loads((folder / METRICS_JSON).read_text())
+        record = json.loads((folder / RECORD_JSON).read_text())
+    except (OSError, ValueError):
+        return None
+    wanted = json.loads(json.dumps(_policy(config, preset).as_dict()))
+    if record.get("settings") != wanted or record.get("seed") != seed or not isinstance(metrics, dict):
+        return None
+    return RunResult(config.label, config.stimulus, config.step_mm, config.taps_per_line, seed, metrics,
+                     str(folder / PLOT_PNG))
+
+
+def saved_results(out_root: Path, seeds: int, preset: str,
+                  configs: Iterable[Config] = CONFIGS) -> dict[tuple[str, int], RunResult]:
+    """Every finished run under ``out_root`` that ``run_online`` would otherwise do, by (label, seed)."""
+    found = {}
+    for c in configs:
+        for seed in range(seeds):
+            if (result := saved_result(out_root, c, seed, preset)) is not None:
+                found[(c.label, seed)] = result
+    return found
+
+
 def run_one(config: Config, seed: int, preset: str, out_root: str) -> RunResult:
     """One online run (top level so worker processes can call it)."""
     from experiments.local import run_local
 
-    policy = presets.preset(preset, step_mm=config.step_mm, taps_per_line=config.taps_per_line)
-    out = Path(out_root) / "runs" / f"{config.label}_seed{seed}"
+    policy = _policy(config, preset)
+    out = run_dir(out_root, config, seed)
     outcome = run_local(config.stimulus, policy, seed, out)
     return RunResult(config.label, config.stimulus, config.step_mm, config.taps_per_line, seed,
                      outcome.metrics.as_dict(), str(outcome.plot))
@@ -75,10 +123,12 @@ def run_one(config: Config, seed: int, preset: str, out_root: str) -> RunResult:
 
 def run_online(seeds: int, preset: str, out_root: Path, jobs: int,
                configs: Iterable[Config] = CONFIGS, done: Callable[[RunResult], None] | None = None,
-               ) -> list[RunResult]:
-    """Every configuration × seed; results in a stable order."""
-    work = [(c, s) for c in configs for s in range(seeds)]
-    results: list[RunResult] = []
+               saved: dict[tuple[str, int], RunResult] | None = None) -> list[RunResult]:
+    """Every configuration × seed not in ``saved`` (finished earlier); all results in a stable order."""
+    every = [(c, s) for c in configs for s in range(seeds)]
+    saved = saved or {}
+    work = [(c, s) for c, s in every if (c.label, s) not in saved]
+    results: list[RunResult] = list(saved.values())
     if jobs <= 1:
         for c, s in work:
             results.append(run_one(c, s, preset, str(out_root)))
@@ -92,41 +142,72 @@ def run_online(seeds: int, preset: str, out_root: Path, jobs: int,
                 results.append(fut.result())
                 if done:
                     done(results[-1])
-    order = {(c.label, s): i for i, (c, s) in enumerate(work)}
+    order = {(c.label, s): i for i, (c, s) in enumerate(every)}
     return sorted(results, key=lambda r: order[(r.label, r.seed)])
 
 
-def rescore(out_root: Path, seeds: int, configs: Iterable[Config] = CONFIGS) -> list[RunResult]:
-    """RunResults rebuilt from the records saved under ``out_root/runs`` (scored again, plots kept)."""
+def rescore(out_root: Path, seeds: int, configs: Iterable[Config] = CONFIGS,
+            ) -> tuple[list[RunResult], list[str]]:
+    """RunResults rebuilt from the records saved under ``out_root/runs`` (scored again, plots kept), and
+    the runs that have no finished record there ('label seed k')."""
     from services.coordinator.record import RunRecord
     from services.coordinator.scoring import score
     from sim.stimuli import load
 
-    results = []
+    results, missing = [], []
     for c in configs:
         outline = np.asarray(load(c.stimulus).outline_mm, dtype=float)
         for seed in range(seeds):
-            run_dir = out_root / "runs" / f"{c.label}_seed{seed}"
-            metrics = score(RunRecord.load(run_dir), outline).as_dict()
-            results.append(RunResult(c.label, c.stimulus, c.step_mm, c.taps_per_line, seed, metrics,
-                                     str(run_dir / "run.png")))
-    return results
+            folder = run_dir(out_root, c, seed)
+            try:
+                record = RunRecord.load(folder)
+            except (OSError, ValueError, KeyError, EdgetraceError):
+                missing.append(f"{c.label} seed {seed}")
+                continue
+            results.append(RunResult(c.label, c.stimulus, c.step_mm, c.taps_per_line, seed,
+                                     score(record, outline).as_dict(), str(folder / PLOT_PNG)))
+    return results, missing
+
+
+def _rows(doc: dict[str, Any]) -> dict[int, list[OfflineRow]]:
+    return {int(k): [OfflineRow(**{**r, "phi_map": tuple(r["phi_map"]),
+                                   "train_angles_deg": tuple(r.get("train_angles_deg", ()))}) for r in rows]
+            for k, rows in doc.items()}
 
 
 def load_offline(out_root: Path) -> dict[int, list[OfflineRow]]:
-    """Table I rows saved in ``out_root/results.json`` by an earlier run (empty if none)."""
-    path = out_root / "results.json"
-    if not path.exists():
-        return {}
-    doc = json.loads(path.read_text())
-    return {int(k): [OfflineRow(**{**r, "phi_map": tuple(r["phi_map"]),
-                                   "train_angles_deg": tuple(r.get("train_angles_deg", ()))}) for r in rows]
-            for k, rows in doc.get("offline", {}).items()}
+    """Table I rows saved by an earlier run: per seed as they finished (offline.json), else those of the
+    last report (results.json); empty if none."""
+    for name, key in ((OFFLINE_JSON, None), ("results.json", "offline")):
+        path = out_root / name
+        if path.exists():
+            doc = json.loads(path.read_text())
+            return _rows(doc if key is None else doc.get(key, {}))
+    return {}
 
 
-def run_offline(seeds: int, labels: str = "known") -> dict[int, list[OfflineRow]]:
-    """Table I for each seed, the training lines labelled as ``labels`` says (offline.Labels)."""
-    return {seed: evaluate(OfflineSettings(seed=seed, labels=labels)) for seed in range(seeds)}
+def run_offline(seeds: int, labels: str = "known", out_root: Path | None = None,
+                done: Callable[[int], None] | None = None) -> dict[int, list[OfflineRow]]:
+    """Table I for each seed, the training lines labelled as ``labels`` says (offline.Labels); with
+    ``out_root``, seeds saved there by an earlier run (same labels) are kept and each new one is saved."""
+    kept = load_offline(out_root) if out_root is not None and (out_root / OFFLINE_JSON).exists() else {}
+    rows = {s: r for s, r in kept.items() if s < seeds and r and r[0].labels == labels}
+    for seed in range(seeds):
+        if seed not in rows:
+            rows[seed] = evaluate(OfflineSettings(seed=seed, labels=labels))
+            if out_root is not None:
+                _save_offline(out_root, rows)
+        if done:
+            done(seed)
+    return dict(sorted(rows.items()))
+
+
+def _save_offline(out_root: Path, rows: dict[int, list[OfflineRow]]) -> None:
+    """offline.json, replaced atomically so an interruption leaves the previous one whole."""
+    tmp = out_root / (OFFLINE_JSON + ".tmp")
+    doc = {str(k): [r.as_dict() for r in v] for k, v in sorted(rows.items())}
+    tmp.write_text(json.dumps(doc, indent=1, default=_plain) + "\n")
+    tmp.replace(out_root / OFFLINE_JSON)
 
 
 # ------------------------------------------------------------------------------------------ summaries
@@ -187,19 +268,29 @@ def offline_mean(offline: dict[int, list[OfflineRow]]) -> list[dict[str, Any]]:
 
 # ------------------------------------------------------------------------------------------ report
 def write_report(out: Path, seeds: int, preset: str, offline: dict[int, list[OfflineRow]],
-                 results: list[RunResult], command: str) -> Path:
-    """DIR/REPORT.md and DIR/results.json."""
+                 results: list[RunResult], command: str, missing: list[str] | None = None) -> Path:
+    """DIR/REPORT.md and DIR/results.json; ``missing`` runs (not done yet) are named at the top."""
     summaries = summarise(results)
     table_i = offline_mean(offline) if offline else []
-    doc = {"seeds": seeds, "preset": preset, "command": command,
+    doc = {"seeds": seeds, "preset": preset, "command": command, "missing": list(missing or []),
            "offline": {str(k): [r.as_dict() for r in v] for k, v in offline.items()},
            "offline_mean": table_i, "summaries": {k: asdict(v) for k, v in summaries.items()},
            "runs": [asdict(r) for r in results]}
     (out / "results.json").write_text(json.dumps(doc, indent=1, default=_plain) + "\n")
     text = _report_text(seeds, preset, table_i, summaries, results, command)
+    if missing:
+        text = _missing_note(missing, len(results) + len(missing)) + text
     path = out / "REPORT.md"
     path.write_text(text)
     return path
+
+
+def _missing_note(missing: list[str], total: int) -> str:
+    """The warning an incomplete report opens with: what is missing and how to finish it."""
+    names = ", ".join(missing[:12]) + (f", … ({len(missing) - 12} more)" if len(missing) > 12 else "")
+    return (f"> **Incomplete: {len(missing)} of {total} runs have no finished record yet** ({names}). "
+            "The figures below cover the others only; run the same `edgetrace paper` command again "
+            "(`make paper`) to do the missing runs — the finished ones are kept.\n\n")
 
 
 def _report_text(seeds: int, preset: str, table_i: list[dict[str, Any]], s: dict[str, Summary],
@@ -262,7 +353,7 @@ def _report_text(seeds: int, preset: str, table_i: list[dict[str, Any]], s: dict
             f"- Runs completed (the policy's stop rule): {ok}/{total}; tracked (completed, and every edge "
             f"estimate within {TRACKED_MAX_ERROR_MM:g} mm of the true outline): {tracked}/{total}.",
             f"- Most taps in any model: {worst} (paper's worst case: {PAPER_MAX_MODEL_TAPS}).",
-            f"- Mean wall time per run: {np.mean([r.metrics['wall_s'] for r in results]):.1f} s "
+            f"- Mean wall time per run: {_f(_mean([r.metrics['wall_s'] for r in results]))} s "
             "(in process).",
             "", "## Runs that did not track the edge all the way round", ""]
     failed = [r for r in results if not r.metrics.get("tracked")]
@@ -296,6 +387,10 @@ def _why(m: dict[str, Any]) -> str:
     if not m["completed"]:
         return m["reason"]
     return f"completed, but its worst edge estimate was {m['max_error_mm']:.1f} mm off the outline"
+
+
+def _mean(values: list[float]) -> float:
+    return float(np.mean(values)) if values else math.nan
 
 
 def _f(v: float) -> str:

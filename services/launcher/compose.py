@@ -50,6 +50,9 @@ class Mount:
 
 @dataclasses.dataclass(frozen=True)
 class Service:
+    """One service as the launcher runs it; ``tmpfs`` targets are private scratch folders, and a service
+    with ``restart: "no"`` given is a one-shot check (runs to its end, announces no liveliness token)."""
+
     name: str
     command: tuple[str, ...]
     environment: Mapping[str, str]
@@ -57,6 +60,13 @@ class Service:
     profiles: tuple[str, ...]
     mounts: tuple[Mount, ...]
     image: str | None
+    restart: str | None = None
+    working_dir: str | None = None
+    tmpfs: tuple[str, ...] = ()
+
+    @property
+    def oneshot(self) -> bool:
+        return self.restart == "no"
 
     def enabled(self, profiles: Collection[str]) -> bool:
         """Compose's rule: a service without profiles always runs, one with profiles when one is active."""
@@ -74,7 +84,15 @@ class Compose:
         return {p for s in self.services.values() for p in s.profiles}
 
     def select(self, profile: str | None) -> list[Service]:
-        """The services ``profile`` starts (the router excluded), dependencies before dependants."""
+        """The long-running services ``profile`` starts (the router and one-shots excluded), dependencies
+        before dependants."""
+        return [s for s in self._enabled(profile) if not s.oneshot]
+
+    def oneshots(self, profile: str | None) -> list[Service]:
+        """The one-shot services (``restart: "no"``) ``profile`` runs."""
+        return [s for s in self._enabled(profile) if s.oneshot]
+
+    def _enabled(self, profile: str | None) -> list[Service]:
         if profile is not None and profile not in self.profiles:
             raise ConfigError(
                 f"profile must be one of {sorted(self.profiles)}; got {profile!r} instead", field="profile"
@@ -208,7 +226,17 @@ def _service(name: str, spec: Mapping[str, Any]) -> Service:
         profiles=tuple(str(p) for p in spec.get("profiles") or ()),
         mounts=tuple(mounts),
         image=spec.get("image"),
+        restart=None if spec.get("restart") is None else str(spec["restart"]),
+        working_dir=spec.get("working_dir"),
+        tmpfs=tuple(str(t).split(":", 1)[0] for t in _listed(spec.get("tmpfs"))),
     )
+
+
+def _listed(value: Any) -> list[Any]:
+    """A compose field that is one string or a list of them, as a list."""
+    if value is None:
+        return []
+    return [value] if isinstance(value, str) else list(value)
 
 
 def _mounts(where: str, entries: list[Any]) -> tuple[list[Mount], list[str]]:

@@ -38,6 +38,7 @@ ROUTER_CONFIG = DEPLOY / "router.json5"
 IDENTITIES = ("coordinator", "model", "pins", "rig", "tool")
 SERVICE_IDENTITY = {
     "model": "model", "pins": "pins", "sim": "rig", "arm": "rig", "coordinator": "coordinator",
+    "rig-check": "tool",
 }
 DEFAULT_HOSTS = ("router", "localhost", "127.0.0.1", "::1")
 CLIENT_CONFIG = "zenoh.json5"

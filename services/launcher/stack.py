@@ -219,7 +219,8 @@ class LocalStack:
             started: set[str] = set()
             for service in services:
                 self._wait_up([d for d in service.depends_on if d in started or d == ROUTER])
-                self._spawn(service.name, self._command(service), self._service_env(compose, service))
+                self._spawn(service.name, self._command(service), self._service_env(compose, service),
+                            self._workdir(compose, service))
                 started.add(service.name)
             self._wait_up([s.name for s in services])
         except BaseException:
@@ -327,10 +328,10 @@ class LocalStack:
         self._bus.watch_alive(self._tokens.on_token)
         self._wait_up([ROUTER])
 
-    def _spawn(self, name: str, cmd: list[str], env: Mapping[str, str]) -> None:
+    def _spawn(self, name: str, cmd: list[str], env: Mapping[str, str], cwd: Path | None = None) -> None:
         assert self.log_dir is not None
         log = self.log_dir / f"{name}.log"
-        self.processes.append(Process.start(name, [*self.exec_prefix, *cmd], env, self.cwd, log))
+        self.processes.append(Process.start(name, [*self.exec_prefix, *cmd], env, cwd or self.cwd, log))
 
     def _command(self, service: Service) -> list[str]:
         cmd = list(service.command)
@@ -351,8 +352,21 @@ class LocalStack:
         env.update(self.env)
         return env
 
+    def _workdir(self, compose: Compose, service: Service) -> Path | None:
+        """The service's ``working_dir`` as a local folder (None: the stack's ``cwd``, the code's folder)."""
+        if service.working_dir is None:
+            return None
+        local = Path(self._local_path(compose, service, service.working_dir))
+        return local if local.is_dir() else None
+
     def _local_path(self, compose: Compose, service: Service, value: str) -> str:
-        """``value`` with a container path under one of the service's mounts replaced by the local folder."""
+        """``value`` with a container path under one of the service's mounts replaced by the local folder
+        (a tmpfs target by a scratch folder of that service under the data folder)."""
+        for target in service.tmpfs:
+            if _under(value, target):
+                local = self.data_dir / f"tmpfs-{service.name}"
+                local.mkdir(parents=True, exist_ok=True)
+                return str(local.resolve()) + value[len(target.rstrip("/")) :]
         for mount in service.mounts:
             if value == mount.target or value.startswith(mount.target.rstrip("/") + "/"):
                 local = self.data_dir / mount.source if mount.named else (compose.path.parent / mount.source)
@@ -378,6 +392,10 @@ class LocalStack:
                     raise StackError(f"not alive after {self.timeout_s:g} s: {late}\n{tails}")
                 # a token wakes us at once; the short timeout only notices processes that exit
                 self._tokens.changed.wait(min(remaining, 0.2))
+
+
+def _under(path: str, target: str) -> bool:
+    return path == target or path.startswith(target.rstrip("/") + "/")
 
 
 _ONE_THREAD = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
