@@ -311,6 +311,13 @@ class LocalStack:
         compose = load(self.compose_file)
         return self._local_path(compose, compose.services[service], value)
 
+    def exec_settings(self, service: str) -> tuple[dict[str, str], Path]:
+        """The environment and working folder a process started beside ``service`` gets, as
+        ``docker compose exec SERVICE ...`` would give it."""
+        compose = load(self.compose_file)
+        spec = compose.services[service]
+        return self._service_env(compose, spec), self._workdir(compose, spec) or self.cwd
+
     def _check_port(self) -> None:
         if self.port is not None and busy(self.port):
             raise StackError(f"port {self.port} is already in use, by {holder_of(self.port)}; "

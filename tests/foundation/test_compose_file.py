@@ -22,6 +22,7 @@ CONTRACT = {
     "arm": "services.arm",
     "coordinator": "services.coordinator",
 }
+ONESHOTS = {"rig-check": "services.launcher.rigcheck"}
 
 
 @pytest.fixture(scope="module")
@@ -49,9 +50,12 @@ def test_the_real_compose_file_is_valid() -> None:
 
 def test_services_run_the_contract_commands_and_are_importable(doc: dict[str, Any]) -> None:
     stack = load(DEFAULT_FILE, env={})
-    assert set(stack.services) == {"router", *CONTRACT}
+    assert set(stack.services) == {"router", *CONTRACT, *ONESHOTS}
     for name, module in CONTRACT.items():
         assert stack.services[name].command == ("python", "-m", module)
+    for name, module in ONESHOTS.items():
+        assert stack.services[name].command[:3] == ("python", "-m", module) and _runnable(module)
+    assert [s.name for s in stack.oneshots(None)] == [s.name for s in stack.oneshots("sim")] == ["rig-check"]
     sim = [s.name for s in stack.select("sim")]
     assert sim == ["model", "pins", "sim", "coordinator"]
     missing = [s.command[2] for s in stack.select("sim") if not _runnable(s.command[2])]
@@ -77,6 +81,25 @@ def test_every_service_has_the_bus_env_one_blas_thread_and_a_healthcheck(doc: di
         assert spec["healthcheck"]["test"][-1] == name, "the healthcheck waits for that service's liveliness"
     assert compose.environment(doc["services"]["model"])["EDGETRACE_MODEL_STORE_DIR"] == "/data/models"
     assert set(doc["volumes"]) == {"models", "results"}
+
+
+def test_python_services_write_only_to_their_volumes_and_a_private_tmp(doc: dict[str, Any]) -> None:
+    stack = load(DEFAULT_FILE, env={})
+    for name in [*CONTRACT, *ONESHOTS]:
+        spec = doc["services"][name]
+        assert spec["read_only"] is True and spec["tmpfs"] == ["/tmp"], name
+        assert compose.environment(spec)["MPLCONFIGDIR"].startswith("/tmp/"), name
+        assert "HOME" not in compose.environment(spec), "nothing may need a writable HOME"
+    coordinator = stack.services["coordinator"]
+    assert coordinator.working_dir == "/data/results"
+    assert any(m.target == "/data/results" for m in coordinator.mounts), "its working dir is a volume"
+
+
+def test_plain_up_runs_the_rig_check_which_restarts_never(doc: dict[str, Any]) -> None:
+    check = doc["services"]["rig-check"]
+    assert check["restart"] == "no" and "profiles" not in check
+    assert "healthcheck" not in check and not any(
+        "rig-check" in compose.depends_on(s) for s in doc["services"].values()), "nothing waits for it"
 
 
 def test_rig_name_comes_from_the_environment() -> None:
