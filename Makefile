@@ -1,20 +1,36 @@
 # Every target installs what it needs on a fresh machine (Python 3.11 + pip), once:
 # the stamp is rebuilt only when pyproject.toml or constraints.txt change.
+# Python 3.11 is required (pyproject.toml: requires-python). PYTHON names the interpreter that makes .venv
+# (make PYTHON=python3.11); a .venv made with another Python is rebuilt with it.
 
 PYTHON ?= python3
+PY_WANT := 3.11
 VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
+VENV_OK := $(VENV)/.python-$(PY_WANT)
 PROFILE ?= sim
+IS_WANTED := import sys; sys.exit(sys.version_info[:2] != tuple(map(int, "$(PY_WANT)".split("."))))
 
-.PHONY: demo test bench paper up down lint install
+.PHONY: demo test bench paper up down status lint install
 
 install: $(STAMP)
 
-$(BIN)/python:
-	$(PYTHON) -m venv $(VENV)
+# the venv, checked once: made with Python $(PY_WANT), else rebuilt (a prerequisite of the stamp, so a
+# rebuilt venv is installed into again)
+$(VENV_OK):
+	@$(PYTHON) -c '$(IS_WANTED)' 2>/dev/null || { \
+	  echo "edgetrace needs Python $(PY_WANT) (pyproject.toml: requires-python >=3.11,<3.12), but" \
+	       "PYTHON=$(PYTHON) is $$($(PYTHON) --version 2>&1 || echo 'not found'). Install Python $(PY_WANT)" \
+	       "and run e.g. 'make PYTHON=python$(PY_WANT) $(MAKECMDGOALS)'." >&2; exit 1; }
+	@if { [ -e $(BIN)/python ] || [ -L $(BIN)/python ]; } && ! $(BIN)/python -c '$(IS_WANTED)' 2>/dev/null; then \
+	  echo "$(VENV) was made with $$($(BIN)/python --version 2>&1 || echo 'a Python that no longer runs')," \
+	       "not Python $(PY_WANT): rebuilding it with $(PYTHON)" >&2; \
+	  rm -rf $(VENV); fi
+	@[ -e $(BIN)/python ] || $(PYTHON) -m venv $(VENV)
+	@touch $@
 
-$(STAMP): pyproject.toml constraints.txt | $(BIN)/python
+$(STAMP): pyproject.toml constraints.txt $(VENV_OK)
 	$(BIN)/python -m pip install --disable-pip-version-check -c constraints.txt -e '.[dev]'
 	touch $@
 
@@ -38,4 +54,7 @@ up: $(STAMP)
 	$(BIN)/edgetrace up --profile $(PROFILE)
 
 down: $(STAMP)
-	$(BIN)/edgetrace down
+	$(BIN)/edgetrace down $(if $(NAME),--name $(NAME))
+
+status: $(STAMP)
+	$(BIN)/edgetrace status
