@@ -18,9 +18,13 @@ class DataLock:
     """The held lock of ``folder``; ``who`` is written into it so the next one can say who holds it."""
 
     def __init__(self, folder: Path, who: str) -> None:
-        folder.mkdir(parents=True, exist_ok=True)
         self.path = folder / LOCK_NAME
-        self._file: IO[str] | None = self.path.open("a+")
+        try:
+            folder.mkdir(parents=True, exist_ok=True)
+            self._file: IO[str] | None = self.path.open("a+")
+        except OSError as exc:
+            raise ConfigError(f"cannot use the data folder {folder}: {exc.strerror or exc}",
+                              field="data") from exc
         try:
             fcntl.flock(self._file.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:

@@ -110,7 +110,7 @@ def container() -> Iterator[Container]:
     else:
         prefix, owner = [], None  # already not root
     # pytest's own tmp folders are 0700 root: uid 10001 could not even reach them
-    base = Path(tempfile.mkdtemp(prefix="edgetrace-container-"))
+    base = Path(tempfile.mkdtemp(prefix="edgetrace-container-", dir="/tmp" if owner is not None else None))
     base.chmod(0o755)
     app, home, data, host = base / "app", base / "home", base / "data", base / "host"
     for name in CODE:

@@ -57,10 +57,11 @@ class Up:
         _, err = self.proc.communicate(timeout=60)
         return self.proc.returncode, err
 
-    def stop(self) -> None:
+    def stop(self) -> str:
+        """Stop it (if it still runs); its stderr."""
         if self.proc.poll() is None:
             self.proc.terminate()
-        self.proc.communicate(timeout=30)
+        return self.proc.communicate(timeout=30)[1] or ""
 
 
 def _state(home: Path, name: str) -> StackState:
@@ -115,7 +116,8 @@ def test_down_by_port_stops_the_stack_on_that_port(tmp_path: Path, edgetrace_hom
         assert down.returncode == 0, down.stderr
         assert not state.running()
     finally:
-        up.stop()
+        err = up.stop()
+    assert "no --profile, so no rig is started" in err, "without a profile it says that no rig runs"
 
 
 def test_a_busy_port_is_refused_naming_its_holder(tmp_path: Path) -> None:
@@ -155,3 +157,11 @@ def test_a_bad_name_is_refused_before_anything_starts(tmp_path: Path) -> None:
     up = Up(tmp_path, "--name", "../escape")
     code, err = up.failure()
     assert code == 2 and "--name must be" in err
+
+
+def test_a_data_folder_that_cannot_be_made_is_refused_before_anything_starts(tmp_path: Path) -> None:
+    blocker = tmp_path / "a-file"
+    blocker.write_text("")
+    up = Up(tmp_path, "--port", str(free_port()), "--data", str(blocker / "data"))
+    code, err = up.failure()
+    assert code == 2 and f"cannot use the data folder {blocker / 'data'}" in err
