@@ -30,7 +30,6 @@ COPY shared ./shared
 COPY services ./services
 COPY sim ./sim
 COPY experiments ./experiments
-COPY compose.yaml compose.secure.yaml ./
 RUN pip install --no-deps -c constraints.txt . && python -c "import shared, services, sim, experiments" \
  && rm -rf build *.egg-info
 
