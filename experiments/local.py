@@ -55,8 +55,8 @@ def run_local(stimulus: str | Stimulus, policy: Policy, seed: int, out_dir: str 
     scored, and written to ``out_dir``."""
     stim = load(stimulus) if isinstance(stimulus, str) else stimulus
     with SimRig(stim, seed=seed, sensor=sensor) as sim_rig:
-        record = RunRecord(settings={}, seed=seed, stimulus=stim.name, rig="local", model="local",
-                           sensor=sim_rig.profile.as_dict())
+        record = RunRecord(settings=policy.as_dict(), seed=seed, stimulus=stim.name, rig="local",
+                           model="local", sensor=sim_rig.profile.as_dict())
         follower = ContourFollower(LocalRig(sim_rig), OnlineModel(), policy, record=record,
                                    on_progress=on_progress)
         follower.run()

@@ -26,12 +26,16 @@ import subprocess
 import sys
 import threading
 import time
-from collections.abc import Callable, Iterable, Mapping
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from pathlib import Path
 
-from services.launcher.compose import DEFAULT_FILE, ROOT, ROUTER, Compose, Service, load
+from services.launcher.compose import DEFAULT_FILE, ROUTER, Compose, Service, load
+from services.launcher.datalock import DataLock
+from services.launcher.paths import runs_dir, volumes_dir
+from services.launcher.ports import busy
 from services.launcher.restart import RestartPolicy
 from services.launcher.secure import config_for, identity_config, router_config
+from services.launcher.state import holder_of
 from shared.bus import Bus, BusConfig
 from shared.errors import EdgetraceError
 from shared.keys import AliveKey
@@ -134,7 +138,13 @@ class _Tokens:
 
 
 class LocalStack:
-    """A profile of compose.yaml as local processes; on exit all stop (reverse order, TERM then KILL)."""
+    """A profile of compose.yaml as local processes; on exit all stop (reverse order, TERM then KILL).
+
+    ``port`` fixes the router's loopback port (None: a free one); ``name`` picks the data folder
+    (paths.volumes_dir) unless ``data_dir`` is given, which the stack locks while it runs. ``base_env``
+    (default: this process's environment), ``cwd`` and ``exec_prefix`` (e.g. ``setpriv --reuid ...``)
+    let a test run the processes as a container would: another user, another folder, compose's env only.
+    """
 
     def __init__(
         self,
@@ -147,12 +157,24 @@ class LocalStack:
         timeout_s: float = 120.0,
         python: str = sys.executable,
         secure_dir: Path | str | None = None,
+        port: int | None = None,
+        name: str | None = None,
+        base_env: Mapping[str, str] | None = None,
+        cwd: Path | str | None = None,
+        exec_prefix: Sequence[str] = (),
     ) -> None:
         self.profile = profile
         self.compose_file = Path(compose_file).resolve()
         self.log_dir = Path(log_dir) if log_dir else None
-        self.data_dir = Path(data_dir) if data_dir else ROOT / ".edgetrace" / "volumes"
+        self.name = name
+        self.data_dir = Path(data_dir) if data_dir else volumes_dir(name)
+        self.port = port
+        if port is not None and not 0 < port < 65536:
+            raise StackError(f"--port must be in 1..65535; got {port}")
         self.env = dict(env or {})
+        self.base_env = dict(os.environ if base_env is None else base_env)
+        self.cwd = Path(cwd) if cwd else self.compose_file.parent
+        self.exec_prefix = list(exec_prefix)
         self.timeout_s = timeout_s
         self.python = python
         self.secure_dir = Path(secure_dir) if secure_dir else None
@@ -163,6 +185,7 @@ class LocalStack:
         self._bus: Bus | None = None
         self._tokens = _Tokens()
         self._stopped = False
+        self._lock: DataLock | None = None
 
     def __enter__(self) -> LocalStack:
         self.start()
@@ -185,15 +208,19 @@ class LocalStack:
         """Start the router, then each service once its dependencies are up; wait for every token."""
         compose = load(self.compose_file)
         services = compose.select(self.profile)
-        if self.log_dir is None:
-            self.log_dir = _new_run_dir(ROOT / "runs")
-        self.log_dir.mkdir(parents=True, exist_ok=True)
+        self._check_port()
+        self._lock = DataLock(self.data_dir, f"edgetrace stack {self.name or self.port or '(unnamed)'}")
         try:
+            if self.log_dir is None:
+                self.log_dir = _new_run_dir(runs_dir())
+            self.log_dir.mkdir(parents=True, exist_ok=True)
             self._start_router()
+            self._lock.note(f"edgetrace stack {self.name or self.port or '(unnamed)'} on {self.endpoint}")
             started: set[str] = set()
             for service in services:
                 self._wait_up([d for d in service.depends_on if d in started or d == ROUTER])
-                self._spawn(service.name, self._command(service), self._service_env(compose, service))
+                self._spawn(service.name, self._command(service), self._service_env(compose, service),
+                            self._workdir(compose, service))
                 started.add(service.name)
             self._wait_up([s.name for s in services])
         except BaseException:
@@ -276,23 +303,42 @@ class LocalStack:
             self._bus.close()
         for proc in routers:
             terminate(proc.popen, _share(deadline, 1))
+        if self._lock is not None:
+            self._lock.release()
+
+    def local_path(self, service: str, value: str) -> str:
+        """``value`` (a path inside ``service``'s container) as the local folder its mount maps to."""
+        compose = load(self.compose_file)
+        return self._local_path(compose, compose.services[service], value)
+
+    def exec_settings(self, service: str) -> tuple[dict[str, str], Path]:
+        """The environment and working folder a process started beside ``service`` gets, as
+        ``docker compose exec SERVICE ...`` would give it."""
+        compose = load(self.compose_file)
+        spec = compose.services[service]
+        return self._service_env(compose, spec), self._workdir(compose, spec) or self.cwd
+
+    def _check_port(self) -> None:
+        if self.port is not None and busy(self.port):
+            raise StackError(f"port {self.port} is already in use, by {holder_of(self.port)}; "
+                             "stop that or choose another '--port'")
 
     def _start_router(self) -> None:
         scheme = "tls" if self.secure_dir is not None else "tcp"
-        self.endpoint = f"{scheme}/127.0.0.1:{free_port()}"
+        self.endpoint = f"{scheme}/127.0.0.1:{self.port or free_port()}"
         cmd = [self.python, "-m", "shared.router", "--listen", self.endpoint]
         if self.secure_dir is not None:
             cmd += ["--config", str(router_config(self.secure_dir))]
-        env = {**os.environ, **_ONE_THREAD, "PYTHONUNBUFFERED": "1"}
+        env = {**self.base_env, **_ONE_THREAD, "PYTHONUNBUFFERED": "1"}
         self._spawn(ROUTER, cmd, env)
         self._bus = Bus(self.bus_config, workers=1)
         self._bus.watch_alive(self._tokens.on_token)
         self._wait_up([ROUTER])
 
-    def _spawn(self, name: str, cmd: list[str], env: Mapping[str, str]) -> None:
+    def _spawn(self, name: str, cmd: list[str], env: Mapping[str, str], cwd: Path | None = None) -> None:
         assert self.log_dir is not None
         log = self.log_dir / f"{name}.log"
-        self.processes.append(Process.start(name, cmd, env, self.compose_file.parent, log))
+        self.processes.append(Process.start(name, [*self.exec_prefix, *cmd], env, cwd or self.cwd, log))
 
     def _command(self, service: Service) -> list[str]:
         cmd = list(service.command)
@@ -303,7 +349,7 @@ class LocalStack:
         return cmd
 
     def _service_env(self, compose: Compose, service: Service) -> dict[str, str]:
-        env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+        env = {**self.base_env, "PYTHONUNBUFFERED": "1"}
         mapped = {k: self._local_path(compose, service, v) for k, v in service.environment.items()}
         env.update(mapped)
         env["EDGETRACE_ZENOH_CONNECT"] = self.endpoint
@@ -313,8 +359,21 @@ class LocalStack:
         env.update(self.env)
         return env
 
+    def _workdir(self, compose: Compose, service: Service) -> Path | None:
+        """The service's ``working_dir`` as a local folder (None: the stack's ``cwd``, the code's folder)."""
+        if service.working_dir is None:
+            return None
+        local = Path(self._local_path(compose, service, service.working_dir))
+        return local if local.is_dir() else None
+
     def _local_path(self, compose: Compose, service: Service, value: str) -> str:
-        """``value`` with a container path under one of the service's mounts replaced by the local folder."""
+        """``value`` with a container path under one of the service's mounts replaced by the local folder
+        (a tmpfs target by a scratch folder of that service under the data folder)."""
+        for target in service.tmpfs:
+            if _under(value, target):
+                local = self.data_dir / f"tmpfs-{service.name}"
+                local.mkdir(parents=True, exist_ok=True)
+                return str(local.resolve()) + value[len(target.rstrip("/")) :]
         for mount in service.mounts:
             if value == mount.target or value.startswith(mount.target.rstrip("/") + "/"):
                 local = self.data_dir / mount.source if mount.named else (compose.path.parent / mount.source)
@@ -340,6 +399,10 @@ class LocalStack:
                     raise StackError(f"not alive after {self.timeout_s:g} s: {late}\n{tails}")
                 # a token wakes us at once; the short timeout only notices processes that exit
                 self._tokens.changed.wait(min(remaining, 0.2))
+
+
+def _under(path: str, target: str) -> bool:
+    return path == target or path.startswith(target.rstrip("/") + "/")
 
 
 _ONE_THREAD = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
