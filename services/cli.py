@@ -12,7 +12,6 @@ import sys
 COMMANDS: dict[str, tuple[str, str]] = {
     "up": ("services.launcher.cli_up", "start the local stack from compose.yaml (no Docker needed)"),
     "down": ("services.launcher.cli_down", "stop a local stack started by 'edgetrace up'"),
-    "status": ("services.launcher.cli_status", "list the local stacks 'edgetrace up' runs"),
     "secure": ("services.launcher.secure", "make the certificates, passwords and configs of a secure bus"),
     "bench": ("services.bench", "run the benchmarks; write DIR/bench.json"),
     "model": ("services.model.cli", "query a model server: list, info, predict, export, import, reset"),
@@ -21,7 +20,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "paper": ("experiments.cli_paper", "every experiment of the paper beside its figures"),
     "robustness": ("experiments.cli_robustness", "the policy on random sensors and shapes, both presets"),
     "schema": ("services.cli_schema", "regenerate docs/schema/*.json and docs/protocol.md's tables"),
-    "status": ("services.cli_status", "list every service live on the bus, by rig"),
+    "status": ("services.cli_status", "list the local stacks, and every service live on the bus by rig"),
 }
 
 

@@ -1,14 +1,18 @@
-"""``edgetrace status``: every service live on the bus, by rig, read from the liveliness tokens
-(``edgetrace/@v1/@alive/{rig}/{service}/{instance}``; rig ``-`` for the model server, the router, tools).
+"""``edgetrace status``: the local stacks ``edgetrace up`` runs, then every service live on the bus, by
+rig, read from the liveliness tokens (``edgetrace/@v1/@alive/{rig}/{service}/{instance}``; rig ``-`` for
+the model server, the router, tools).
 
-The router is ``--connect`` or EDGETRACE_ZENOH_CONNECT (EDGETRACE_ZENOH_CONFIG for a secure bus).
+The router is ``--connect``, else EDGETRACE_ZENOH_CONNECT (EDGETRACE_ZENOH_CONFIG for a secure bus), else
+the one local stack running; with none of those only the stacks are listed.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 
+from services.launcher.cli_status import running_stacks, stacks_table
 from shared.bus import Bus, BusConfig
 from shared.errors import EdgetraceError
 from shared.keys import NO_RIG, AliveKey
@@ -18,12 +22,22 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--connect", metavar="ENDPOINT", help="router endpoint, e.g. tcp/127.0.0.1:7447")
     p.add_argument("--timeout", type=float, default=5.0, metavar="S",
                    help="how long to wait for the router, and for its answer")
+    p.add_argument("--all", action="store_true",
+                   help="also list stacks whose processes have all gone (stale state files)")
 
 
 def run(args: argparse.Namespace) -> int:
+    found = running_stacks(args.all)
+    print(stacks_table(found))
     overrides: dict[str, object] = {"connect_timeout_s": args.timeout}
+    live = [s for s in found if s.running()]
     if args.connect:
         overrides["connect"] = (args.connect,)
+    elif not os.environ.get("EDGETRACE_ZENOH_CONNECT") and not os.environ.get("EDGETRACE_ZENOH_CONFIG"):
+        if len(live) != 1:
+            return 0
+        overrides["connect"] = (live[0].endpoint,)
+    print()
     try:
         with Bus(BusConfig.from_env(**overrides), workers=1) as bus:
             tokens = bus.alive(timeout_s=args.timeout)

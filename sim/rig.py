@@ -133,12 +133,14 @@ class SimSettings:
 
 @dataclasses.dataclass(frozen=True, eq=False)
 class SimTap:
-    """One tap: its frames (uint8 H×W), the true pin centres (F×P×2 px, x then y) and the pose reached."""
+    """One tap: its frames (uint8 H×W), the true pin centres (F×P×2 px, x then y, the frame's shake
+    included), the pose reached, and each frame's camera shake (F×2 px; None without shake)."""
 
     frames: list[np.ndarray]
     pins_px: np.ndarray
     pose: Pose
     depth_mm: float = 0.0
+    shake_px: np.ndarray | None = None
 
 
 def check_pose(pose: Pose) -> None:
@@ -308,7 +310,7 @@ class SimRig:
             shifts = self._drift_rng.normal(0.0, shake, size=(len(pins), 2))
             pins = pins + shifts[:, None, :]
         frames = self.camera.render(pins, shifts)
-        return SimTap(frames=frames, pins_px=pins, pose=pose, depth_mm=depth)
+        return SimTap(frames=frames, pins_px=pins, pose=pose, depth_mm=depth, shake_px=shifts)
 
     def truth(self) -> Truth:
         """The ground truth for scoring: the outline in the work frame (empty for an empty world)."""

@@ -66,8 +66,12 @@ class PinsService:
                             previous=previous.neutral_pins if previous else None)
 
     def _neutral_shape(self) -> tuple[int, ...] | None:
+        """The shape frames must have: the neutral's, or any while a recapture is pending (the sim may
+        have changed its sensor, and with it the camera)."""
         neutral = self.collector.neutral
-        return None if neutral is None else tuple(neutral.extractor.shape)
+        if neutral is None or self.collector.recapture_pending:
+            return None
+        return tuple(neutral.extractor.shape)
 
     def start(self) -> None:
         self.bus.subscribe(keys.tap_events(self.rig), TapEvent, self._on_event)

@@ -72,6 +72,11 @@ class TapCollector:
     def neutral(self) -> Neutral | None:
         return self._neutral
 
+    @property
+    def recapture_pending(self) -> bool:
+        """The next tap's frame 0 will become the neutral (which may show another sensor)."""
+        return self._recapture
+
     def on_event(self, event: TapEvent) -> None:
         """A tap event from the arm (start, end or failed)."""
         with self._changed:

@@ -18,7 +18,8 @@ DISTORTED_AND_SHAKEN = "random:13"  # 217 pins, 462×346, k1 −0.10, shake 0.46
 
 
 def _taps(spec: str) -> tuple[int, list[int], np.ndarray]:
-    """Pin count, pins found per frame, and the taxel errors against the truth over TAPS varied taps."""
+    """Pin count, pins found per frame, and the taxel errors against the shake-free truth over TAPS
+    varied taps."""
     rng = np.random.default_rng(11)
     found, errors = [], []
     with sim_rig.SimRig("flower", seed=3, sensor=spec) as rig:
@@ -35,6 +36,8 @@ def _taps(spec: str) -> tuple[int, list[int], np.ndarray]:
             assert result.taxels.shape == (2 * extractor.pins,)
             found += list(np.isfinite(result.positions[..., 0]).sum(axis=1))
             true = tap.pins_px[:, order]
+            if tap.shake_px is not None:  # the extractor takes the camera's shake out (register.py)
+                true = true - tap.shake_px[:, None, :]
             peak = (true - true[0])[result.peak_frame]
             errors.append(result.taxels - np.r_[peak[:, 0], peak[:, 1]])
     return extractor.pins, found, np.concatenate(errors)
