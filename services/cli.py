@@ -1,6 +1,7 @@
 """The ``edgetrace`` command: one subcommand per module, imported only when used.
 
-Each subcommand module exposes ``add_arguments(parser)`` and ``run(args) -> int``.
+Each subcommand module exposes ``add_arguments(parser)`` and ``run(args) -> int``. A bad flag is one
+line on stderr (``edgetrace run: --seed: ...; see 'edgetrace run --help'``), exit code 2, no usage dump.
 """
 
 from __future__ import annotations
@@ -8,6 +9,8 @@ from __future__ import annotations
 import argparse
 import importlib
 import sys
+from importlib import metadata
+from typing import NoReturn
 
 COMMANDS: dict[str, tuple[str, str]] = {
     "up": ("services.launcher.cli_up", "start the local stack from compose.yaml (no Docker needed)"),
@@ -15,18 +18,33 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "secure": ("services.launcher.secure", "make the certificates, passwords and configs of a secure bus"),
     "bench": ("services.bench", "run the benchmarks; write DIR/bench.json"),
     "model": ("services.model.cli", "query a model server: list, info, predict, export, import, reset"),
-    "run": ("services.coordinator.cli_run", "trace one stimulus end to end"),
+    "run": ("services.coordinator.cli_run", "trace one contour on a stack's rig, end to end"),
     "offline": ("experiments.cli_offline", "the paper's offline test (Table I)"),
     "paper": ("experiments.cli_paper", "every experiment of the paper beside its figures"),
     "schema": ("services.cli_schema", "regenerate docs/schema/*.json and docs/protocol.md's tables"),
 }
 
 
+class OneLineParser(argparse.ArgumentParser):
+    """An argparse parser whose errors are one line naming the command, without the usage block."""
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(2, f"{self.prog}: {message}; see '{self.prog} --help'\n")
+
+
+def version() -> str:
+    """The installed distribution's version, or the source tree's when it is not installed."""
+    try:
+        return metadata.version("edgetrace")
+    except metadata.PackageNotFoundError:
+        return "unknown (not installed)"
+
+
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(
-        prog="edgetrace", description="Tactile contour following with an online GP-LVM."
-    )
-    sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
+    parser = OneLineParser(prog="edgetrace", description="Tactile contour following with an online GP-LVM.")
+    parser.add_argument("--version", action="version", version=f"edgetrace {version()}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True,
+                                parser_class=OneLineParser)
     argv = sys.argv[1:] if argv is None else argv
     wanted = argv[0] if argv else None
     for name, (module, help_text) in COMMANDS.items():

@@ -165,11 +165,15 @@ ENDPOINTS: tuple[Endpoint, ...] = (
              "replaces the simulated world and restarts its random draws", errors=(
                  ("bad_config", "not a built-in name, a valid JSON stimulus, or 'none'"),)),
     Endpoint(keys.coordinator, "queryable", COORDINATOR, "trace one contour; replies when the run ends "
-             "(seconds to minutes: use a long query timeout)", RunRequest, RunReply,
-             "drives the arm, resets and trains the model it names, writes a run record",
+             "(seconds to minutes: use a long query timeout), with the record's files if asked "
+             "(`return_files`)", RunRequest, RunReply,
+             "drives the arm, trains the model it names (reset first only with `fresh`), writes a run "
+             "record under the service's results root",
              {"op": keys.CoordinatorOp.RUN.value}, errors=(
-                 ("conflict", "a run is already going on this rig"),
-                 ("bad_config", "a settings field is wrong, or a stimulus was named on a rig with no sim"),
+                 ("conflict", "a run is already going on this rig, or the model exists and `fresh` is false "
+                  "(field `model`); both refused before the first tap"),
+                 ("bad_config", "a settings field is wrong, `out_dir` leads outside the results root or "
+                  "cannot be written (field `out_dir`), or a stimulus was named on a rig with no sim"),
                  ("hardware", "the arm or sim failed (any error of a service the run drives ends the "
                   "run and is replied with that service's code)"))),
     Endpoint(keys.coordinator, "queryable", COORDINATOR, "whether a run is going, and its last step",

@@ -12,11 +12,13 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 from services.coordinator.record import RunRecord
+from services.coordinator.scoring import Metrics
 
 
 def plot_run(record: RunRecord, path: str | Path, *, outline_mm: np.ndarray | None = None,
-             title: str | None = None) -> Path:
-    """Save the figure of ``record`` to ``path`` (png or pdf by suffix) and return the path."""
+             title: str | None = None, metrics: Metrics | None = None) -> Path:
+    """Save the figure of ``record`` to ``path`` (png or pdf by suffix) and return the path; the title
+    says the stimulus, the step, how the run ended and, with ``metrics``, whether it tracked and its error."""
     fig, ax = plt.subplots(figsize=(5.0, 5.0), dpi=120)
     try:
         if outline_mm is not None and len(outline_mm):
@@ -33,7 +35,7 @@ def plot_run(record: RunRecord, path: str | Path, *, outline_mm: np.ndarray | No
         ax.set_aspect("equal", adjustable="datalim")
         ax.set_xlabel("x (mm)")
         ax.set_ylabel("y (mm)")
-        ax.set_title(title or _title(record), fontsize=9)
+        ax.set_title(title or run_title(record, metrics), fontsize=9)
         ax.legend(fontsize=7, loc="best", framealpha=0.8)
         ax.grid(alpha=0.2)
         fig.tight_layout()
@@ -45,8 +47,21 @@ def plot_run(record: RunRecord, path: str | Path, *, outline_mm: np.ndarray | No
     return out
 
 
-def _title(record: RunRecord) -> str:
+def display_name(stimulus: str | None) -> str:
+    """A stimulus name for people: ``foam_brick`` → ``foam brick``."""
+    return (stimulus or "unknown stimulus").replace("_", " ")
+
+
+def run_title(record: RunRecord, metrics: Metrics | None = None) -> str:
+    """``foam brick · step 5.0 mm · completed, tracked · mean error 0.42 mm · 2 lines``: tracked and the
+    error only when the run was scored against a truth."""
     step = record.settings.get("step_mm")
     state = "completed" if record.completed else "not completed"
-    lines = f"{record.lines_added} line" + ("" if record.lines_added == 1 else "s")
-    return f"{record.stimulus or 'stimulus'} · step {step} mm · {state} · {lines}"
+    parts = [display_name(record.stimulus), f"step {step} mm"]
+    if metrics is not None and metrics.tracked is not None:
+        state += ", tracked" if metrics.tracked else ", not tracked"
+    parts.append(state)
+    if metrics is not None and metrics.mean_error_mm is not None:
+        parts.append(f"mean error {metrics.mean_error_mm:.2f} mm")
+    parts.append(f"{record.lines_added} line" + ("" if record.lines_added == 1 else "s"))
+    return " · ".join(parts)

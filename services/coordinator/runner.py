@@ -1,10 +1,19 @@
-"""One run over the bus, as the CLI and the coordinator service both do it: load the stimulus (sim),
-reset the model, trace, score against the truth, and write the record, the metrics and the plot."""
+"""One run over the bus, as the coordinator service does it (``edgetrace run`` asks the service): check
+the output folder and the model, take the rig's lease, load the stimulus (sim), trace, score against the
+truth when there is one, and write the record, the metrics and the plot.
+
+Everything that can be refused is refused before the first tap: an output folder that cannot be written,
+a model that exists when the run was not told to start it afresh, a rig another run holds.
+"""
 
 from __future__ import annotations
 
+import itertools
 import json
 import logging
+import os
+import tempfile
+import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -21,7 +30,8 @@ from services.coordinator.scoring import Metrics, score
 from services.model.client import ModelClient
 from shared import keys
 from shared.bus import Bus
-from shared.errors import ConfigError, NoResponder, NotFound, RemoteError, RequestTimeout
+from shared.coordinator_messages import RECORD_FILES
+from shared.errors import ConfigError, Conflict, NoResponder, NotFound, RemoteError, RequestTimeout
 from shared.lease import rig_lease
 from shared.rig_messages import Empty, NeutralReply, Truth
 
@@ -29,18 +39,25 @@ log = logging.getLogger(__name__)
 
 METRICS_JSON = "metrics.json"
 PLOT_PNG = "run.png"
+NO_STIMULUS = "run"
+"""The stimulus part of the default model name when the run names no stimulus (a real rig)."""
 
 
 @dataclass(frozen=True)
 class RunSpec:
-    """What to run: the stimulus to load in the simulator (none on a real rig), seed, settings, names."""
+    """What to run: the stimulus to load in the simulator (none on a real rig), seed, settings, the model
+    to train (``fresh``: reset it first if it exists; otherwise an existing model is refused)."""
 
     policy: Policy
     stimulus: str | None = None
     stimulus_json: str | None = None
     seed: int = 0
     rig: str = "sim"
-    model: str = "contour"
+    model: str = ""
+    fresh: bool = False
+
+    def model_name(self) -> str:
+        return self.model or default_model_name(self.rig, self.stimulus, self.stimulus_json)
 
 
 @dataclass(frozen=True)
@@ -60,21 +77,75 @@ class Holder:
     alive_key: str
 
 
+def default_model_name(rig: str, stimulus: str | None, stimulus_json: str | None) -> str:
+    """One model per rig and stimulus: ``sim-circle``, ``sim-peanut`` (a stimulus file's name),
+    ``irb120-run`` (no stimulus named: a real rig's object)."""
+    what = stimulus or NO_STIMULUS
+    if stimulus_json is not None:
+        try:
+            doc = json.loads(stimulus_json)
+        except ValueError:
+            doc = None
+        name = doc.get("name") if isinstance(doc, dict) else None
+        what = name if isinstance(name, str) and name else "custom"
+    return keys.check_name(f"{rig}-{what}", "model name")
+
+
 def execute(bus: Bus, spec: RunSpec, out_dir: str | Path, holder: Holder,
             on_progress: Callable[[Progress], None] | None = None) -> RunOutcome:
     """Run ``spec`` on the stack ``bus`` reaches, holding the rig's lease (a second run on the rig is
     refused at once, naming the holder); the record is saved whatever the run's end."""
+    out = prepare_out_dir(out_dir)
+    name = spec.model_name()
     with rig_lease(bus, spec.rig, holder.name, holder.alive_key) as lease_id:
+        model = ModelClient(bus, name)
+        exists = check_model(model, fresh=spec.fresh)
         truth = prepare_rig(bus, spec)
-        model = ModelClient(bus, spec.model)
-        model.reset()
-        record = RunRecord(settings=spec.policy.as_dict(), seed=spec.seed, rig=spec.rig, model=spec.model,
+        if exists:
+            model.reset()
+            log.info("model %s reset for a fresh run", name)
+        record = RunRecord(settings=spec.policy.as_dict(), seed=spec.seed, rig=spec.rig, model=name,
                            stimulus=truth.name if truth is not None else spec.stimulus)
         follower = ContourFollower(ZenohRig(bus, spec.rig, lease_id=lease_id), model, spec.policy,
                                    record=record, on_progress=on_progress)
         follower.run()
     outline = truth.outline_mm.numpy().astype(float) if truth is not None else None
-    return write_outputs(record, outline, out_dir)
+    return write_outputs(record, outline, out)
+
+
+def check_model(model: ModelClient, *, fresh: bool) -> bool:
+    """Whether ``model`` exists; an existing model without ``fresh`` is refused (Conflict, field
+    ``model``): its reference tap fixes r = 0 and cannot be taken again, so a second run cannot continue
+    it, and starting it afresh (a reset) must be asked for."""
+    try:
+        info = model.info()
+    except RemoteError as exc:
+        if exc.code != NotFound.code:
+            raise
+        return False
+    if not fresh:
+        raise Conflict(f"model {model.name!r} already exists (revision {info.revision}, {info.n_taps} taps, "
+                       f"{info.n_lines} lines); start it afresh (fresh) or name another model", field="model")
+    return True
+
+
+def prepare_out_dir(out_dir: str | Path) -> Path:
+    """Check, before any work and without creating anything, that ``out_dir`` can be written: a folder
+    or not there yet, below a folder this process can write into; ConfigError saying what is wrong
+    otherwise (a file in the way, no permission, a read-only disk)."""
+    out = Path(out_dir)
+    if out.exists() and not out.is_dir():
+        raise ConfigError(f"{out} exists and is not a folder", field="out_dir")
+    base = next(p for p in (out, *out.parents) if p.exists() or p == Path(p.anchor or "."))
+    if not base.is_dir():
+        raise ConfigError(f"cannot create {out}: {base} is not a folder", field="out_dir")
+    try:
+        with tempfile.NamedTemporaryFile(dir=base, prefix=".edgetrace-write-test-"):
+            pass
+    except OSError as exc:
+        raise ConfigError(f"cannot write into {base} (for {out}): {exc.strerror or exc}",
+                          field="out_dir") from exc
+    return out
 
 
 def write_outputs(record: RunRecord, outline: np.ndarray | None, out_dir: str | Path) -> RunOutcome:
@@ -83,8 +154,13 @@ def write_outputs(record: RunRecord, outline: np.ndarray | None, out_dir: str | 
     record.save(out)
     metrics = score(record, outline)
     (out / METRICS_JSON).write_text(json.dumps(metrics.as_dict(), indent=1) + "\n")
-    plot = plot_run(record, out / PLOT_PNG, outline_mm=outline)
+    plot = plot_run(record, out / PLOT_PNG, outline_mm=outline, metrics=metrics)
     return RunOutcome(record, metrics, out, plot, outline)
+
+
+def record_files(out_dir: Path) -> dict[str, bytes]:
+    """The record's files by name (those of RECORD_FILES that exist)."""
+    return {name: (out_dir / name).read_bytes() for name in RECORD_FILES if (out_dir / name).is_file()}
 
 
 def prepare_rig(bus: Bus, spec: RunSpec) -> Truth | None:
@@ -127,5 +203,15 @@ def _recapture_neutral(bus: Bus, rig: str) -> None:
         log.info("pins: %s", exc.message)
 
 
+_counter = itertools.count()
+_counter_lock = threading.Lock()
+
+
 def run_id() -> str:
-    return time.strftime("run-%Y%m%d-%H%M%S")
+    """A run id unique on this host: the time to the microsecond, the process and a counter
+    (``run-20261215-160405-123456-4711-0``); sorted by time as text."""
+    with _counter_lock:
+        n = next(_counter)
+    stamp = time.time()
+    micro = int(stamp * 1_000_000) % 1_000_000
+    return f"run-{time.strftime('%Y%m%d-%H%M%S', time.localtime(stamp))}-{micro:06d}-{os.getpid()}-{n}"

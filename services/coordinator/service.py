@@ -3,7 +3,12 @@
 Queryables ``coordinator/run`` (RunRequest → RunReply, one run at a time; a second is refused with
 Conflict; only an explicit request sent to its exact key starts one, up to the sim's stimulus size) and
 ``coordinator/status``; a RunProgress is published on ``coordinator/progress`` after each step.
-The record of every run is written under ``out_root/<run id>`` on the service's host.
+The record of every run is written under ``out_root/<run id>`` (or the request's relative ``out_dir``,
+confined to ``out_root``) on the service's host, and returned in the reply when the request asks
+(``return_files``): that is how ``edgetrace run`` fetches it, whichever host the service runs on.
+Everything a request can get wrong (settings, the output folder, an existing model) is refused before
+the first tap. Policy settings: ``EDGETRACE_POLICY_*`` of the service's environment over the preset, the
+request's ``settings`` over those.
 """
 
 from __future__ import annotations
@@ -11,18 +16,20 @@ from __future__ import annotations
 import logging
 import os
 import threading
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 from services.coordinator.driver import Progress
 from services.coordinator.presets import Policy, preset
-from services.coordinator.runner import Holder, RunSpec, execute, run_id
+from services.coordinator.runner import Holder, RunSpec, execute, record_files, run_id
+from services.coordinator.settings import ENV_PREFIX, PolicySettings
 from shared import keys
 from shared.bus import Bus
 from shared.config import from_env, rig_name
 from shared.coordinator_messages import RunProgress, RunReply, RunRequest, RunStatus
-from shared.errors import Conflict
+from shared.errors import ConfigError, Conflict
 from shared.lease import holder_name
 from shared.rig_messages import Empty
 from shared.service import token_key
@@ -34,17 +41,40 @@ log = logging.getLogger(__name__)
 @dataclass(frozen=True)
 class CoordinatorSettings:
     """Service settings (env ``EDGETRACE_COORDINATOR_*``; ``out_root`` defaults to EDGETRACE_RESULTS_DIR,
-    which compose.yaml sets to the results volume)."""
+    which compose.yaml sets to the results volume). ``model``: the model a request naming none trains
+    (empty: one per rig and stimulus, ``sim-circle``)."""
 
     out_root: str = "results/runs"
-    model: str = "contour"
+    model: str = ""
+
+    def __post_init__(self) -> None:
+        if self.model:
+            keys.check_name(self.model, "EDGETRACE_COORDINATOR_MODEL")
+
+
+def policy_env(env: Mapping[str, str] | None = None) -> dict[str, Any]:
+    """The policy settings ``EDGETRACE_POLICY_*`` sets in ``env`` (default os.environ), checked: a bad
+    value raises ConfigError naming the variable."""
+    env = os.environ if env is None else env
+    given = {k[len(ENV_PREFIX):].lower() for k in env if k.startswith(ENV_PREFIX)}
+    known = set(PolicySettings.__dataclass_fields__)
+    unknown = sorted(given - known)
+    if unknown:
+        names = ", ".join(ENV_PREFIX + u.upper() for u in unknown)
+        raise ConfigError(f"unknown policy variable(s) {names}; known: "
+                          f"{', '.join(ENV_PREFIX + k.upper() for k in sorted(known))}")
+    settings = PolicySettings.from_env(dict(env))
+    return {k: v for k, v in settings.as_dict().items() if k in given}
 
 
 class Coordinator:
     """State of the service: at most one run at a time."""
 
-    def __init__(self, bus: Bus, rig: str, settings: CoordinatorSettings) -> None:
+    def __init__(self, bus: Bus, rig: str, settings: CoordinatorSettings,
+                 policy_defaults: Mapping[str, Any] | None = None) -> None:
         self.bus, self.rig, self.settings = bus, rig, settings
+        self.root = Path(settings.out_root).resolve()
+        self.policy_defaults = dict(policy_defaults or {})
         self.holder = Holder(holder_name("coordinator"), token_key("coordinator"))
         self._lock = threading.Lock()
         self._status = RunStatus(running=False)
@@ -56,16 +86,17 @@ class Coordinator:
         try:
             ident = run_id()
             spec = self._spec(req)
-            out = Path(req.out_dir) if req.out_dir else Path(self.settings.out_root) / ident
+            out = self.out_dir(req.out_dir, ident)
             self._status = RunStatus(running=True, run_id=ident)
             outcome = execute(self.bus, spec, out, self.holder, on_progress=self._on_progress(ident))
             m = outcome.metrics
             self._status = RunStatus(running=False, run_id=ident, step=m.steps, taps=m.taps_total,
                                      last_reason=m.reason)
+            files = record_files(out) if req.return_files else {}
             return RunReply(run_id=ident, completed=m.completed, reason=m.reason, steps=m.steps,
                             taps_total=m.taps_total, taps_in_model=m.taps_in_model, lines_added=m.lines_added,
                             wall_s=m.wall_s, mean_error_mm=m.mean_error_mm, sd_error_mm=m.sd_error_mm,
-                            record_dir=str(out.resolve()))
+                            record_dir=str(out), model=spec.model_name(), tracked=m.tracked, files=files)
         finally:
             if self._status.running:
                 self._status = RunStatus(running=False, run_id=self._status.run_id, last_reason="failed")
@@ -74,10 +105,23 @@ class Coordinator:
     def status(self, _req: Empty) -> RunStatus:
         return self._status
 
+    def out_dir(self, asked: str | None, ident: str) -> Path:
+        """Where a run's record goes: ``asked`` (relative) or the run id, below the results root; a path
+        that resolves outside it (a symlink out, ``..``) is refused (ConfigError, field ``out_dir``)."""
+        out = (self.root / (asked or ident)).resolve()
+        if out != self.root and self.root not in out.parents:
+            raise ConfigError(f"{asked!r} leads outside the results root {self.root}", field="out_dir")
+        if out == self.root:
+            raise ConfigError("out_dir must name a folder below the results root, not the root itself",
+                              field="out_dir")
+        return out
+
     def _spec(self, req: RunRequest) -> RunSpec:
-        policy = Policy.from_dict({**preset(req.preset).as_dict(), **req.settings})
+        values = {**preset(req.preset).as_dict(), **self.policy_defaults, **req.settings}
+        policy = Policy.from_dict(values)
+        model = req.model or self.settings.model
         return RunSpec(policy=policy, stimulus=req.stimulus, stimulus_json=req.stimulus_json,
-                       seed=req.seed, rig=self.rig, model=req.model or self.settings.model)
+                       seed=req.seed, rig=self.rig, model=model, fresh=req.fresh)
 
     def _on_progress(self, ident: str) -> Callable[[Progress], None]:
         def publish(p: Progress) -> None:
@@ -90,14 +134,14 @@ class Coordinator:
 
 
 def setup(bus: Bus) -> None:
-    """Declare the coordinator's queryables on this process's rig."""
+    """Declare the coordinator's queryables on this process's rig; bad settings stop the service now."""
     rig = rig_name()
     results = os.environ.get("EDGETRACE_RESULTS_DIR")
     explicit = "EDGETRACE_COORDINATOR_OUT_ROOT" in os.environ
     defaults = {"out_root": results} if results and not explicit else {}
     settings = from_env(CoordinatorSettings, "EDGETRACE_COORDINATOR_", None, **defaults)
-    coordinator = Coordinator(bus, rig, settings)
+    coordinator = Coordinator(bus, rig, settings, policy_env())
     bus.serve(keys.coordinator(rig, "run"), RunRequest, coordinator.run, side_effect=True,
               max_bytes=SET_STIMULUS_MAX_BYTES)
     bus.serve(keys.coordinator(rig, "status"), Empty, coordinator.status)
-    log.info("coordinator serving %s", keys.coordinator(rig, "run"))
+    log.info("coordinator serving %s (records under %s)", keys.coordinator(rig, "run"), coordinator.root)

@@ -1,8 +1,10 @@
 """``edgetrace model list|info|predict|export|import|reset``: query a model server from the shell.
 
-The router is ``--connect`` or EDGETRACE_ZENOH_CONNECT. ``predict`` reads taxels from a .npy or .json file
-(one tap of 2 × pins values — 254 for the 127-pin TacTip — or k of them for a batch) and prints one JSON
-line per tap.
+The router is ``--connect``, else EDGETRACE_ZENOH_CONNECT (or EDGETRACE_ZENOH_CONFIG), else this
+machine's default port (tcp/127.0.0.1:7447, where ``make up`` and compose put it); a router that does not
+answer is reported within ``--timeout`` seconds (default 2). ``predict`` reads taxels from a .npy or
+.json file (one tap of 2 × pins values — 254 for the 127-pin TacTip — or k of them for a batch) and
+prints one JSON line per tap.
 """
 
 from __future__ import annotations
@@ -16,7 +18,8 @@ import msgspec
 import numpy as np
 
 from services.model.client import ModelClient
-from shared.bus import Bus, BusConfig
+from shared import connect
+from shared.bus import Bus
 from shared.errors import EdgetraceError, MessageError
 
 ACTIONS = ("list", "info", "predict", "export", "import", "reset")
@@ -28,17 +31,16 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("file", nargs="?", type=Path,
                    help="predict: taxels (.npy/.json); export: output file; import: document file")
     p.add_argument("--replace", action="store_true", help="import: overwrite an existing model")
-    p.add_argument("--connect", metavar="ENDPOINT", help="router endpoint, e.g. tcp/127.0.0.1:7447")
-    p.add_argument("--timeout", type=float, default=5.0, metavar="S", help="how long to wait for the router")
+    connect.add_connect_to(p)
+    p.add_argument("--timeout", type=float, default=connect.CONNECT_TIMEOUT_S, metavar="S",
+                   help="how long to wait for the router (default %(default)s s)")
 
 
 def run(args: argparse.Namespace) -> int:
     try:
         _check(args)
-        overrides: dict[str, object] = {"connect_timeout_s": args.timeout}
-        if args.connect:
-            overrides["connect"] = (args.connect,)
-        with Bus(BusConfig.from_env(**overrides)) as bus:
+        args.taxels = read_taxels(args.file) if args.action == "predict" else None  # before connecting
+        with connect.open_bus(connect.bus_config(args, args.timeout), connect.source(args)) as bus:
             print(_do(bus, args))
     except (EdgetraceError, OSError) as exc:
         print(f"edgetrace model {args.action}: {exc}", file=sys.stderr)
@@ -60,7 +62,7 @@ def _do(bus: Bus, args: argparse.Namespace) -> str:
     if args.action == "info":
         return _json(client.info())
     if args.action == "predict":
-        taxels = read_taxels(args.file)
+        taxels = args.taxels
         preds = client.predict_batch(taxels) if taxels.ndim == 2 else [client.predict(taxels)]
         return "\n".join(json.dumps(p.__dict__) for p in preds)
     if args.action == "export":
@@ -74,13 +76,24 @@ def _do(bus: Bus, args: argparse.Namespace) -> str:
 
 def read_taxels(path: Path) -> np.ndarray:
     """Taxels from a .npy file or a JSON array (D, or k×D; D = 2 × pins, the model's reference tap's)."""
-    if path.suffix == ".npy":
-        values = np.load(path, allow_pickle=False)
-    elif path.suffix == ".json":
-        values = np.asarray(json.loads(path.read_text()), dtype=np.float64)
-    else:
+    if path.suffix not in (".npy", ".json"):
         raise MessageError(f"taxels file must be .npy or .json; got {path.name!r} instead")
-    return np.asarray(values, dtype=np.float64)
+    try:
+        raw = np.load(path, allow_pickle=False) if path.suffix == ".npy" else json.loads(path.read_text())
+        values = np.asarray(raw, dtype=np.float64)
+    except (ValueError, TypeError) as exc:
+        what = "a .npy array" if path.suffix == ".npy" else "a JSON array of numbers"
+        raise MessageError(f"{path} must hold {what} (one tap of 2 x pins values, or k of them); "
+                           f"{_short(exc)}") from None
+    if values.ndim not in (1, 2) or values.size == 0:
+        raise MessageError(f"{path} must hold one tap (D values) or k taps (k x D); got shape "
+                           f"{values.shape} instead")
+    return values
+
+
+def _short(exc: Exception) -> str:
+    """The first line of a parser's error."""
+    return str(exc).splitlines()[0] if str(exc) else type(exc).__name__
 
 
 def _json(msg: object) -> str:
