@@ -148,6 +148,16 @@ def prepare_out_dir(out_dir: str | Path) -> Path:
     return out
 
 
+def confined(root: Path, relative: str) -> Path:
+    """``root / relative`` resolved, if it is a folder strictly below ``root``; a path that leads out of
+    it (``..``, an absolute path, a symlink out) is refused with ConfigError (field ``out_dir``)."""
+    base = root.resolve()
+    out = (base / relative).resolve()
+    if base not in out.parents:
+        raise ConfigError(f"{relative!r} is not a folder below the results root {base}", field="out_dir")
+    return out
+
+
 def write_outputs(record: RunRecord, outline: np.ndarray | None, out_dir: str | Path) -> RunOutcome:
     """Score ``record`` and write run.json, taps.npz, metrics.json and run.png into ``out_dir``."""
     out = Path(out_dir)

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import logging
 import os
+import re
 import threading
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
@@ -23,7 +24,7 @@ from typing import Any
 
 from services.coordinator.driver import Progress
 from services.coordinator.presets import Policy, preset
-from services.coordinator.runner import Holder, RunSpec, execute, record_files, run_id
+from services.coordinator.runner import Holder, RunSpec, confined, execute, record_files, run_id
 from services.coordinator.settings import ENV_PREFIX, PolicySettings
 from shared import keys
 from shared.bus import Bus
@@ -63,7 +64,12 @@ def policy_env(env: Mapping[str, str] | None = None) -> dict[str, Any]:
         names = ", ".join(ENV_PREFIX + u.upper() for u in unknown)
         raise ConfigError(f"unknown policy variable(s) {names}; known: "
                           f"{', '.join(ENV_PREFIX + k.upper() for k in sorted(known))}")
-    settings = PolicySettings.from_env(dict(env))
+    try:
+        settings = PolicySettings.from_env(dict(env))
+    except ConfigError as exc:
+        named = re.sub(r"(?<![\w-])(" + "|".join(sorted(given, key=len, reverse=True)) + r")(?![\w-])",
+                       lambda m: ENV_PREFIX + m.group(1).upper(), exc.message) if given else exc.message
+        raise ConfigError(named) from None
     return {k: v for k, v in settings.as_dict().items() if k in given}
 
 
@@ -86,7 +92,7 @@ class Coordinator:
         try:
             ident = run_id()
             spec = self._spec(req)
-            out = self.out_dir(req.out_dir, ident)
+            out = confined(self.root, req.out_dir or ident)
             self._status = RunStatus(running=True, run_id=ident)
             outcome = execute(self.bus, spec, out, self.holder, on_progress=self._on_progress(ident))
             m = outcome.metrics
@@ -104,17 +110,6 @@ class Coordinator:
 
     def status(self, _req: Empty) -> RunStatus:
         return self._status
-
-    def out_dir(self, asked: str | None, ident: str) -> Path:
-        """Where a run's record goes: ``asked`` (relative) or the run id, below the results root; a path
-        that resolves outside it (a symlink out, ``..``) is refused (ConfigError, field ``out_dir``)."""
-        out = (self.root / (asked or ident)).resolve()
-        if out != self.root and self.root not in out.parents:
-            raise ConfigError(f"{asked!r} leads outside the results root {self.root}", field="out_dir")
-        if out == self.root:
-            raise ConfigError("out_dir must name a folder below the results root, not the root itself",
-                              field="out_dir")
-        return out
 
     def _spec(self, req: RunRequest) -> RunSpec:
         values = {**preset(req.preset).as_dict(), **self.policy_defaults, **req.settings}
