@@ -1,10 +1,11 @@
-"""End to end through real processes: ``edgetrace run`` on the local sim stack, and the coordinator
-service driven over the bus while the stimulus is taken away mid-run."""
+"""End to end through real processes: ``edgetrace run`` on a local sim stack of its own, and the
+coordinator service driven over the bus while the stimulus is taken away mid-run."""
 
 from __future__ import annotations
 
 import json
 import threading
+from pathlib import Path
 
 import pytest
 
@@ -21,9 +22,10 @@ pytestmark = pytest.mark.integration
 
 def test_edgetrace_run_starts_the_local_stack_and_traces_the_circle(tmp_path, monkeypatch, capsys) -> None:
     monkeypatch.delenv("EDGETRACE_ZENOH_CONNECT", raising=False)
-    out = tmp_path / "run"
+    monkeypatch.delenv("EDGETRACE_ZENOH_CONFIG", raising=False)
+    out, volumes = tmp_path / "run", tmp_path / "volumes"
     code = cli.main(["run", "--stimulus", "circle", "--step", "15", "--taps-per-line", "11", "--seed", "1",
-                     "--out", str(out), "--no-progress"])
+                     "--local", "--data", str(volumes), "--out", str(out), "--no-progress"])
     printed = capsys.readouterr().out
     metrics = json.loads((out / "metrics.json").read_text())
     assert code == 0, metrics["reason"]
@@ -33,6 +35,10 @@ def test_edgetrace_run_starts_the_local_stack_and_traces_the_circle(tmp_path, mo
     assert metrics["completed"] and metrics["mean_error_mm"] < 1.5
     assert (out / "run.png").exists() and "run.png" in printed and "mean_error_mm" in printed
     assert len(RunRecord.load(out).taps) == metrics["taps_total"]
+    assert "edgetrace model info sim-circle" in printed and RunRecord.load(out).model == "sim-circle"
+    assert [p.name for p in (volumes / "models").glob("sim-circle.gplvm")] == ["sim-circle.gplvm"]
+    kept = list((volumes / "results").iterdir())  # the service keeps its own copy of the record
+    assert len(kept) == 1 and (kept[0] / "run.json").read_bytes() == (out / "run.json").read_bytes()
 
 
 def test_the_service_runs_a_request_and_a_lost_stimulus_ends_at_the_step_limit(router, bus, tmp_path) -> None:
@@ -59,6 +65,8 @@ def test_the_service_runs_a_request_and_a_lost_stimulus_ends_at_the_step_limit(r
     assert "step limit" in reply.reason and reply.steps == 6
     record = RunRecord.load(reply.record_dir)
     assert record.reason == reply.reason and len(record.taps) == reply.taps_total
+    assert reply.model == record.model == "sim-circle" and not reply.files  # files only when asked
+    assert Path(reply.record_dir).parent == (tmp_path / "runs").resolve()
     assert progress[-1].done and progress[-1].reason == reply.reason
     status = bus.request(keys.coordinator("sim", "status"), Empty(), RunStatus)
     assert not status.running and status.last_reason == reply.reason
@@ -96,6 +104,6 @@ def test_a_second_run_on_a_leased_rig_is_refused_at_once_naming_the_holder(
     code = cli.main(["run", "--stimulus", "flower", "--out", str(tmp_path / "second"), "--no-progress"])
     said = capsys.readouterr().err
     first.join(300.0)
-    assert code == 2 and "already leased by coordinator@" in said, said
+    assert code == 2 and "a run is already going on rig sim" in said, said
     assert not (tmp_path / "second").exists()
     assert replies and replies[0].completed, replies  # the first run never saw the second

@@ -1,0 +1,88 @@
+"""``edgetrace run`` against a running stack (real router, model, sim, pins and coordinator processes):
+the record comes back to ``--out``, the default model is named per rig and stimulus, a second run on it
+is refused before any tap unless ``--fresh``, the service's EDGETRACE_POLICY_* apply under the flags, and
+output folders outside the service's results root are refused before work."""
+
+from __future__ import annotations
+
+import pytest
+
+from services import cli
+from services.coordinator.record import RunRecord
+from services.model.client import ModelClient
+from shared import keys
+from shared.coordinator_messages import RunReply, RunRequest, RunStatus
+from shared.errors import RemoteError
+from shared.rig_messages import Empty
+
+pytestmark = pytest.mark.integration
+
+RUN = ["run", "--stimulus", "circle", "--step", "20", "--taps-per-line", "6", "--seed", "4", "--no-progress"]
+
+
+@pytest.fixture
+def stack(router, tmp_path):
+    """The services of a sim stack on the test's router; the coordinator's results root and its policy
+    variable (at most 2 steps) are the test's."""
+    router.spawn("services.model", wait_for="model", EDGETRACE_MODEL_STORE_DIR=str(tmp_path / "models"))
+    router.spawn("sim", wait_for="sim")
+    router.spawn("services.pins", wait_for="pins")
+    router.spawn("services.coordinator", wait_for="coordinator",
+                 EDGETRACE_COORDINATOR_OUT_ROOT=str(tmp_path / "runs"), EDGETRACE_POLICY_MAX_STEPS="2")
+    return router
+
+
+def test_named_models_are_kept_refused_and_started_afresh_only_when_told(stack, bus, tmp_path,
+                                                                         capsys) -> None:
+    connect = ["--connect", stack.endpoint]
+    code = cli.main([*RUN, *connect, "--out", str(tmp_path / "a")])
+    printed = capsys.readouterr().out
+    first = RunRecord.load(tmp_path / "a")
+    assert code in (0, 1) and first.model == "sim-circle" and "edgetrace model info sim-circle" in printed
+    assert first.settings["max_steps"] == 2  # the service's EDGETRACE_POLICY_MAX_STEPS
+    assert {p.name for p in (tmp_path / "a").iterdir()} == {"run.json", "taps.npz", "metrics.json", "run.png"}
+    model = ModelClient(bus, "sim-circle")
+    before = model.info()
+    assert before.n_taps == first.taps_in_model
+
+    code = cli.main([*RUN, *connect, "--out", str(tmp_path / "b")])
+    said = capsys.readouterr().err.strip()
+    assert code == 2 and said.startswith("edgetrace run: model 'sim-circle' already exists"), said
+    assert said.endswith("pass --fresh to start it afresh, or --model NAME to train another")
+    assert not (tmp_path / "b").exists() and len(list((tmp_path / "runs").iterdir())) == 1
+    assert model.info() == before  # refused before any tap: the model is untouched
+
+    code = cli.main([*RUN, *connect, "--fresh", "--max-steps", "1", "--out", str(tmp_path / "c")])
+    again = RunRecord.load(tmp_path / "c")
+    assert code in (0, 1) and again.settings["max_steps"] == 1  # the flag wins over the service's variable
+    after = model.info()
+    assert after.created_s > before.created_s and after.n_taps == again.taps_in_model
+
+    code = cli.main([*RUN, *connect, "--model", "second", "--out", str(tmp_path / "d")])
+    assert code in (0, 1) and RunRecord.load(tmp_path / "d").model == "second"
+    assert model.info() == after  # a run trains only the model it names
+    assert sorted(m.name for m in ModelClient.list(bus).models) == ["second", "sim-circle"]
+
+
+def test_an_output_folder_outside_the_results_root_is_refused_before_work(stack, bus, tmp_path) -> None:
+    outside = tmp_path / "outside"
+    outside.mkdir()
+    (tmp_path / "runs").mkdir(exist_ok=True)
+    (tmp_path / "runs" / "escape").symlink_to(outside)
+    run = keys.coordinator("sim", "run")
+    with pytest.raises(RemoteError, match="out_dir must be a relative folder") as caught:
+        bus.request(run, _Raw(out_dir="../../x"), RunReply, timeout_s=30.0)
+    assert caught.value.code == "bad_message"
+    with pytest.raises(RemoteError, match="not a folder below the results root") as caught:
+        bus.request(run, RunRequest(stimulus="circle", out_dir="escape/run"), RunReply, timeout_s=30.0)
+    assert caught.value.code == "bad_config" and caught.value.field == "out_dir"
+    assert list(outside.iterdir()) == [] and not ModelClient.list(bus).models
+    status = bus.request(keys.coordinator("sim", "status"), Empty(), RunStatus)
+    assert not status.running and status.step == 0
+
+
+class _Raw(RunRequest, kw_only=True):
+    """A RunRequest whose own checks are skipped, as a foreign client could send it."""
+
+    def __post_init__(self) -> None:
+        pass
