@@ -26,7 +26,7 @@ lint: $(STAMP)
 	$(BIN)/mypy
 
 demo: $(STAMP)
-	$(BIN)/edgetrace run --stimulus circle --step 5 --taps-per-line 21 --out results/demo
+	$(BIN)/edgetrace run --stimulus circle --step 5 --taps-per-line 21 --fresh --out results/demo
 
 bench: $(STAMP)
 	$(BIN)/edgetrace bench --out results/bench $(if $(ONLY),--only $(ONLY))

@@ -86,3 +86,24 @@ class _Raw(RunRequest, kw_only=True):
 
     def __post_init__(self) -> None:
         pass
+
+
+def test_a_run_naming_no_stimulus_runs_on_the_rig_as_it_is(router, bus, tmp_path, capsys) -> None:
+    """``--rig NAME`` without a stimulus: nothing is loaded (a real rig's object; here the sim's own),
+    and the model is ``{rig}-run``."""
+    rig = {"EDGETRACE_RIG": "bench"}
+    router.spawn("services.model", wait_for="model", EDGETRACE_MODEL_STORE_DIR=str(tmp_path / "models"))
+    router.spawn("sim", wait_for="sim", EDGETRACE_SIM_STIMULUS="flower", **rig)
+    router.spawn("services.pins", wait_for="pins", **rig)
+    router.spawn("services.coordinator", wait_for="coordinator",
+                 EDGETRACE_COORDINATOR_OUT_ROOT=str(tmp_path / "runs"), **rig)
+    argv = ["run", "--rig", "bench", "--step", "20", "--taps-per-line", "6", "--max-steps", "1",
+            "--connect", router.endpoint, "--out", str(tmp_path / "out"), "--no-progress"]
+    code = cli.main(argv)
+    record = RunRecord.load(tmp_path / "out")
+    assert code in (0, 1), capsys.readouterr().err
+    assert record.rig == "bench" and record.model == "bench-run" and record.stimulus == "flower"
+    assert ModelClient(bus, "bench-run").info().n_taps == record.taps_in_model
+    code = cli.main(["run", "--rig", "sim", "--connect", router.endpoint, "--out", str(tmp_path / "other")])
+    said = capsys.readouterr().err
+    assert code == 2 and "no coordinator service serves rig 'sim'" in said and "--rig" in said, said

@@ -62,7 +62,8 @@ def test_targets_run_the_documented_commands(project: Path) -> None:
         timeout=60,
         check=True,
     ).stdout
-    assert ".venv/bin/edgetrace run --stimulus circle --step 5 --taps-per-line 21 --out results/demo" in dry
+    assert (".venv/bin/edgetrace run --stimulus circle --step 5 --taps-per-line 21 --fresh --out results/demo"
+            in dry)
     assert ".venv/bin/edgetrace paper --out results/paper" in dry
     assert ".venv/bin/edgetrace up --profile sim" in dry
     assert ".venv/bin/edgetrace down" in dry
