@@ -12,7 +12,7 @@ from shared.errors import BusError, ConfigError
 
 DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
 """Where ``make up`` / ``edgetrace up`` and compose put the router by default."""
-CONNECT_TIMEOUT_S = 2.0
+CONNECT_TIMEOUT_S = 1.5
 """How long a command waits for the router (EDGETRACE_ZENOH_CONNECT_TIMEOUT_S changes it)."""
 _TIMEOUT_VAR = "EDGETRACE_ZENOH_CONNECT_TIMEOUT_S"
 

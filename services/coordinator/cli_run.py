@@ -21,10 +21,9 @@ import sys
 from collections.abc import Callable, Iterator
 from pathlib import Path
 
+from services.coordinator.checks import policy_env, prepare_out_dir
 from services.coordinator.presets import DEFAULT_PRESET, PresetName, preset
-from services.coordinator.runner import prepare_out_dir
 from services.coordinator.scoring import Metrics, format_table
-from services.coordinator.service import policy_env
 from services.coordinator.settings import ENV_PREFIX, PolicySettings
 from shared import connect, keys
 from shared.bus import Bus

@@ -12,7 +12,6 @@ import itertools
 import json
 import logging
 import os
-import tempfile
 import threading
 import time
 from collections.abc import Callable
@@ -21,6 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
+from services.coordinator.checks import prepare_out_dir
 from services.coordinator.driver import ContourFollower, Progress
 from services.coordinator.plot import plot_run
 from services.coordinator.presets import Policy
@@ -127,35 +127,6 @@ def check_model(model: ModelClient, *, fresh: bool) -> bool:
         raise Conflict(f"model {model.name!r} already exists (revision {info.revision}, {info.n_taps} taps, "
                        f"{info.n_lines} lines); start it afresh (fresh) or name another model", field="model")
     return True
-
-
-def prepare_out_dir(out_dir: str | Path) -> Path:
-    """Check, before any work and without creating anything, that ``out_dir`` can be written: a folder
-    or not there yet, below a folder this process can write into; ConfigError saying what is wrong
-    otherwise (a file in the way, no permission, a read-only disk)."""
-    out = Path(out_dir)
-    if out.exists() and not out.is_dir():
-        raise ConfigError(f"{out} exists and is not a folder", field="out_dir")
-    base = next(p for p in (out, *out.parents) if p.exists() or p == Path(p.anchor or "."))
-    if not base.is_dir():
-        raise ConfigError(f"cannot create {out}: {base} is not a folder", field="out_dir")
-    try:
-        with tempfile.NamedTemporaryFile(dir=base, prefix=".edgetrace-write-test-"):
-            pass
-    except OSError as exc:
-        raise ConfigError(f"cannot write into {base} (for {out}): {exc.strerror or exc}",
-                          field="out_dir") from exc
-    return out
-
-
-def confined(root: Path, relative: str) -> Path:
-    """``root / relative`` resolved, if it is a folder strictly below ``root``; a path that leads out of
-    it (``..``, an absolute path, a symlink out) is refused with ConfigError (field ``out_dir``)."""
-    base = root.resolve()
-    out = (base / relative).resolve()
-    if base not in out.parents:
-        raise ConfigError(f"{relative!r} is not a folder below the results root {base}", field="out_dir")
-    return out
 
 
 def write_outputs(record: RunRecord, outline: np.ndarray | None, out_dir: str | Path) -> RunOutcome:

@@ -15,22 +15,21 @@ from __future__ import annotations
 
 import logging
 import os
-import re
 import threading
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from services.coordinator.checks import confined, policy_env
 from services.coordinator.driver import Progress
 from services.coordinator.presets import Policy, preset
-from services.coordinator.runner import Holder, RunSpec, confined, execute, record_files, run_id
-from services.coordinator.settings import ENV_PREFIX, PolicySettings
+from services.coordinator.runner import Holder, RunSpec, execute, record_files, run_id
 from shared import keys
 from shared.bus import Bus
 from shared.config import from_env, rig_name
 from shared.coordinator_messages import RunProgress, RunReply, RunRequest, RunStatus
-from shared.errors import ConfigError, Conflict
+from shared.errors import Conflict
 from shared.lease import holder_name
 from shared.rig_messages import Empty
 from shared.service import token_key
@@ -51,26 +50,6 @@ class CoordinatorSettings:
     def __post_init__(self) -> None:
         if self.model:
             keys.check_name(self.model, "EDGETRACE_COORDINATOR_MODEL")
-
-
-def policy_env(env: Mapping[str, str] | None = None) -> dict[str, Any]:
-    """The policy settings ``EDGETRACE_POLICY_*`` sets in ``env`` (default os.environ), checked: a bad
-    value raises ConfigError naming the variable."""
-    env = os.environ if env is None else env
-    given = {k[len(ENV_PREFIX):].lower() for k in env if k.startswith(ENV_PREFIX)}
-    known = set(PolicySettings.__dataclass_fields__)
-    unknown = sorted(given - known)
-    if unknown:
-        names = ", ".join(ENV_PREFIX + u.upper() for u in unknown)
-        raise ConfigError(f"unknown policy variable(s) {names}; known: "
-                          f"{', '.join(ENV_PREFIX + k.upper() for k in sorted(known))}")
-    try:
-        settings = PolicySettings.from_env(dict(env))
-    except ConfigError as exc:
-        named = re.sub(r"(?<![\w-])(" + "|".join(sorted(given, key=len, reverse=True)) + r")(?![\w-])",
-                       lambda m: ENV_PREFIX + m.group(1).upper(), exc.message) if given else exc.message
-        raise ConfigError(named) from None
-    return {k: v for k, v in settings.as_dict().items() if k in given}
 
 
 class Coordinator:

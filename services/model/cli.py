@@ -2,7 +2,7 @@
 
 The router is ``--connect``, else EDGETRACE_ZENOH_CONNECT (or EDGETRACE_ZENOH_CONFIG), else this
 machine's default port (tcp/127.0.0.1:7447, where ``make up`` and compose put it); a router that does not
-answer is reported within ``--timeout`` seconds (default 2). ``predict`` reads taxels from a .npy or
+answer is reported within ``--timeout`` seconds (default 1.5). ``predict`` reads taxels from a .npy or
 .json file (one tap of 2 × pins values — 254 for the 127-pin TacTip — or k of them for a batch) and
 prints one JSON line per tap.
 """

@@ -98,7 +98,7 @@ def test_a_dead_router_is_named_with_what_to_try(command: list[str], tmp_path: P
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     line = _fails([*command, "--connect", endpoint], capsys)
     prefix = "edgetrace run" if command[0] == "run" else f"edgetrace model {command[1]}"
-    assert line.startswith(f"{prefix}: no zenoh router answers at {endpoint} (--connect) within 2 s")
+    assert line.startswith(f"{prefix}: no zenoh router answers at {endpoint} (--connect) within 1.5 s")
     assert "make up" in line and "BusConfig" not in line and "/root/.cargo" not in line
 
 

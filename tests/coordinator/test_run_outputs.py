@@ -10,11 +10,12 @@ import msgspec
 import numpy as np
 import pytest
 
+from services.coordinator.checks import confined, policy_env, prepare_out_dir
 from services.coordinator.plot import display_name, run_title
 from services.coordinator.record import EdgeRecord, RunRecord
-from services.coordinator.runner import confined, default_model_name, prepare_out_dir, run_id
+from services.coordinator.runner import default_model_name, run_id
 from services.coordinator.scoring import score
-from services.coordinator.service import CoordinatorSettings, policy_env
+from services.coordinator.service import CoordinatorSettings
 from shared.coordinator_messages import RunReply, RunRequest
 from shared.errors import ConfigError, InvalidName, MessageError
 from shared.messages import decode, encode
