@@ -148,7 +148,11 @@ def run_remote(bus: Bus, rig: str, request: RunRequest, quiet: bool) -> RunReply
                           "to end")
     with _progress_bar(quiet) as show:
         bus.subscribe(keys.coordinator(rig, "progress"), RunProgress, lambda _key, msg: show(msg))
-        return bus.request(keys.coordinator(rig, "run"), request, RunReply, timeout_s=RUN_TIMEOUT_S)
+        try:
+            return bus.request(keys.coordinator(rig, "run"), request, RunReply, timeout_s=RUN_TIMEOUT_S)
+        except NoResponder:
+            raise BusError(f"the coordinator service of rig {rig!r} went away during the run (it died or "
+                           "was stopped); a run it started keeps its record under its results root") from None
 
 
 def save_record(reply: RunReply, out: Path) -> Path:

@@ -5,13 +5,15 @@ output folders outside the service's results root are refused before work."""
 
 from __future__ import annotations
 
+import threading
+
 import pytest
 
 from services import cli
 from services.coordinator.record import RunRecord
 from services.model.client import ModelClient
 from shared import keys
-from shared.coordinator_messages import RunReply, RunRequest, RunStatus
+from shared.coordinator_messages import RunProgress, RunReply, RunRequest, RunStatus
 from shared.errors import RemoteError
 from shared.rig_messages import Empty
 
@@ -107,3 +109,17 @@ def test_a_run_naming_no_stimulus_runs_on_the_rig_as_it_is(router, bus, tmp_path
     code = cli.main(["run", "--rig", "sim", "--connect", router.endpoint, "--out", str(tmp_path / "other")])
     said = capsys.readouterr().err
     assert code == 2 and "no coordinator service serves rig 'sim'" in said and "--rig" in said, said
+
+
+def test_a_coordinator_that_dies_mid_run_is_reported_at_once(stack, bus, tmp_path, capsys) -> None:
+    coordinator = stack.children[-1]
+    tracing = threading.Event()
+    bus.subscribe(keys.coordinator("sim", "progress"), RunProgress,
+                  lambda _key, msg: tracing.set() if msg.taps >= 3 else None)
+    killer = threading.Thread(target=lambda: tracing.wait(120.0) and coordinator.kill(), daemon=True)
+    killer.start()
+    code = cli.main([*RUN, "--max-steps", "50", "--connect", stack.endpoint, "--out", str(tmp_path / "x")])
+    said = capsys.readouterr().err
+    assert tracing.is_set() and code == 2, said
+    assert "the coordinator service of rig 'sim' went away during the run" in said
+    assert not (tmp_path / "x").exists()
