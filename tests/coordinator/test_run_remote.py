@@ -12,6 +12,7 @@ import pytest
 from services import cli
 from services.coordinator.record import RunRecord
 from services.model.client import ModelClient
+from shared import connect as shared_connect
 from shared import keys
 from shared.coordinator_messages import RunProgress, RunReply, RunRequest, RunStatus
 from shared.errors import RemoteError
@@ -34,8 +35,8 @@ def stack(router, tmp_path):
     return router
 
 
-def test_named_models_are_kept_refused_and_started_afresh_only_when_told(stack, bus, tmp_path,
-                                                                         capsys) -> None:
+def test_named_models_are_kept_refused_and_started_afresh_only_when_told(stack, bus, tmp_path, capsys,
+                                                                         monkeypatch) -> None:
     connect = ["--connect", stack.endpoint]
     code = cli.main([*RUN, *connect, "--out", str(tmp_path / "a")])
     printed = capsys.readouterr().out
@@ -60,7 +61,11 @@ def test_named_models_are_kept_refused_and_started_afresh_only_when_told(stack, 
     after = model.info()
     assert after.created_s > before.created_s and after.n_taps == again.taps_in_model
 
-    code = cli.main([*RUN, *connect, "--model", "second", "--out", str(tmp_path / "d")])
+    for var in ("EDGETRACE_ZENOH_CONNECT", "EDGETRACE_ZENOH_CONFIG"):
+        monkeypatch.delenv(var, raising=False)
+    monkeypatch.setattr(shared_connect, "DEFAULT_ENDPOINT", stack.endpoint)  # as if it were :7447
+    code = cli.main([*RUN, "--model", "second", "--out", str(tmp_path / "d")])
+    assert f"using the stack at {stack.endpoint}" in capsys.readouterr().err  # no --connect: the default
     assert code in (0, 1) and RunRecord.load(tmp_path / "d").model == "second"
     assert model.info() == after  # a run trains only the model it names
     assert sorted(m.name for m in ModelClient.list(bus).models) == ["second", "sim-circle"]
