@@ -5,8 +5,9 @@ record the reply carries into ``--out``.
 Which stack: ``--connect ENDPOINT`` or EDGETRACE_ZENOH_CONNECT / EDGETRACE_ZENOH_CONFIG if given (a router
 that does not answer is an error within seconds); else the stack on this machine's default port
 (``make up``, compose) if one answers; else, for the sim, a local stack started for this run and stopped
-after (``--local`` forces that). Every flag and the output folder are checked before the stack is even
-reached, and the service checks the rest (the model, its output folder, the rig lease) before the first tap.
+after (``--local`` or ``--data DIR`` forces that). Every flag and the output folder are checked before
+the stack is even reached, and the service checks the rest (the model, its output folder, the rig lease)
+before the first tap.
 """
 
 from __future__ import annotations
@@ -82,7 +83,8 @@ def _stack_arguments(p: argparse.ArgumentParser) -> None:
     where.add_argument("--local", action="store_true",
                        help="start a local sim stack for this run even if a stack answers")
     p.add_argument("--data", type=Path, default=None, metavar="DIR",
-                   help="a local stack's volumes (models, results; default .edgetrace/volumes/)")
+                   help="a local stack's volumes (models, results; default .edgetrace/volumes/); "
+                        "implies --local")
 
 
 def _output_arguments(p: argparse.ArgumentParser) -> None:
@@ -201,10 +203,13 @@ def _flags(text: str) -> str:
 def _stack(args: argparse.Namespace, rig: str) -> Iterator[Bus]:
     """A session on the stack the run goes to (see the module's docstring)."""
     if connect.configured(args):
+        if args.data is not None:
+            raise ConfigError("--data is for a local stack; the stack named by --connect or "
+                              "EDGETRACE_ZENOH_* keeps its own volumes")
         with connect.open_bus(connect.bus_config(args), connect.source(args)) as bus:
             yield bus
         return
-    if not args.local:
+    if not (args.local or args.data is not None):
         probe = connect.bus_config(argparse.Namespace(connect=connect.DEFAULT_ENDPOINT), timeout_s=1.0)
         try:
             bus = Bus(probe)
