@@ -105,10 +105,12 @@ def test_a_run_naming_no_stimulus_runs_on_the_rig_as_it_is(router, bus, tmp_path
     router.spawn("services.coordinator", wait_for="coordinator",
                  EDGETRACE_COORDINATOR_OUT_ROOT=str(tmp_path / "runs"), **rig)
     argv = ["run", "--rig", "bench", "--step", "20", "--taps-per-line", "6", "--max-steps", "1",
-            "--connect", router.endpoint, "--out", str(tmp_path / "out"), "--no-progress"]
+            "--connect", router.endpoint, "--out", str(tmp_path / "out")]
     code = cli.main(argv)
     record = RunRecord.load(tmp_path / "out")
-    assert code in (0, 1), capsys.readouterr().err
+    shown = capsys.readouterr().err
+    assert code in (0, 1), shown
+    assert "tracing" in shown and "phase=" in shown and f"taps={len(record.taps)}" in shown  # progress bar
     assert record.rig == "bench" and record.model == "bench-run" and record.stimulus == "flower"
     assert ModelClient(bus, "bench-run").info().n_taps == record.taps_in_model
     code = cli.main(["run", "--rig", "sim", "--connect", router.endpoint, "--out", str(tmp_path / "other")])
