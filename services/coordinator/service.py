@@ -29,7 +29,7 @@ from shared import keys
 from shared.bus import Bus
 from shared.config import from_env, rig_name
 from shared.coordinator_messages import RunProgress, RunReply, RunRequest, RunStatus
-from shared.errors import Conflict
+from shared.errors import Conflict, EdgetraceError
 from shared.lease import holder_name
 from shared.rig_messages import Empty
 from shared.service import token_key
@@ -68,8 +68,8 @@ class Coordinator:
     def run(self, req: RunRequest) -> RunReply:
         if not self._lock.acquire(blocking=False):
             raise Conflict(f"a run is already going on rig {self.rig} ({self._status.run_id})")
+        ident = run_id()
         try:
-            ident = run_id()
             spec = self._spec(req)
             out = confined(self.root, req.out_dir or ident)
             self._status = RunStatus(running=True, run_id=ident)
@@ -82,6 +82,10 @@ class Coordinator:
                             taps_total=m.taps_total, taps_in_model=m.taps_in_model, lines_added=m.lines_added,
                             wall_s=m.wall_s, mean_error_mm=m.mean_error_mm, sd_error_mm=m.sd_error_mm,
                             record_dir=str(out), model=spec.model_name(), tracked=m.tracked, files=files)
+        except EdgetraceError as exc:
+            self._status = RunStatus(running=False, run_id=ident, step=self._status.step,
+                                     taps=self._status.taps, last_reason=f"failed: {exc.message}")
+            raise
         finally:
             if self._status.running:
                 self._status = RunStatus(running=False, run_id=self._status.run_id, last_reason="failed")

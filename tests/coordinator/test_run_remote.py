@@ -85,7 +85,8 @@ def test_an_output_folder_outside_the_results_root_is_refused_before_work(stack,
     assert caught.value.code == "bad_config" and caught.value.field == "out_dir"
     assert list(outside.iterdir()) == [] and not ModelClient.list(bus).models
     status = bus.request(keys.coordinator("sim", "status"), Empty(), RunStatus)
-    assert not status.running and status.step == 0
+    assert not status.running and status.step == 0 and status.taps == 0
+    assert status.last_reason.startswith("failed: 'escape/run' is not a folder below the results root")
 
 
 class _Raw(RunRequest, kw_only=True):
