@@ -25,8 +25,10 @@ lint: $(STAMP)
 	$(BIN)/ruff check shared services sim experiments tests
 	$(BIN)/mypy
 
+# demo: the circle on the stack at 127.0.0.1:7447 (make up) if one answers, else on a local stack of its own;
+# PORT=N for a stack started with make up PORT=N (edgetrace up --port N)
 demo: $(STAMP)
-	$(BIN)/edgetrace run --stimulus circle --step 5 --taps-per-line 21 --fresh --out results/demo
+	$(BIN)/edgetrace run --stimulus circle --step 5 --taps-per-line 21 --fresh --out results/demo$(if $(PORT), --connect tcp/127.0.0.1:$(PORT))
 
 bench: $(STAMP)
 	$(BIN)/edgetrace bench --out results/bench $(if $(ONLY),--only $(ONLY))
@@ -35,7 +37,7 @@ paper: $(STAMP)
 	$(BIN)/edgetrace paper --out results/paper
 
 up: $(STAMP)
-	$(BIN)/edgetrace up --profile $(PROFILE)
+	$(BIN)/edgetrace up --profile $(PROFILE)$(if $(PORT), --port $(PORT))
 
 down: $(STAMP)
 	$(BIN)/edgetrace down
