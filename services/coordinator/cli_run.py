@@ -116,7 +116,7 @@ def run(args: argparse.Namespace) -> int:
 def request_from_args(args: argparse.Namespace) -> RunRequest:
     """The run request the flags (over EDGETRACE_POLICY_*) ask for, checked here as the service would."""
     if args.seed < 0:
-        raise ConfigError(f"seed must be >= 0; got {args.seed} instead")
+        raise ConfigError(f"--seed must be >= 0; got {args.seed} instead")
     if args.model is not None:
         keys.check_name(args.model, "--model")
     flags = {k: v for k, v in (("step_mm", args.step), ("taps_per_line", args.taps_per_line),
@@ -194,7 +194,8 @@ def in_cli_words(exc: EdgetraceError) -> str:
 
 
 def _flags(text: str) -> str:
-    names = {**{n: f"{ENV_PREFIX}{n.upper()}" for n in PolicySettings.__dataclass_fields__}, **FLAGS}
+    names = {**{n: f"{ENV_PREFIX}{n.upper()}" for n in PolicySettings.__dataclass_fields__},
+             **{n: flag for n, flag in FLAGS.items() if "_" in n}}  # plain words ("model") stay words
     return re.sub(r"(?<![\w-])(" + "|".join(sorted(names, key=len, reverse=True)) + r")(?![\w-])",
                   lambda m: names[m.group(1)], text)
 

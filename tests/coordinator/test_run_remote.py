@@ -5,6 +5,7 @@ output folders outside the service's results root are refused before work."""
 
 from __future__ import annotations
 
+import json
 import threading
 
 import pytest
@@ -69,6 +70,15 @@ def test_named_models_are_kept_refused_and_started_afresh_only_when_told(stack, 
     assert code in (0, 1) and RunRecord.load(tmp_path / "d").model == "second"
     assert model.info() == after  # a run trains only the model it names
     assert sorted(m.name for m in ModelClient.list(bus).models) == ["second", "sim-circle"]
+
+    shape = tmp_path / "line.json"
+    shape.write_text(json.dumps({"name": "line", "outline_mm": [[0, 0], [10, 0]]}))
+    code = cli.main(["run", "--stimulus-file", str(shape), "--out", str(tmp_path / "e"), "--no-progress"])
+    said = capsys.readouterr().err.strip().splitlines()
+    assert code == 2 and said[-1].startswith("edgetrace run: outline_mm: ")
+    assert "3 distinct points" in said[-1]
+    assert len(said) == 2 and not (tmp_path / "e").exists()  # the line above: "using the stack at …"
+    assert sorted(m.name for m in ModelClient.list(bus).models) == ["second", "sim-circle"]  # no sim-line
 
 
 def test_an_output_folder_outside_the_results_root_is_refused_before_work(stack, bus, tmp_path) -> None:
