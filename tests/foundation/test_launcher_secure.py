@@ -43,4 +43,4 @@ def test_the_sim_stack_runs_secured_and_the_tool_only_watches(tmp_path: Path) ->
             status = tool.request(keys.coordinator("sim", "status"), Empty(), RunStatus)
             assert not status.running and status.last_reason == reply.reason
             assert progress and progress[-1].done
-            assert "contour" in {m.name for m in ModelClient.list(tool).models}
+            assert "sim-circle" in {m.name for m in ModelClient.list(tool).models}  # one model per stimulus
