@@ -179,7 +179,8 @@ def print_outcome(reply: RunReply, out: Path) -> None:
     print(f"model:  {reply.model} (edgetrace model info {reply.model})")
     if "run.png" in reply.files:
         print(f"plot:   {out / 'run.png'}")
-    print(f"record: {out / 'run.json'} (+ taps.npz, metrics.json; run {reply.run_id})")
+    print(f"record: {out / 'run.json'} (+ taps.npz, metrics.json; run {reply.run_id}, also kept by the "
+          f"service at {reply.record_dir})")
 
 
 def in_cli_words(exc: EdgetraceError) -> str:
