@@ -1,7 +1,7 @@
 """One tap's frames → 2P taxels, as the authors' code did: pin displacement relative to the tap's first
 frame, taken at the frame where the mean displacement over the pins peaks, laid out [dx(P), dy(P)] in the
-tracker's canonical order; each frame's camera shake, measured on the rim (register.py), is taken out. P is the sensor's pin count, read from the neutral frame (127 on the paper's
-tip: 254 taxels).
+tracker's canonical order; each frame's camera shake, measured on the rim (register.py), is taken out.
+P is the sensor's pin count, read from the neutral frame (127 on the paper's tip: 254 taxels).
 
 Lost pins (the policy): a frame showing fewer than ``min_pins`` pins fails the tap with TooFewPins naming
 the tap, the frame and the count. Otherwise a pin missing from a frame is filled by linear interpolation

@@ -48,7 +48,8 @@ class RimRegistration:
         frame = image.astype(np.float32)
         for _ in range(STEPS):
             # back(x) = frame(x + total): aligned with the neutral when total is the frame's shift
-            back = cv2.warpAffine(frame, np.float32([[1, 0, -total[0]], [0, 1, -total[1]]]),
+            move = np.array([[1.0, 0.0, -total[0]], [0.0, 1.0, -total[1]]], dtype=np.float32)
+            back = cv2.warpAffine(frame, move,
                                   (frame.shape[1], frame.shape[0]), flags=cv2.INTER_LINEAR,
                                   borderMode=cv2.BORDER_REPLICATE)
             residual = (back - self.neutral)[self.mask]
