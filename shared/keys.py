@@ -15,6 +15,7 @@ Layout (``{prefix}`` is ``edgetrace/@v1``):
     {prefix}/bench/{name}                                queryable: benchmark echo (edgetrace bench)
     {prefix}/rig/{rig}/coordinator/{run|status}          queryables of the coordinator (start a run, state)
     {prefix}/rig/{rig}/coordinator/progress              publications: one per step of a run
+    {prefix}/rig/{rig}/coordinator/events                publications: every entry of a run's record
     {prefix}/@alive/{service}/{instance}                 liveliness tokens
 """
 
@@ -109,11 +110,12 @@ def models_list() -> str:
 
 
 class CoordinatorOp(StrEnum):
-    """Coordinator keys: ``run`` and ``status`` are queryables, ``progress`` a publication."""
+    """Coordinator keys: ``run`` and ``status`` are queryables, ``progress`` and ``events`` publications."""
 
     RUN = "run"
     STATUS = "status"
     PROGRESS = "progress"
+    EVENTS = "events"
 
 
 def coordinator(rig: str, op: CoordinatorOp | str) -> str:

@@ -50,6 +50,7 @@ from shared.rig_messages import (
     Truth,
     UnwindRequest,
 )
+from shared.run_events import RunEvent
 from shared.sim_messages import SetStimulus
 
 Kind = Literal["queryable", "publication", "liveliness"]
@@ -176,6 +177,11 @@ ENDPOINTS: tuple[Endpoint, ...] = (
              Empty, RunStatus, fixed={"op": keys.CoordinatorOp.STATUS.value}),
     Endpoint(keys.coordinator, "publication", COORDINATOR, "one per step of a run, and one at its end",
              reply=RunProgress, fixed={"op": keys.CoordinatorOp.PROGRESS.value}),
+    Endpoint(keys.coordinator, "publication", "whoever runs the policy: the coordinator service or "
+             "`edgetrace run`", "every entry of a run's record as it is made (start with the settings and "
+             "outline, taps, predictions, lines, edges, phase changes, end with the metrics; lossless) — "
+             "what `edgetrace view` draws and records", reply=RunEvent,
+             fixed={"op": keys.CoordinatorOp.EVENTS.value}),
     _model(keys.ModelOp.SET_REFERENCE, SetReferenceRequest, ModelInfo,
            "create a model from its reference tap (r = 0, φ = 0)", "creates the model and its store file",
            (("conflict", "the model exists (reset it first)"),)),

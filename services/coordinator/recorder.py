@@ -1,11 +1,14 @@
 """Fills a RunRecord as the driver goes: one place that turns taps, predictions, lines and edge estimates
-into the record's entries, and adds up where the time went."""
+into the record's entries, and adds up where the time went. Listeners are told of every entry as it is
+made (the run's event stream, services/coordinator/events.py, is one)."""
 
 from __future__ import annotations
 
 import contextlib
+import logging
 import time
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
+from typing import Literal
 
 import numpy as np
 
@@ -14,12 +17,27 @@ from services.coordinator.rig import TapSample
 from services.coordinator.trace import Contact, Frame, Phase
 from shared.rig_messages import Pose
 
+log = logging.getLogger(__name__)
+
+Entry = Literal["tap", "prediction", "line", "edge"]
+Listener = Callable[[Entry, TapRecord | CollectedLine | EdgeRecord], None]
+"""Called with the kind of entry and the entry itself (for "prediction", the tap it was made of)."""
+
 
 class Recorder:
     """Appends to ``record``; tap indices are positions in ``record.taps``."""
 
     def __init__(self, record: RunRecord) -> None:
         self.record = record
+        self.listeners: list[Listener] = []
+
+    def _notify(self, kind: Entry, entry: TapRecord | CollectedLine | EdgeRecord) -> None:
+        """Tell every listener; a failing listener is logged and never stops the run."""
+        for listener in self.listeners:
+            try:
+                listener(kind, entry)
+            except Exception:
+                log.exception("a run record listener failed on a %s entry", kind)
 
     def tap(self, sample: TapSample, commanded: Pose, phase: Phase, step: int) -> TapRecord:
         entry = TapRecord(
@@ -29,6 +47,7 @@ class Recorder:
             taxels=sample.taxels, pins_found=sample.pins_found, started_s=sample.started_s,
             ended_s=sample.ended_s)
         self.record.taps.append(entry)
+        self._notify("tap", entry)
         return entry
 
     def prediction(self, r_mm: float, phi: float, r_sd_mm: float, revision: int) -> None:
@@ -36,6 +55,7 @@ class Recorder:
         tap = self.record.taps[-1]
         tap.r_mm, tap.phi = finite_or_none(r_mm), finite_or_none(phi)
         tap.r_sd_mm, tap.revision = finite_or_none(r_sd_mm), int(revision)
+        self._notify("prediction", tap)
 
     def line(self, step: int, phase: Phase, taps: Sequence[TapRecord], frame: Frame, positions: np.ndarray,
              edge_mm: float, *, contact: Contact, bracketed: bool = False, added: bool = False,
@@ -48,11 +68,13 @@ class Recorder:
                              phi=finite_or_none(phi) or 0.0, bracketed=bracketed, added=added,
                              revision=revision, contact=str(contact))
         self.record.lines.append(line)
+        self._notify("line", line)
         return line
 
     def edge(self, point: np.ndarray, step: int, source: str) -> None:
-        self.record.edges.append(EdgeRecord(step=step, x_mm=float(point[0]), y_mm=float(point[1]),
-                                            source=str(source)))
+        entry = EdgeRecord(step=step, x_mm=float(point[0]), y_mm=float(point[1]), source=str(source))
+        self.record.edges.append(entry)
+        self._notify("edge", entry)
 
     @contextlib.contextmanager
     def timed(self, what: str) -> Iterator[None]:

@@ -1,5 +1,6 @@
 """One run over the bus, as the CLI and the coordinator service both do it: load the stimulus (sim),
-reset the model, trace, score against the truth, and write the record, the metrics and the plot."""
+reset the model, trace, score against the truth, and write the record, the metrics and the plot; every
+entry of the record is published on ``coordinator/events`` as it is made (services/coordinator/events.py)."""
 
 from __future__ import annotations
 
@@ -13,6 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from services.coordinator.driver import ContourFollower, Progress
+from services.coordinator.events import RunEvents
 from services.coordinator.plot import plot_run
 from services.coordinator.presets import Policy
 from services.coordinator.record import RunRecord
@@ -61,9 +63,12 @@ class Holder:
 
 
 def execute(bus: Bus, spec: RunSpec, out_dir: str | Path, holder: Holder,
-            on_progress: Callable[[Progress], None] | None = None) -> RunOutcome:
+            on_progress: Callable[[Progress], None] | None = None, *, run_id: str | None = None) -> RunOutcome:
     """Run ``spec`` on the stack ``bus`` reaches, holding the rig's lease (a second run on the rig is
-    refused at once, naming the holder); the record is saved whatever the run's end."""
+    refused at once, naming the holder); the record is saved whatever the run's end. Its events go out
+    as run ``run_id`` (default: the output folder's name)."""
+    events = RunEvents(bus.publisher(keys.coordinator(spec.rig, keys.CoordinatorOp.EVENTS)),
+                       run_id or Path(out_dir).resolve().name)
     with rig_lease(bus, spec.rig, holder.name, holder.alive_key) as lease_id:
         truth = prepare_rig(bus, spec)
         model = ModelClient(bus, spec.model)
@@ -72,9 +77,13 @@ def execute(bus: Bus, spec: RunSpec, out_dir: str | Path, holder: Holder,
                            stimulus=truth.name if truth is not None else spec.stimulus)
         follower = ContourFollower(ZenohRig(bus, spec.rig, lease_id=lease_id), model, spec.policy,
                                    record=record, on_progress=on_progress)
+        outline = truth.outline_mm.numpy().astype(float) if truth is not None else None
+        events.start(follower.record, outline)
+        follower.rec.listeners.append(events.on_entry)
         follower.run()
-    outline = truth.outline_mm.numpy().astype(float) if truth is not None else None
-    return write_outputs(record, outline, out_dir)
+    outcome = write_outputs(record, outline, out_dir)
+    events.end(outcome.metrics)
+    return outcome
 
 
 def write_outputs(record: RunRecord, outline: np.ndarray | None, out_dir: str | Path) -> RunOutcome:

@@ -58,7 +58,8 @@ class Coordinator:
             spec = self._spec(req)
             out = Path(req.out_dir) if req.out_dir else Path(self.settings.out_root) / ident
             self._status = RunStatus(running=True, run_id=ident)
-            outcome = execute(self.bus, spec, out, self.holder, on_progress=self._on_progress(ident))
+            outcome = execute(self.bus, spec, out, self.holder, on_progress=self._on_progress(ident),
+                              run_id=ident)
             m = outcome.metrics
             self._status = RunStatus(running=False, run_id=ident, step=m.steps, taps=m.taps_total,
                                      last_reason=m.reason)

@@ -63,13 +63,14 @@ from shared.rig_messages import (
     Truth,
     UnwindRequest,
 )
+from shared.run_events import RunEvent, TapDone
 from shared.sim_messages import SetStimulus
 
 ROOT = Path(__file__).resolve().parents[2]
 DOC = ROOT / "docs" / "protocol.md"
 SCHEMAS = ROOT / "docs" / "schema"
 MESSAGE_MODULES = ("shared.messages", "shared.rig_messages", "shared.model_messages", "shared.sim_messages",
-                   "shared.coordinator_messages", "shared.bench_messages")
+                   "shared.coordinator_messages", "shared.bench_messages", "shared.run_events")
 ERROR_MODULES = ("shared.errors", "services.pins.errors", "services.arm.errors", "services.model.store",
                  "services.model.objective")
 SIDE_EFFECTS = {f"edgetrace/@v1/rig/{{rig}}/{k}" for k in (
@@ -248,6 +249,9 @@ def _samples() -> list[Message]:
         LeaseRequest(holder="edgetrace run@host pid 1", alive_key=keys.alive("run", "host-1")),
         LeaseReply(lease_id="lease-1", holder="edgetrace run@host pid 1"), ReleaseRequest(lease_id="lease-1"),
         decode(document, ModelDocument),
+        RunEvent(run_id="run-1", seq=4, stamp_s=1.0, tap=TapDone(
+            index=3, tap_id=7, phase="line", step=2, commanded=pose, reached=pose, taxels=taxels,
+            pins_found=127, started_s=1.0, ended_s=2.0)),
     ]
 
 
