@@ -63,7 +63,8 @@ class Holder:
 
 
 def execute(bus: Bus, spec: RunSpec, out_dir: str | Path, holder: Holder,
-            on_progress: Callable[[Progress], None] | None = None, *, run_id: str | None = None) -> RunOutcome:
+            on_progress: Callable[[Progress], None] | None = None, *,
+            run_id: str | None = None) -> RunOutcome:
     """Run ``spec`` on the stack ``bus`` reaches, holding the rig's lease (a second run on the rig is
     refused at once, naming the holder); the record is saved whatever the run's end. Its events go out
     as run ``run_id`` (default: the output folder's name)."""
