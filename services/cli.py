@@ -18,6 +18,8 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "run": ("services.coordinator.cli_run", "trace one stimulus end to end"),
     "offline": ("experiments.cli_offline", "the paper's offline test (Table I)"),
     "paper": ("experiments.cli_paper", "every experiment of the paper beside its figures"),
+    "view": ("services.observe.cli", "serve a rig's runs live in Foxglove and/or record them to MCAP"),
+    "replay": ("services.observe.cli_replay", "re-extract a recording's taxels and re-run its model offline"),
     "schema": ("services.cli_schema", "regenerate docs/schema/*.json and docs/protocol.md's tables"),
 }
 

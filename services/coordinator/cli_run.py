@@ -18,6 +18,7 @@ from services.coordinator.driver import Progress
 from services.coordinator.presets import DEFAULT_PRESET, PresetName, preset
 from services.coordinator.runner import Holder, RunOutcome, RunSpec, execute
 from services.coordinator.scoring import format_table
+from services.observe import cli as observe_cli
 from shared.bus import Bus, BusConfig
 from shared.config import rig_name
 from shared.errors import EdgetraceError
@@ -40,6 +41,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--max-steps", type=int, default=None, metavar="N", help="step limit (default 300)")
     p.add_argument("--out", type=Path, default=Path("results/run"), metavar="DIR", help="output directory")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    observe_cli.add_run_arguments(p)  # --view [PORT], --record PATH, --no-record, --frames-every, --jpeg
 
 
 def run(args: argparse.Namespace) -> int:
@@ -49,7 +51,7 @@ def run(args: argparse.Namespace) -> int:
         with _stack() as config, Bus(config) as bus:
             bus.wait_alive(NEEDED, timeout_s=60.0)
             holder = Holder(holder_name("edgetrace run"), bus.announce("run"))
-            with _progress_bar(args.no_progress) as show:
+            with observe_cli.observing(bus, args, args.out), _progress_bar(args.no_progress) as show:
                 outcome = execute(bus, spec, args.out, holder, on_progress=show)
     except EdgetraceError as exc:
         print(f"edgetrace run: {exc}", file=sys.stderr)
@@ -76,6 +78,8 @@ def print_outcome(outcome: RunOutcome) -> None:
     print(format_table(outcome.metrics))
     print(f"plot:   {outcome.plot}")
     print(f"record: {outcome.out_dir / 'run.json'} (+ taps.npz, metrics.json)")
+    if (outcome.out_dir / observe_cli.RECORDING).exists():
+        print(f"recording: {outcome.out_dir / observe_cli.RECORDING} (MCAP: open it in Foxglove)")
 
 
 @contextlib.contextmanager
