@@ -94,3 +94,13 @@ def test_a_file_that_is_not_a_recording_is_refused_naming_it(tmp_path: Path) -> 
         read(bad)
     with pytest.raises(ConfigError, match="no recording at"):
         read(tmp_path / "missing.mcap")
+
+
+def test_the_shipped_foxglove_layout_is_the_generated_one_and_names_the_observers_topics() -> None:
+    from services.observe import layout, topics
+
+    shipped = Path(__file__).resolve().parents[2] / layout.LAYOUT
+    assert shipped.read_text() == layout.layout_text(), "run: python -m services.observe.layout"
+    text = shipped.read_text()
+    for topic in (topics.IMAGE, topics.SCENE, topics.TAXELS, "/run/prediction.r_mm", "/run/phase"):
+        assert f'"{topic}' in text
