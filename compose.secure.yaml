@@ -49,3 +49,10 @@ services:
       EDGETRACE_ZENOH_CONFIG: /etc/edgetrace/zenoh/zenoh.json5
     volumes:
       - ${EDGETRACE_SECURE_DIR:-./.edgetrace/secure}/rig:/etc/edgetrace/zenoh:ro
+
+  view:
+    environment:
+      EDGETRACE_ZENOH_CONNECT: tls/router:7447
+      EDGETRACE_ZENOH_CONFIG: /etc/edgetrace/zenoh/zenoh.json5
+    volumes:
+      - ${EDGETRACE_SECURE_DIR:-./.edgetrace/secure}/view:/etc/edgetrace/zenoh:ro

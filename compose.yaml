@@ -2,6 +2,7 @@
 #   docker compose --profile sim up     simulated rig (CI, laptops)
 #   docker compose --profile rig up     ABB IRB120 + USB camera (set EDGETRACE_ARM_HOST, EDGETRACE_PINS_SOURCE=usb)
 #   edgetrace up --profile sim          the same services as local processes, no Docker needed
+#   add --profile view                  the live view (Foxglove: ws://localhost:8765) and a recording per run
 # The router listens on every interface of the compose network only; the host sees it on loopback.
 # Plain tcp without authentication, for one machine. The secure bus (TLS, a password per service, access
 # control) is compose.secure.yaml on top: edgetrace secure init .edgetrace/secure, then
@@ -120,6 +121,26 @@ services:
       EDGETRACE_ARM_PORT: ${EDGETRACE_ARM_PORT:-5000}
     healthcheck:
       test: ["CMD", "python", "-m", "services.launcher.health", "arm"]
+      interval: 15s
+      timeout: 10s
+      retries: 3
+      start_period: 30s
+
+  view:
+    <<: *python-service
+    profiles: ["view"]
+    command: ["python", "-m", "services.observe"]
+    environment:
+      <<: *common-env
+      EDGETRACE_VIEW_HOST: 0.0.0.0
+      EDGETRACE_VIEW_PORT: "8765"
+      EDGETRACE_VIEW_RECORD_DIR: /data/results/recordings
+    ports:
+      - "127.0.0.1:8765:8765"
+    volumes:
+      - results:/data/results
+    healthcheck:
+      test: ["CMD", "python", "-m", "services.launcher.health", "view"]
       interval: 15s
       timeout: 10s
       retries: 3

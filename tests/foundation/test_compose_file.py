@@ -20,6 +20,7 @@ CONTRACT = {
     "pins": "services.pins",
     "sim": "sim",
     "arm": "services.arm",
+    "view": "services.observe",
     "coordinator": "services.coordinator",
 }
 

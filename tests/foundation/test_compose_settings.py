@@ -13,6 +13,7 @@ from services.coordinator.settings import PolicySettings
 from services.launcher import compose
 from services.launcher.compose import DEFAULT_FILE
 from services.model.settings import ModelSettings
+from services.observe.__main__ import ViewSettings
 from services.pins.settings import PinsSettings
 from shared.bus import BusConfig
 from shared.config import setting_names
@@ -26,6 +27,7 @@ PREFIXES: dict[str, set[str]] = {
     "EDGETRACE_SIM_": setting_names(SimSettings),
     "EDGETRACE_COORDINATOR_": setting_names(CoordinatorSettings),
     "EDGETRACE_POLICY_": setting_names(PolicySettings),
+    "EDGETRACE_VIEW_": setting_names(ViewSettings),
 }
 GLOBAL = {"EDGETRACE_RIG", "EDGETRACE_LOG_LEVEL", "EDGETRACE_RESULTS_DIR", "EDGETRACE_INSTANCE"}
 
