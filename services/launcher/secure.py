@@ -37,7 +37,8 @@ DEPLOY = Path(__file__).resolve().parents[2] / "deploy" / "zenoh"
 ROUTER_CONFIG = DEPLOY / "router.json5"
 IDENTITIES = ("coordinator", "model", "pins", "rig", "tool", "view")
 SERVICE_IDENTITY = {
-    "model": "model", "pins": "pins", "sim": "rig", "arm": "rig", "coordinator": "coordinator", "view": "view",
+    "model": "model", "pins": "pins", "sim": "rig", "arm": "rig", "coordinator": "coordinator",
+    "view": "view",
 }
 DEFAULT_HOSTS = ("router", "localhost", "127.0.0.1", "::1")
 CLIENT_CONFIG = "zenoh.json5"
