@@ -146,8 +146,10 @@ ENDPOINTS: tuple[Endpoint, ...] = (
          (("conflict", "the lease is another run's"), ("not_found", "no lease is held")), reply=LeaseReply),
     Endpoint(keys.tap_events, "publication", ARM, "a tap's start, end or failure (lossless)",
              reply=TapEvent),
-    Endpoint(keys.frames, "publication", SIM, "every camera frame of a tap, between its start and end "
-             "events (lossless; a real rig's camera is read by the pins service directly)", reply=Frame),
+    Endpoint(keys.frames, "publication", f"{SIM}, or {PINS} reading its own camera with "
+             "EDGETRACE_PINS_PUBLISH_FRAMES=1", "every camera frame of a tap, between its start and end "
+             "events (lossless; a real rig's camera is read by the pins service directly, which republishes "
+             "its frames only when told to)", reply=Frame),
     Endpoint(keys.tap_taxels, "queryable", PINS, "the taxels of one tap, waiting (at most `timeout_s`) "
              "until the tap is complete", TaxelsRequest, TapTaxels, keyed="tap", errors=(
                  ("invalid_name", "the last segment is not a non-negative integer"),

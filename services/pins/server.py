@@ -7,6 +7,9 @@ A taxels request waits on threads of its own (settings.TAXELS_POOL at once, a fu
 busy) for at most ``max_wait_s`` (settings.MAX_WAIT_S) whatever its ``timeout_s``, so stray waits cannot
 starve a real tap's request. The neutral is recaptured only on an explicit request to its exact key.
 
+With its own camera (source usb or replay) and EDGETRACE_PINS_PUBLISH_FRAMES=1 it republishes every
+frame of a tap on keys.frames(rig), as the sim does, so a real rig's run can be watched and recorded.
+
 Bad frames never stop the service: the tap they belong to fails with the error naming the problem, and
 a request for that tap gets it as an error reply; frames for no known tap are logged and dropped.
 """
@@ -31,7 +34,7 @@ from shared.bus import Bus
 from shared.config import rig_name
 from shared.errors import EdgetraceError, HardwareError, RequestTimeout
 from shared.messages import Array
-from shared.rig_messages import Empty, NeutralReply, TapEvent, TapTaxels, TaxelsRequest
+from shared.rig_messages import Empty, Frame, NeutralReply, TapEvent, TapTaxels, TaxelsRequest
 
 log = logging.getLogger(__name__)
 
@@ -58,6 +61,8 @@ class PinsService:
         self.collector = TapCollector(self._extractor, keep=settings.keep_taps)
         self.source = make_source(settings, bus, rig, self._neutral_shape)
         self.rejected = 0
+        own_camera = settings.source.source != "zenoh"
+        self._republish = bus.publisher(keys.frames(rig)) if settings.publish_frames and own_camera else None
         self._stop = threading.Event()
         self._pump = threading.Thread(target=self._run, name="pins-frames", daemon=True)
 
@@ -104,8 +109,11 @@ class PinsService:
                     return
                 continue
             try:
-                self.collector.add_frame(item.image, tap_id=item.tap_id, index=item.index,
-                                         stamp_s=item.stamp_s)
+                placed = self.collector.add_frame(item.image, tap_id=item.tap_id, index=item.index,
+                                                  stamp_s=item.stamp_s)
+                if placed is not None and self._republish is not None:
+                    self._republish(Frame(tap_id=placed[0], index=placed[1], stamp_s=item.stamp_s,
+                                          image=Array.of(item.image)))
             except EdgetraceError as exc:
                 self.rejected += 1
                 log.warning("frame rejected: %s", exc)

@@ -106,13 +106,16 @@ def _check_top(keep_taps: int, max_wait_s: float) -> None:
 @dataclasses.dataclass(frozen=True)
 class PinsSettings:
     """Everything the service reads from the environment, grouped by concern. ``keep_taps``: taps whose
-    taxels are kept; ``max_wait_s``: the server's cap on a taxels request's wait (MAX_WAIT_S)."""
+    taxels are kept; ``max_wait_s``: the server's cap on a taxels request's wait (MAX_WAIT_S);
+    ``publish_frames``: republish on ``camera/frames`` every frame of a tap the service reads from its own
+    camera (usb or replay; off by default), so an observer can show and record a real rig's frames."""
 
     source: SourceSettings = dataclasses.field(default_factory=SourceSettings)
     detect: DetectorSettings = dataclasses.field(default_factory=DetectorSettings)
     track: TrackSettings = dataclasses.field(default_factory=TrackSettings)
     keep_taps: int = 64
     max_wait_s: float = MAX_WAIT_S
+    publish_frames: bool = False
 
     def __post_init__(self) -> None:
         _check_top(self.keep_taps, self.max_wait_s)
@@ -127,6 +130,7 @@ class PinsSettings:
             track=from_env(TrackSettings, ENV_PREFIX, env),
             keep_taps=top.keep_taps,
             max_wait_s=top.max_wait_s,
+            publish_frames=top.publish_frames,
         )
 
 
@@ -136,6 +140,7 @@ class _Top:
 
     keep_taps: int = 64
     max_wait_s: float = MAX_WAIT_S
+    publish_frames: bool = False
 
     def __post_init__(self) -> None:
         _check_top(self.keep_taps, self.max_wait_s)

@@ -123,17 +123,19 @@ class TapCollector:
             self._open = None
 
     def add_frame(self, image: np.ndarray, *, tap_id: int | None = None, index: int | None = None,
-                  stamp_s: float | None = None) -> None:
+                  stamp_s: float | None = None) -> tuple[int, int] | None:
         """One frame; with ``tap_id`` (sim) it must belong to that running tap, without (camera) it joins
-        the open tap or, between taps, becomes the latest idle frame. Raises naming what is wrong."""
+        the open tap or, between taps, becomes the latest idle frame. Returns (tap id, index in the tap)
+        of a frame that joined a tap, None for an idle one. Raises naming what is wrong."""
         stamp = time.time() if stamp_s is None else stamp_s
         with self._changed:
             if tap_id is None:
                 if self._open is None:
                     self._set_idle(image, stamp)
-                    return
+                    return None
                 tap_id = self._open
             tap = self._running(tap_id, index)
+            placed = (tap_id, tap.received)
             try:
                 self._track(tap, image, stamp)
             except EdgetraceError as exc:
@@ -143,6 +145,7 @@ class TapCollector:
                 tap.received += 1
                 self._settle(tap)
                 self._changed.notify_all()
+            return placed
 
     def _running(self, tap_id: int, index: int | None) -> _Tap:
         if self._may_overtake(tap_id):
