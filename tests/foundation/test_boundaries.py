@@ -4,7 +4,8 @@ against the rules of the architecture.
     shared        imports no service, no sim, no experiments
     sim           imports shared only (no service, no experiments)
     services/X    imports shared, itself, and only the documented client modules of another service;
-                  never sim or experiments (the pins service and the arm bridge run on the real rig)
+                  never sim or experiments (the pins service and the arm bridge run on the real rig);
+                  the observer (an offline tool too) also the in-process parts it replays (OFFLINE_TOOLS)
     experiments   may import anything (in-process runs of sim + pins + model + the policy)
 """
 
@@ -22,7 +23,13 @@ CLIENT_MODULES = {
     "services.model.client": "the model server's client",
     "services.model.results": "what the model's client returns",
     "services.launcher.stack": "starting a local stack for a CLI run",
+    "services.observe.cli": "the observing options of edgetrace run (--view, --record)",
 }
+# The observer is an offline tool over recordings as well as a live view: it rebuilds the run record and
+# its figure, re-runs the pin extractor on recorded frames and the model in process (edgetrace replay).
+OFFLINE_TOOLS = {"services.observe": ("services.coordinator.record", "services.coordinator.plot",
+                                      "services.pins.extract", "services.pins.settings",
+                                      "services.model.online", "services.model.settings")}
 
 
 def _modules() -> Iterator[tuple[str, Path]]:
@@ -86,6 +93,8 @@ def violation(module: str, imported: str) -> str | None:
         return None
     if theirs == "services" or _is_client(imported):
         return None
+    if any(imported == m or imported.startswith(m + ".") for m in OFFLINE_TOOLS.get(mine, ())):
+        return None
     if any(c.startswith(imported + ".") for c in CLIENT_MODULES):
         return None  # "from services.model import client"-style parents of a client module
     return f"{theirs} internals are not a documented client module ({sorted(CLIENT_MODULES)})"
@@ -117,6 +126,8 @@ def test_the_coordinator_service_reaches_the_model_only_through_its_client() -> 
     ("services.coordinator.runner", "experiments.local", False),
     ("experiments.local", "sim.rig", True),
     ("services.cli", "services.model.cli", True),
+    ("services.observe.replay", "services.model.online", True),
+    ("services.observe.observer", "services.model.server", False),
 ])
 def test_the_rules_themselves(module: str, imported: str, allowed: bool) -> None:
     assert (violation(module, imported) is None) is allowed
