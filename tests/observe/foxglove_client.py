@@ -1,5 +1,7 @@
 """A small Foxglove WebSocket client for tests: it subscribes to every channel the server advertises and
-keeps each message it receives, by topic, on a thread of its own.
+keeps each message it receives, by topic, on a thread of its own. The protocol acknowledges no
+subscription, so it sends each one twice: the server's "already subscribed" status to the second shows
+the first is in force (``subscribed``), and a test can wait for it before anything is logged.
 
 It offers both names of the protocol, as the Foxglove app does: ``foxglove.websocket.v1`` (the original
 ws-protocol name) and ``foxglove.sdk.v1`` — the same protocol renamed; foxglove-sdk's server accepts only
@@ -10,6 +12,7 @@ from __future__ import annotations
 
 import asyncio
 import json
+import re
 import struct
 import threading
 from collections import defaultdict
@@ -19,6 +22,7 @@ import websockets
 
 SUBPROTOCOLS = ("foxglove.websocket.v1", "foxglove.sdk.v1")
 MESSAGE_DATA = 0x01
+_ALREADY = re.compile(r"already subscribed to channel: (\d+)")
 
 
 class FoxgloveClient:
@@ -31,6 +35,7 @@ class FoxgloveClient:
         self.subprotocol: str | None = None
         self.channels: dict[str, dict[str, Any]] = {}
         self.messages: dict[str, list[bytes]] = defaultdict(list)
+        self.subscribed: set[str] = set()
         self._by_sub: dict[int, str] = {}
         self._changed = threading.Condition()
         self._stop: asyncio.Event | None = None
@@ -70,7 +75,10 @@ class FoxgloveClient:
                     self.channels[ch["topic"]] = ch
                     self._by_sub[ch["id"]] = ch["topic"]
                     subs.append({"id": ch["id"], "channelId": ch["id"]})
-                await ws.send(json.dumps({"op": "subscribe", "subscriptions": subs}))
+                for _ in range(2):
+                    await ws.send(json.dumps({"op": "subscribe", "subscriptions": subs}))
+            elif msg.get("op") == "status" and (found := _ALREADY.search(msg.get("message", ""))):
+                self.subscribed.add(self._by_sub[int(found.group(1))])
             with self._changed:
                 self._changed.notify_all()
 

@@ -61,7 +61,7 @@ def observed(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Observed]:
             with Observer(bus, "sim", port=free_port(), record=tmp / "run.mcap") as observer:
                 client = FoxgloveClient(f"ws://127.0.0.1:{observer.port}")
                 assert client.wait_for(lambda: {topics.IMAGE, "/run/tap", "/run/edge", "/run/end"}
-                                       <= set(client.channels), timeout_s=30.0), client.error
+                                       <= client.subscribed, timeout_s=30.0), client.error
                 spec = RunSpec(policy=preset("improved", step_mm=15.0, taps_per_line=6, max_steps=3),
                                stimulus="circle", seed=1)
                 holder = Holder("observe test", bus.announce("run"))
