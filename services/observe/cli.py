@@ -22,10 +22,10 @@ DEFAULT_PORT = 8765
 RECORDING = "run.mcap"
 
 
-RUN_JPEG = 90
-"""``edgetrace run`` records frames as JPEG of this quality by default: a quarter of the raw size (raw
-noisy 320×320 frames barely compress: ~1 MB a tap), and taxels re-extracted from them differ from the
-lossless ones by ~0.03 px at most on the sim; ``--jpeg 0`` records raw frames."""
+RUN_JPEG = 75
+"""``edgetrace run`` records frames as JPEG of this quality by default, ~13 kB a frame (raw noisy 320×320
+frames barely compress losslessly: ~1 MB a tap of 14 frames); taxels re-extracted from them differ from
+the lossless ones by ~0.05 px at most on the sim (the taxel noise is ~1 px). ``--jpeg 0`` records raw."""
 
 
 def _frame_arguments(p: argparse.ArgumentParser, jpeg: int) -> None:
