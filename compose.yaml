@@ -4,6 +4,7 @@
 #   docker compose --profile rig up     ABB IRB120 + USB camera (set EDGETRACE_ARM_HOST, EDGETRACE_PINS_SOURCE=usb)
 #   docker compose up                   NO rig: the model, pins and coordinator only; rig-check says so
 #   edgetrace up --profile sim          the same services as local processes, no Docker needed
+#   add --profile view                  the live view (Foxglove: ws://localhost:8765) and a recording per run
 # The containers run as uid 10001 on a read-only root filesystem: they write only to the volumes
 # (/data/models, /data/results) and to a private /tmp (matplotlib's cache, MPLCONFIGDIR).
 # The router listens on every interface of the compose network only; the host sees it on loopback.
@@ -142,6 +143,26 @@ services:
     command: ["python", "-m", "services.launcher.rigcheck", "--wait-s", "120"]
     environment:
       <<: *common-env
+
+  view:
+    <<: *python-service
+    profiles: ["view"]
+    command: ["python", "-m", "services.observe"]
+    environment:
+      <<: *common-env
+      EDGETRACE_VIEW_HOST: 0.0.0.0
+      EDGETRACE_VIEW_PORT: "8765"
+      EDGETRACE_VIEW_RECORD_DIR: /data/results/recordings
+    ports:
+      - "127.0.0.1:8765:8765"
+    volumes:
+      - results:/data/results
+    healthcheck:
+      test: ["CMD", "python", "-m", "services.launcher.health", "view"]
+      interval: 15s
+      timeout: 10s
+      retries: 3
+      start_period: 30s
 
 volumes:
   models:

@@ -22,6 +22,8 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "offline": ("experiments.cli_offline", "the paper's offline test (Table I)"),
     "paper": ("experiments.cli_paper", "every experiment of the paper beside its figures"),
     "robustness": ("experiments.cli_robustness", "the policy on random sensors and shapes, both presets"),
+    "view": ("services.observe.cli", "serve a rig's runs live in Foxglove and/or record them to MCAP"),
+    "replay": ("services.observe.cli_replay", "re-extract a recording's taxels and re-run its model offline"),
     "schema": ("services.cli_schema", "regenerate docs/schema/*.json and docs/protocol.md's tables"),
     "status": ("services.cli_status", "list the local stacks, and every service live on the bus by rig"),
 }

@@ -50,6 +50,7 @@ from shared.rig_messages import (
     Truth,
     UnwindRequest,
 )
+from shared.run_events import RunEvent
 from shared.sim_messages import SetStimulus
 
 Kind = Literal["queryable", "publication", "liveliness"]
@@ -145,8 +146,10 @@ ENDPOINTS: tuple[Endpoint, ...] = (
          (("conflict", "the lease is another run's"), ("not_found", "no lease is held")), reply=LeaseReply),
     Endpoint(keys.tap_events, "publication", ARM, "a tap's start, end or failure (lossless)",
              reply=TapEvent),
-    Endpoint(keys.frames, "publication", SIM, "every camera frame of a tap, between its start and end "
-             "events (lossless; a real rig's camera is read by the pins service directly)", reply=Frame),
+    Endpoint(keys.frames, "publication", f"{SIM}, or {PINS} reading its own camera with "
+             "EDGETRACE_PINS_PUBLISH_FRAMES=1", "every camera frame of a tap, between its start and end "
+             "events (lossless; a real rig's camera is read by the pins service directly, which republishes "
+             "its frames only when told to)", reply=Frame),
     Endpoint(keys.tap_taxels, "queryable", PINS, "the taxels of one tap, waiting (at most `timeout_s`) "
              "until the tap is complete", TaxelsRequest, TapTaxels, keyed="tap", errors=(
                  ("invalid_name", "the last segment is not a non-negative integer"),
@@ -180,6 +183,11 @@ ENDPOINTS: tuple[Endpoint, ...] = (
              Empty, RunStatus, fixed={"op": keys.CoordinatorOp.STATUS.value}),
     Endpoint(keys.coordinator, "publication", COORDINATOR, "one per step of a run, and one at its end",
              reply=RunProgress, fixed={"op": keys.CoordinatorOp.PROGRESS.value}),
+    Endpoint(keys.coordinator, "publication", "whoever runs the policy: the coordinator service or "
+             "`edgetrace run`", "every entry of a run's record as it is made (start with the settings and "
+             "outline, taps, predictions, lines, edges, phase changes, end with the metrics; lossless) — "
+             "what `edgetrace view` draws and records", reply=RunEvent,
+             fixed={"op": keys.CoordinatorOp.EVENTS.value}),
     _model(keys.ModelOp.SET_REFERENCE, SetReferenceRequest, ModelInfo,
            "create a model from its reference tap (r = 0, φ = 0)", "creates the model and its store file",
            (("conflict", "the model exists (reset it first)"),)),

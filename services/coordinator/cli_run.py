@@ -26,6 +26,7 @@ from services.coordinator.checks import policy_env, prepare_out_dir
 from services.coordinator.presets import DEFAULT_PRESET, PresetName, preset
 from services.coordinator.scoring import Metrics, format_table
 from services.coordinator.settings import ENV_PREFIX, PolicySettings
+from services.observe import cli as observe_cli
 from shared import connect, keys
 from shared.bus import Bus
 from shared.config import rig_name
@@ -91,6 +92,7 @@ def _output_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", type=Path, default=None, metavar="DIR",
                    help=f"output folder (default {RUNS_DIR}/RUN_ID)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    observe_cli.add_run_arguments(p)  # --view [PORT], --record PATH, --no-record, --frames-every, --jpeg
 
 
 def run(args: argparse.Namespace) -> int:
@@ -99,9 +101,11 @@ def run(args: argparse.Namespace) -> int:
         rig = keys.check_name(args.rig or rig_name(), "--rig")
         request = request_from_args(args)
         prepare_out_dir(args.out or RUNS_DIR)
-        with _stack(args, rig) as bus:
+        staging = args.out or RUNS_DIR / f".recording-{os.getpid()}"
+        with _stack(args, rig) as bus, observe_cli.observing(bus, args, staging, rig):
             reply = run_remote(bus, rig, request, args.no_progress)
         out = save_record(reply, args.out or RUNS_DIR / reply.run_id)
+        _move_recording(staging, out)
     except EdgetraceError as exc:
         print(f"edgetrace run: {in_cli_words(exc)}", file=sys.stderr)
         return 2
@@ -181,6 +185,16 @@ def print_outcome(reply: RunReply, out: Path) -> None:
         print(f"plot:   {out / 'run.png'}")
     print(f"record: {out / 'run.json'} (+ taps.npz, metrics.json; run {reply.run_id}, also kept by the "
           f"service at {reply.record_dir})")
+    if (out / observe_cli.RECORDING).exists():
+        print(f"recording: {out / observe_cli.RECORDING} (MCAP: open it in Foxglove)")
+
+
+def _move_recording(staging: Path, out: Path) -> None:
+    """The recording made while the run's folder was not known yet, moved into it."""
+    made = staging / observe_cli.RECORDING
+    if staging != out and made.exists():
+        made.replace(out / observe_cli.RECORDING)
+        staging.rmdir()
 
 
 def in_cli_words(exc: EdgetraceError) -> str:

@@ -1,6 +1,7 @@
 """One run over the bus, as the coordinator service does it (``edgetrace run`` asks the service): check
 the output folder and the model, take the rig's lease, load the stimulus (sim), trace, score against the
-truth when there is one, and write the record, the metrics and the plot.
+truth when there is one, and write the record, the metrics and the plot; every entry of the record is
+published on ``coordinator/events`` as it is made (services/coordinator/events.py).
 
 Everything that can be refused is refused before the first tap: an output folder that cannot be written,
 a model that exists when the run was not told to start it afresh, a rig another run holds.
@@ -22,6 +23,7 @@ import numpy as np
 
 from services.coordinator.checks import prepare_out_dir
 from services.coordinator.driver import ContourFollower, Progress
+from services.coordinator.events import RunEvents
 from services.coordinator.plot import plot_run
 from services.coordinator.presets import Policy
 from services.coordinator.record import RunRecord
@@ -92,11 +94,15 @@ def default_model_name(rig: str, stimulus: str | None, stimulus_json: str | None
 
 
 def execute(bus: Bus, spec: RunSpec, out_dir: str | Path, holder: Holder,
-            on_progress: Callable[[Progress], None] | None = None) -> RunOutcome:
+            on_progress: Callable[[Progress], None] | None = None, *,
+            run_id: str | None = None) -> RunOutcome:
     """Run ``spec`` on the stack ``bus`` reaches, holding the rig's lease (a second run on the rig is
-    refused at once, naming the holder); the record is saved whatever the run's end."""
+    refused at once, naming the holder); the record is saved whatever the run's end. Its events go out
+    as run ``run_id`` (default: the output folder's name)."""
     out = prepare_out_dir(out_dir)
     name = spec.model_name()
+    events = RunEvents(bus.publisher(keys.coordinator(spec.rig, keys.CoordinatorOp.EVENTS)),
+                       run_id or out.resolve().name)
     with rig_lease(bus, spec.rig, holder.name, holder.alive_key) as lease_id:
         model = ModelClient(bus, name)
         exists = check_model(model, fresh=spec.fresh)
@@ -108,9 +114,13 @@ def execute(bus: Bus, spec: RunSpec, out_dir: str | Path, holder: Holder,
                            stimulus=truth.name if truth is not None else spec.stimulus)
         follower = ContourFollower(ZenohRig(bus, spec.rig, lease_id=lease_id), model, spec.policy,
                                    record=record, on_progress=on_progress)
+        outline = truth.outline_mm.numpy().astype(float) if truth is not None else None
+        events.start(follower.record, outline)
+        follower.rec.listeners.append(events.on_entry)
         follower.run()
-    outline = truth.outline_mm.numpy().astype(float) if truth is not None else None
-    return write_outputs(record, outline, out)
+    outcome = write_outputs(record, outline, out)
+    events.end(outcome.metrics)
+    return outcome
 
 
 def check_model(model: ModelClient, *, fresh: bool) -> bool:

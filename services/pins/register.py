@@ -29,7 +29,7 @@ class RimRegistration:
         spacing = _spacing(neutral_pins)
         yy, xx = np.mgrid[0:h, 0:w]
         outside = np.hypot(xx - centre[0], yy - centre[1]) > dist.max() + MARGIN_SPACINGS * spacing
-        gy, gx = np.gradient(self.neutral)
+        gy, gx = (np.asarray(g, dtype=np.float32) for g in np.gradient(self.neutral))
         border = 2
         inner = np.zeros_like(outside)
         inner[border:h - border, border:w - border] = True
