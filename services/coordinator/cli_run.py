@@ -18,7 +18,9 @@ import json
 import logging
 import os
 import re
+import shutil
 import sys
+import tempfile
 from collections.abc import Callable, Iterator
 from pathlib import Path
 
@@ -101,11 +103,11 @@ def run(args: argparse.Namespace) -> int:
         rig = keys.check_name(args.rig or rig_name(), "--rig")
         request = request_from_args(args)
         prepare_out_dir(args.out or RUNS_DIR)
-        staging = args.out or RUNS_DIR / f".recording-{os.getpid()}"
-        with _stack(args, rig) as bus, observe_cli.observing(bus, args, staging, rig):
-            reply = run_remote(bus, rig, request, args.no_progress)
-        out = save_record(reply, args.out or RUNS_DIR / reply.run_id)
-        _move_recording(staging, out)
+        with tempfile.TemporaryDirectory(prefix="edgetrace-recording-") as staging:
+            with _stack(args, rig) as bus, observe_cli.observing(bus, args, Path(staging), rig):
+                reply = run_remote(bus, rig, request, args.no_progress)
+            out = save_record(reply, args.out or RUNS_DIR / reply.run_id)
+            _move_recording(Path(staging), out)
     except EdgetraceError as exc:
         print(f"edgetrace run: {in_cli_words(exc)}", file=sys.stderr)
         return 2
@@ -190,11 +192,11 @@ def print_outcome(reply: RunReply, out: Path) -> None:
 
 
 def _move_recording(staging: Path, out: Path) -> None:
-    """The recording made while the run's folder was not known yet, moved into it."""
+    """The recording, made aside until the run's record arrived (a refused run leaves no folder), moved
+    into the run's folder."""
     made = staging / observe_cli.RECORDING
-    if staging != out and made.exists():
-        made.replace(out / observe_cli.RECORDING)
-        staging.rmdir()
+    if made.exists():
+        shutil.move(made, out / observe_cli.RECORDING)
 
 
 def in_cli_words(exc: EdgetraceError) -> str:

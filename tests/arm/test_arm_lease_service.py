@@ -119,7 +119,7 @@ def test_one_run_per_rig_and_the_lease_goes_with_a_killed_holder(router, bus, fa
 
 def test_the_sim_leases_and_unwinds_a_trace_past_the_cumulative_limit(router, bus):
     router.spawn("sim", wait_for="sim", EDGETRACE_RIG=SIM_RIG, EDGETRACE_SIM_STIMULUS="none",
-                 EDGETRACE_SIM_WIDTH="64", EDGETRACE_SIM_HEIGHT="64", EDGETRACE_SIM_FRAMES_PER_TAP="5")
+                 EDGETRACE_SIM_WIDTH="128", EDGETRACE_SIM_HEIGHT="128", EDGETRACE_SIM_FRAMES_PER_TAP="5")
     token = bus.announce("lease-sim-test")
     tap = keys.arm(SIM_RIG, "tap")
     with rig_lease(bus, SIM_RIG, "sim trace", token) as lease_id:

@@ -14,7 +14,7 @@ from shared.rig_messages import Pose
 from sim.rig import SimRig, SimSettings
 from sim.sim_arm import SimArm
 
-SMALL = SimSettings(width=64, height=64, frames_per_tap=5, noise_scale=0.0)
+SMALL = SimSettings(width=128, height=128, frames_per_tap=5, noise_scale=0.0)
 
 
 @pytest.fixture

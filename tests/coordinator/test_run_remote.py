@@ -44,7 +44,8 @@ def test_named_models_are_kept_refused_and_started_afresh_only_when_told(stack, 
     first = RunRecord.load(tmp_path / "a")
     assert code in (0, 1) and first.model == "sim-circle" and "edgetrace model info sim-circle" in printed
     assert first.settings["max_steps"] == 2  # the service's EDGETRACE_POLICY_MAX_STEPS
-    assert {p.name for p in (tmp_path / "a").iterdir()} == {"run.json", "taps.npz", "metrics.json", "run.png"}
+    assert {p.name for p in (tmp_path / "a").iterdir()} == {"run.json", "taps.npz", "metrics.json", "run.png",
+                                                           "run.mcap"}  # the run, recorded by default
     model = ModelClient(bus, "sim-circle")
     before = model.info()
     assert before.n_taps == first.taps_in_model

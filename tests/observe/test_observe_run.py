@@ -26,7 +26,8 @@ from services.observe.replay import replay
 from shared.bus import Bus, BusConfig
 from shared.router import free_port
 from sim.rig import SimSettings
-from tests.observe.foxglove_client import FoxgloveClient
+
+from .foxglove_client import FoxgloveClient
 
 pytestmark = pytest.mark.integration
 ROOT = Path(__file__).resolve().parents[2]

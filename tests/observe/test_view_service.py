@@ -17,7 +17,8 @@ from shared.messages import Array
 from shared.rig_messages import Pose
 from shared.router import free_port
 from shared.run_events import EdgeDone, RunEnd, RunEvent, RunStart
-from tests.observe.foxglove_client import FoxgloveClient
+
+from .foxglove_client import FoxgloveClient
 
 pytestmark = pytest.mark.integration
 
