@@ -46,6 +46,11 @@ Q = TypeVar("Q", bound=Message)
 
 ENV_PREFIX = "EDGETRACE_ZENOH_"
 
+TRANSPORT_MAX_BYTES = 32 << 20
+"""Largest message zenoh's transport accepts (``transport/link/rx/max_message_size``, zenoh's default
+1 GiB): above every request limit (import, 16.2 MiB) and the largest store file (32 MiB), so a 52 MB
+payload is dropped by the transport before any queryable sees it."""
+
 DEFAULT_MAX_BYTES = 1 << 20
 """Largest query payload (1 MiB) a queryable accepts unless its ``serve`` says otherwise; also the default
 for subscriptions. Checked on the length before the payload is copied or decoded."""
@@ -100,7 +105,16 @@ class BusConfig:
             conf.insert_json5("listen/endpoints", json.dumps(list(self.listen)))
         timeout_ms = -1 if self.connect_timeout_s < 0 else int(self.connect_timeout_s * 1000)
         conf.insert_json5("connect/timeout_ms", json.dumps(timeout_ms))
+        conf.insert_json5("transport/link/rx/max_message_size", json.dumps(TRANSPORT_MAX_BYTES))
         return conf
+
+    def describe(self, conf: zenoh.Config) -> str:
+        """Where this session goes, in a few words: its mode, endpoints and configuration file."""
+        mode = json.loads(conf.get_json("mode")) or "client"
+        side = "listen" if mode == "router" else "connect"
+        endpoints = ", ".join(json.loads(conf.get_json(f"{side}/endpoints"))) or "no endpoint"
+        where = f"{mode} {'on' if side == 'listen' else 'to'} {endpoints}"
+        return where + (f" (config {self.config})" if self.config is not None else "")
 
     def _load_file(self) -> zenoh.Config:
         assert self.config is not None
@@ -154,6 +168,12 @@ def _zenoh_message(exc: zenoh.ZError) -> str:
     return (text[:cut] if cut > 0 else text).rstrip(".") or type(exc).__name__
 
 
+def _open_error(where: str, exc: zenoh.ZError) -> str:
+    """One line: what could not be opened, zenoh's reason without its source location, what to try."""
+    return (f"cannot open a zenoh session ({where}): {_zenoh_message(exc)}; check that the router runs "
+            f"there (edgetrace up) and EDGETRACE_ZENOH_CONNECT / EDGETRACE_ZENOH_CONFIG")
+
+
 def default_instance() -> str:
     host = "".join(c if c.isalnum() or c in "_.-" else "-" for c in socket.gethostname())[:40] or "host"
     return f"{host}-{os.getpid()}"
@@ -164,10 +184,11 @@ class Bus:
 
     def __init__(self, config: BusConfig | None = None, *, workers: int = 8) -> None:
         self.config = config or BusConfig.from_env()
+        conf = self.config.zenoh_config()
         try:
-            self.session = zenoh.open(self.config.zenoh_config())
+            self.session = zenoh.open(conf)
         except zenoh.ZError as exc:
-            raise BusError(f"cannot open a zenoh session ({self.config}): {exc}") from exc
+            raise BusError(_open_error(self.config.describe(conf), exc)) from exc
         self._executor = ThreadPoolExecutor(max_workers=workers, thread_name_prefix="bus")
         self._pools: list[ThreadPoolExecutor] = []
         self._entities: list[Any] = []
@@ -201,7 +222,7 @@ class Bus:
         except zenoh.ZError as exc:
             raise BusError(f"query {key} failed: {exc}") from exc
         if not replies:
-            raise NoResponder(f"nobody serves {key}")
+            raise NoResponder(f"nobody answered {key} (no service, or access control refused it)")
         reply = replies[0]
         if reply.ok is not None:
             return decode(reply.ok.payload.to_bytes(), reply_type)

@@ -10,7 +10,7 @@
     ├── HardwareError              code "hardware"          the arm, camera or simulator failed
     └── BusError                   code "bus"               zenoh itself failed
         ├── RequestTimeout         code "timeout"           no final reply within the timeout
-        ├── NoResponder            code "no_responder"      nobody serves that key
+        ├── NoResponder            code "no_responder"      nobody answered (no service, or ACL refused)
         └── RemoteError            code of the peer         the peer replied with a structured error
 
 Every error carries ``code`` (stable, machine-readable), a message, and optionally the ``field``

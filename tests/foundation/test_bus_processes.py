@@ -63,7 +63,7 @@ def test_error_replies_arrive_as_typed_errors(echo, bus: Bus) -> None:
 
 def test_a_request_to_nobody_fails_fast(router, bus: Bus) -> None:
     start = time.monotonic()
-    with pytest.raises(NoResponder, match="nobody serves"):
+    with pytest.raises(NoResponder, match="nobody answered"):
         bus.request(
             key("nobody", "echo"), EchoRequest(values=Array.of(np.zeros(1))), EchoReply, timeout_s=30.0
         )
