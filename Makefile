@@ -39,3 +39,5 @@ up: $(STAMP)
 
 down: $(STAMP)
 	$(BIN)/edgetrace down
+
+chaos: $(STAMP) ; $(BIN)/python -m services.chaos --out results/chaos
