@@ -162,6 +162,9 @@ def _row(result: fuzz.FuzzResult, harness: Harness, restarts_before: int) -> Row
     died = harness.restarts() - restarts_before
     lost = result.lost + died
     note = f"{result.valid} valid"
+    if result.refusals:
+        note = (f"each query refused by {min(result.refusals)}-{max(result.refusals)} side-effecting "
+                "queryables (as stray), answered by the read-only ones")
     if result.side_effects or result.not_sent:
         note += f", {result.side_effects} acted"
         note += f" (on {', '.join(sorted(result.changed))})" if result.changed else ""

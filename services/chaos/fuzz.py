@@ -42,6 +42,7 @@ class FuzzResult:
     not_sent: int = 0
     side_effects: int = 0
     changed: set[str] = field(default_factory=set)
+    refusals: list[int] = field(default_factory=list)
     failures: list[str] = field(default_factory=list)
 
     @property
@@ -154,6 +155,15 @@ def _one_valid(bus: Bus, target: Target, mutant: Mutant, snapshot: Snapshot, res
         restore()
 
 
+def _refused_as_stray(raw: bytes) -> int:
+    """1 if this error reply is a side-effecting queryable refusing a stray (wildcard) query."""
+    try:
+        err = decode(raw, ErrorReply)
+    except MessageError:
+        return 0
+    return int(err.field == "key" and "changes state" in err.message)
+
+
 def wildcard(bus: Bus, selector: str, payloads: list[bytes | None], side_effect_keys: set[str],
              snapshot: Snapshot, timeout_s: float = 20.0) -> FuzzResult:
     """Stray queries on ``selector`` (``edgetrace/@v1/**``): every side-effecting key must refuse each,
@@ -162,11 +172,14 @@ def wildcard(bus: Bus, selector: str, payloads: list[bytes | None], side_effect_
     before = snapshot()
     for payload in payloads:
         result.tried += 1
-        acted = []
+        acted, refusals = [], 0
         for reply in bus.session.get(selector, payload=payload, timeout=timeout_s,
                                      consolidation=zenoh.ConsolidationMode.NONE):
             if reply.ok is not None and str(reply.ok.key_expr) in side_effect_keys:
                 acted.append(str(reply.ok.key_expr))
+            elif reply.err is not None:
+                refusals += _refused_as_stray(reply.err.payload.to_bytes())
+        result.refusals.append(refusals)
         if acted:
             result.fail(f"side-effecting keys answered a wildcard query: {acted}")
         else:

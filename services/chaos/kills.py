@@ -80,10 +80,10 @@ def back(stack: LocalStack, names: list[str], old_pid: int, victim: str, timeout
     return until(ready, timeout_s)
 
 
-def model_during_add_line(stack: LocalStack, bus: Bus, seed: int, lines: int = 6) -> KillResult:
-    """Grow a model line by line, kill the model server while one add_line is in flight (a seeded delay of
-    0-300 ms after sending: in the decode, the fit or the file write), and check every acknowledged
-    revision survived the restart."""
+def model_during_add_line(stack: LocalStack, bus: Bus, seed: int, lines: int = 16) -> KillResult:
+    """Grow a model line by line, kill the model server while one more add_line is in flight (after a
+    seeded fraction of the last add_line's round trip: in the decode, the fit or the file write), and check
+    that every acknowledged revision, the one in flight included if it was acknowledged, survived."""
     name = f"kill-model-{seed}"
     rng = np.random.default_rng(seed)
     sensor = EdgeSensor(noise_px=1.0, seed=seed)
@@ -97,13 +97,16 @@ def model_during_add_line(stack: LocalStack, bus: Bus, seed: int, lines: int = 6
             taxels=Array.of(line), positions_mm=Array.of(POSITIONS)), LineReply, timeout_s=60.0)
         return reply.revision
 
-    for i in range(lines // 2):
+    took_s = 0.0
+    for i in range(lines):
+        started = time.monotonic()
         acked.append(add(i))
+        took_s = time.monotonic() - started
     in_flight: list[object] = []
     sender = threading.Thread(target=lambda: in_flight.append(_attempt(lambda: add(lines))), daemon=True)
     model = process(stack, "model")
     sender.start()
-    delay_s = float(rng.uniform(0.0, 0.3))
+    delay_s = float(rng.uniform(0.0, 1.0)) * took_s
     time.sleep(delay_s)
     pid = kill(model)
     sender.join(timeout=90.0)
@@ -113,12 +116,15 @@ def model_during_add_line(stack: LocalStack, bus: Bus, seed: int, lines: int = 6
     if info is None:
         return KillResult("model during add_line", False, 1, "the restarted server does not answer info")
     after = _attempt(lambda: add(lines + 1))
+    answered = in_flight[0] if in_flight else None
+    acked += [answered] if isinstance(answered, int) else []
     lost = int(info.revision < max(acked))
     served = isinstance(after, int)
-    note = (f"killed {delay_s * 1000:.0f} ms into add_line; {len(acked)} writes acknowledged (last revision "
-            f"{max(acked)}); the write in flight: "
-            f"{_describe(in_flight[0] if in_flight else 'no answer')}; after the restart revision "
-            f"{info.revision}, the next add_line {'answered' if served else 'failed: ' + str(after)}")
+    flight = _describe(answered if answered is not None else "no answer")
+    next_one = "answered" if served else f"failed: {after}"
+    note = (f"killed {delay_s * 1000:.0f} ms into an add_line (the last took {took_s * 1000:.0f} ms); "
+            f"the write in flight {flight}; {len(acked)} writes acknowledged in all (last revision "
+            f"{max(acked)}); after the restart revision {info.revision}, the next add_line {next_one}")
     return KillResult("model during add_line", lost == 0 and served, lost, note)
 
 
@@ -140,8 +146,8 @@ def _retry(call: Callable[[], ModelInfo], tries: int = 20) -> ModelInfo | None:
 
 def _describe(outcome: object) -> str:
     if isinstance(outcome, int):
-        return f"acknowledged, revision {outcome}"
-    return f"not acknowledged ({str(outcome)[:120]})"
+        return f"was acknowledged (revision {outcome})"
+    return f"was not acknowledged ({str(outcome)[:120]})"
 
 
 def during_run(stack: LocalStack, connect: Callable[[], Bus], victim: str, places: Places, seed: int,
