@@ -48,6 +48,11 @@ log = logging.getLogger(__name__)
 RIG = "sim"
 SERVICES = ["router", "model", "pins", "sim", "coordinator"]
 RUN_VICTIMS = ("pins", "sim", "coordinator", "router")
+BAD_NAMES = ["x" * 65, "a b", "-1", ".hidden", "名前", "+7"]
+"""Key segments no model or tap can have (a side-effecting queryable must refuse them, not create them)."""
+UNKNOWN = ["no-such-model", "01", "9" * 30]
+"""Segments naming nothing served: a read-only queryable answers not_found, invalid_name, or (a tap id
+never seen) timeout after the request's wait."""
 
 
 @dataclass(frozen=True)
@@ -143,6 +148,11 @@ def fuzz_rows(harness: Harness, ctx: Context, plan: Plan) -> list[Row]:
     rows = []
     for i, target in enumerate(targets(ctx)):
         rows.append(_fuzz_one(harness, target, plan.per_target, plan.seed * 1000 + i))
+    for target in targets(ctx):
+        if target.endpoint.keyed:
+            names = BAD_NAMES + (["1e3", "07"] if target.endpoint.keyed == "tap" else [])
+            names += [] if target.side_effect else UNKNOWN
+            rows.append(_row(fuzz.bad_keys(harness.bus, target, names, harness.snapshot), harness, 0))
     side_effect_keys = {t.key for t in targets(ctx) if t.side_effect}
     empties = Mutator(encode(Empty()), plan.seed)
     payloads: list[bytes | None] = [None, encode(Empty()), b"\x80"]
@@ -161,7 +171,7 @@ def _fuzz_one(harness: Harness, target: Target, count: int, seed: int) -> Row:
 def _row(result: fuzz.FuzzResult, harness: Harness, restarts_before: int) -> Row:
     died = harness.restarts() - restarts_before
     lost = result.lost + died
-    note = f"{result.valid} valid"
+    note = f"{result.valid} valid" if result.valid else "valid requests to keys that name nothing"
     if result.refusals:
         note = (f"each query refused by {min(result.refusals)}-{max(result.refusals)} side-effecting "
                 "queryables (as stray), answered by the read-only ones")

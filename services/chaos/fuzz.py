@@ -155,6 +155,30 @@ def _one_valid(bus: Bus, target: Target, mutant: Mutant, snapshot: Snapshot, res
         restore()
 
 
+def bad_keys(bus: Bus, target: Target, segments: list[str], snapshot: Snapshot) -> FuzzResult:
+    """The valid request sent to keys whose variable segment (the model name, the tap id) is replaced by
+    each of ``segments``, none of which names anything served: every one must get a clear error, and
+    nothing may change."""
+    result = FuzzResult(f"{target.name} (bad {target.endpoint.keyed} in the key)")
+    parts = target.key.split("/")
+    at = len(parts) - (2 if target.endpoint.keyed == "model" else 1)
+    payload = encode(target.valid)
+    before = snapshot()
+    for segment in segments:
+        key = "/".join([*parts[:at], segment, *parts[at + 1:]])
+        problem = answer(bus, key, payload, target.timeout_s, target.endpoint.reply, valid=False)
+        result.tried += 1
+        if problem:
+            result.fail(f"{segment!r}: {problem}")
+        else:
+            result.survived += 1
+    after = snapshot()
+    if after != before:
+        result.fail(f"the state changed ({', '.join(changes(before, after))}) under requests to bad keys")
+        result.survived = 0
+    return result
+
+
 def _refused_as_stray(raw: bytes) -> int:
     """1 if this error reply is a side-effecting queryable refusing a stray (wildcard) query."""
     try:

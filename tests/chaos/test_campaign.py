@@ -26,7 +26,8 @@ def test_the_fast_campaign_loses_nothing(tmp_path: Path) -> None:
     lost = [r for r in rows if r.lost or r.survived < r.tried]
     assert lost == [], "\n".join(f"{r.section} {r.what}: {r.note}" for r in lost)
     fuzzed = {r.what for r in rows if r.section == "fuzz"}
-    assert len(fuzzed) == len(QUERYABLES) + 2  # every queryable, the wildcard, the services' pids
+    keyed = sum(1 for e in QUERYABLES if e.keyed)  # a model name or tap id in the key: bad ones too
+    assert len(fuzzed) == len(QUERYABLES) + keyed + 2  # and the wildcard, and the services' pids
     sums = report.totals(rows)
     assert sums["fuzz"]["tried"] >= 250
     assert sums["kill -9"] == {"tried": 1, "survived": 1, "lost": 0}
