@@ -179,6 +179,8 @@ def _row(result: fuzz.FuzzResult, harness: Harness, restarts_before: int) -> Row
         note += f", {result.side_effects} acted"
         note += f" (on {', '.join(sorted(result.changed))})" if result.changed else ""
         note += f", {result.not_sent} valid side-effecting not sent"
+    if result.slowest_s:
+        note += f"; slowest reply {result.slowest_s:.2f} s"
     if died:
         note += f"; {died} service deaths"
     if result.failures:

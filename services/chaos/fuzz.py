@@ -11,6 +11,7 @@ side-effecting mutants per target are sent, so a fuzz run does not become a long
 from __future__ import annotations
 
 import logging
+import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
@@ -43,6 +44,7 @@ class FuzzResult:
     side_effects: int = 0
     changed: set[str] = field(default_factory=set)
     refusals: list[int] = field(default_factory=list)
+    slowest_s: float = 0.0
     failures: list[str] = field(default_factory=list)
 
     @property
@@ -99,6 +101,14 @@ def answer(bus: Bus, key: str, payload: bytes | None, timeout_s: float,
     return ""
 
 
+def _timed(result: FuzzResult, bus: Bus, key: str, payload: bytes | None, target: Target, valid: bool) -> str:
+    """``answer``, noting the slowest reply of the result."""
+    started = time.monotonic()
+    problem = answer(bus, key, payload, target.timeout_s, target.endpoint.reply, valid)
+    result.slowest_s = max(result.slowest_s, time.monotonic() - started)
+    return problem
+
+
 def fuzz(bus: Bus, target: Target, count: int, seed: int, snapshot: Snapshot,
          restore: Callable[[], None], cap: int = VALID_CAP) -> FuzzResult:
     """Send ``count`` mutants of ``target``'s valid request (seeded) and judge them (see the module)."""
@@ -125,7 +135,7 @@ def _batch(bus: Bus, target: Target, judged: list[tuple[Mutant, bool]], snapshot
         return
     before = snapshot()
     for mutant, valid in judged:
-        problem = answer(bus, target.key, mutant.payload, target.timeout_s, target.endpoint.reply, valid)
+        problem = _timed(result, bus, target.key, mutant.payload, target, valid)
         result.tried += 1
         if problem:
             result.fail(f"{mutant.kind} ({mutant.detail[:60]}): {problem}")
@@ -142,7 +152,7 @@ def _one_valid(bus: Bus, target: Target, mutant: Mutant, snapshot: Snapshot, res
                result: FuzzResult) -> None:
     """A valid side-effecting mutant: answered as promised; its effect is counted, then put right."""
     before = snapshot()
-    problem = answer(bus, target.key, mutant.payload, target.timeout_s, target.endpoint.reply, True)
+    problem = _timed(result, bus, target.key, mutant.payload, target, True)
     result.tried += 1
     if problem:
         result.fail(f"valid {mutant.kind} ({mutant.detail[:60]}): {problem}")
@@ -166,7 +176,7 @@ def bad_keys(bus: Bus, target: Target, segments: list[str], snapshot: Snapshot) 
     before = snapshot()
     for segment in segments:
         key = "/".join([*parts[:at], segment, *parts[at + 1:]])
-        problem = answer(bus, key, payload, target.timeout_s, target.endpoint.reply, valid=False)
+        problem = _timed(result, bus, key, payload, target, valid=False)
         result.tried += 1
         if problem:
             result.fail(f"{segment!r}: {problem}")
