@@ -63,6 +63,7 @@ class TapCollector:
         self._forgotten_below = -1
         self._open: int | None = None
         self._graced: int | None = None
+        self._last_start: int | None = None
         self._neutral: Neutral | None = None
         self._recapture = False
         self._idle: tuple[np.ndarray, float] | None = None
@@ -88,6 +89,7 @@ class TapCollector:
             self._restart_ids(tap_id)
         self._taps[tap_id] = _Tap(tap_id)
         self._open = tap_id
+        self._last_start = tap_id
         self._evict()
 
     def _restart_ids(self, tap_id: int) -> None:
@@ -165,12 +167,14 @@ class TapCollector:
 
     def _may_overtake(self, tap_id: int) -> bool:
         """Whether a frame for unknown ``tap_id`` may be ahead of its start event: only the next tap's
-        (any, before the first start), and only once per id, so frames with forged ids cost no waiting."""
+        (any, before the first start), and only once per id, so frames with forged ids cost no waiting.
+        The next tap follows the last start, not the highest id kept: a restarted rig numbers from 1 again,
+        below the taps kept from before it."""
         if tap_id in self._taps or tap_id == self._graced:
             return False
-        if not self._taps:
+        if not self._taps or self._last_start is None:
             return tap_id > self._forgotten_below
-        return tap_id == max(self._taps) + 1
+        return tap_id == self._last_start + 1
 
     def _track(self, tap: _Tap, image: np.ndarray, stamp: float) -> None:
         if tap.error is not None:

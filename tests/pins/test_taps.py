@@ -146,3 +146,32 @@ def test_camera_frames_join_the_open_tap_and_idle_frames_feed_the_neutral(tap):
     again = c.recapture()
     assert again is not first
     np.testing.assert_allclose(again.extractor.neutral_pins, first.extractor.neutral_pins, atol=0.5)
+
+
+def test_after_a_rig_restart_below_the_kept_ids_a_frame_may_still_overtake_its_start(tap):
+    """Found by make chaos (sim killed mid-run): the restarted rig's ids began at 1, below every tap kept
+    from before, so "the next tap" must follow the last start, not the highest id kept; else a frame 0 that
+    arrives a moment before its start event is refused and the tap ends with no frames."""
+    c = TapCollector(make, keep=20)  # a pins service restarted just before: nothing evicted yet
+    for tap_id in range(26, 31):
+        run_tap(c, tap_id, tap[:2])
+    for tap_id in range(1, 4):  # the new rig's first taps: no id collides with a kept one yet
+        run_tap(c, tap_id, tap[:2])
+    errors: list[Exception] = []
+
+    def frame_first() -> None:
+        try:
+            c.add_frame(tap[0], tap_id=4, index=0)
+        except Exception as exc:
+            errors.append(exc)
+
+    early = threading.Thread(target=frame_first)
+    early.start()
+    with c._changed:  # until the frame waits for its start (or was already refused)
+        c._changed.wait_for(lambda: c._graced == 4 or bool(errors) or not early.is_alive(), timeout=5.0)
+    c.on_event(event(4, "start"))
+    early.join(5.0)
+    assert errors == []
+    c.add_frame(tap[1], tap_id=4, index=1)
+    c.on_event(event(4, "end", 2))
+    assert c.wait(4, 1.0).frames_used == 2
