@@ -165,15 +165,20 @@ def during_run(stack: LocalStack, connect: Callable[[], Bus], victim: str, place
             steps.set()
 
     outcome: list[object] = []
+
+    def run() -> None:
+        outcome.append(_attempt(lambda: bus.request(keys.coordinator(stack_rig(), "run"), request, RunReply,
+                                                    timeout_s=RUN_S)))
+        steps.set()  # a run that ended before its third step wakes the wait below
+
     with connect() as bus:
         bus.subscribe(keys.coordinator(stack_rig(), "progress"), RunProgress, on_progress)
         request = RunRequest(stimulus="circle", seed=seed, model=model, settings={"step_mm": 4.0})
-        runner = threading.Thread(target=lambda: outcome.append(_attempt(lambda: bus.request(
-            keys.coordinator(stack_rig(), "run"), request, RunReply, timeout_s=RUN_S))), daemon=True)
+        runner = threading.Thread(target=run, daemon=True)
         runner.start()
-        if not steps.wait(RUN_S):
+        if not steps.wait(RUN_S) or outcome:
             runner.join(timeout=RUN_S)
-            return KillResult(label, False, 1, f"the run never reached step 3: {outcome[:1]}")
+            return KillResult(label, False, 1, f"the run ended before step 3, before the kill: {outcome[:1]}")
         pid = kill(process(stack, victim))
         runner.join(timeout=RUN_S)
     if not back(stack, services, pid, victim):
