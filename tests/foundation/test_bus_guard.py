@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from shared import keys
-from shared.bus import DEFAULT_MAX_BYTES, Bus
+from shared.bus import DEFAULT_MAX_BYTES, TRANSPORT_MAX_BYTES, Bus
 from shared.errors import MessageError, RemoteError
 from shared.messages import Array, ErrorReply, decode, encode
 from shared.model_messages import (
@@ -147,7 +147,11 @@ def test_a_line_of_25800_taps_is_refused_by_its_size_and_201_taps_by_its_shape(s
     server.serve(_key("add_line"), AddLineRequest, calls, side_effect=True, max_bytes=ADD_LINE_MAX_BYTES)
     _ready(server, bus)
     huge = b"\x00" * (25_800 * N_TAXELS * 8)  # the size of the line that took the server to 21.9 GB
-    err = _refusal(bus, _key("add_line"), huge)
+    assert len(huge) > TRANSPORT_MAX_BYTES
+    # the transport drops it (TRANSPORT_MAX_BYTES); a payload within that limit is refused by its length
+    assert not [ok for _key_expr, _payload, ok in _replies(bus, _key("add_line"), huge) if ok]
+    over = b"\x00" * (ADD_LINE_MAX_BYTES + 1)
+    err = _refusal(bus, _key("add_line"), over)
     assert err.field == "payload" and f"limit is {ADD_LINE_MAX_BYTES} bytes" in err.message
     k = MAX_LINE_TAPS + 1
     payload = msgspec.msgpack.encode({"v": 1, "taxels": Array.of(np.zeros((k, N_TAXELS))),
