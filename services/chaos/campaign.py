@@ -5,6 +5,7 @@ queryable, kill -9 each service mid-work, and run the corrupted-model-file kinds
 from __future__ import annotations
 
 import logging
+import os
 import sys
 import tempfile
 import threading
@@ -75,7 +76,9 @@ def live_stack(workdir: Path) -> Iterator[LocalStack]:
     stack.start()
     stop = threading.Event()
     try:
-        env = {**stack.processes[-1].env, "EDGETRACE_LOG_LEVEL": "WARNING"}
+        env = {**os.environ, "EDGETRACE_ZENOH_CONNECT": stack.endpoint, "EDGETRACE_LOG_LEVEL": "WARNING",
+               "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+        env.pop("EDGETRACE_ZENOH_CONFIG", None)
         stack.processes.append(Process.start("bench-echo", [sys.executable, "-m", "services.bench_bus"], env,
                                              stack.compose_file.parent, workdir / "logs" / "bench-echo.log"))
         with Bus(stack.bus_config) as bus:
