@@ -22,6 +22,10 @@ CLIENT_MODULES = {
     "services.model.client": "the model server's client",
     "services.model.results": "what the model's client returns",
     "services.launcher.stack": "starting a local stack for a CLI run",
+    "services.launcher.restart": "the restart policy a local stack's supervisor takes",
+    "services.model.faults": "the corrupted-model-file suite (make chaos runs it)",
+    "services.model.synthetic": "synthetic taps of a known edge, for tests and campaigns",
+    "services.coordinator.record": "reading a saved run record",
 }
 
 
