@@ -12,7 +12,7 @@ VENV_OK := $(VENV)/.python-$(PY_WANT)
 PROFILE ?= sim
 IS_WANTED := import sys; sys.exit(sys.version_info[:2] != tuple(map(int, "$(PY_WANT)".split("."))))
 
-.PHONY: demo test bench paper up down status lint install
+.PHONY: demo test bench paper up down status chaos lint install
 
 install: $(STAMP)
 
@@ -60,3 +60,6 @@ down: $(STAMP)
 
 status: $(STAMP)
 	$(BIN)/edgetrace status
+
+chaos: $(STAMP)
+	$(BIN)/python -m services.chaos --out results/chaos

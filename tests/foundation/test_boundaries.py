@@ -24,6 +24,10 @@ CLIENT_MODULES = {
     "services.model.results": "what the model's client returns",
     "services.launcher.stack": "starting a local stack for a CLI run",
     "services.observe.cli": "the observing options of edgetrace run (--view, --record)",
+    "services.launcher.restart": "the restart policy a local stack's supervisor takes",
+    "services.model.faults": "the corrupted-model-file suite (make chaos runs it)",
+    "services.model.synthetic": "synthetic taps of a known edge, for tests and campaigns",
+    "services.coordinator.record": "reading a saved run record",
 }
 # The observer is an offline tool over recordings as well as a live view: it rebuilds the run record and
 # its figure, re-runs the pin extractor on recorded frames and the model in process (edgetrace replay).
