@@ -2,8 +2,8 @@
 rig, read from the liveliness tokens (``edgetrace/@v1/@alive/{rig}/{service}/{instance}``; rig ``-`` for
 the model server, the router, tools).
 
-The router is ``--connect``, else EDGETRACE_ZENOH_CONNECT (EDGETRACE_ZENOH_CONFIG for a secure bus), else
-the one local stack running; with none of those only the stacks are listed.
+With ``--connect`` only that bus is listed; else the local stacks, then the bus of EDGETRACE_ZENOH_CONNECT
+(EDGETRACE_ZENOH_CONFIG for a secure bus) or of the one local stack running.
 """
 
 from __future__ import annotations
@@ -27,17 +27,18 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    found = running_stacks(args.all)
-    print(stacks_table(found))
     overrides: dict[str, object] = {"connect_timeout_s": args.timeout}
-    live = [s for s in found if s.running()]
     if args.connect:
         overrides["connect"] = (args.connect,)
-    elif not os.environ.get("EDGETRACE_ZENOH_CONNECT") and not os.environ.get("EDGETRACE_ZENOH_CONFIG"):
-        if len(live) != 1:
-            return 0
-        overrides["connect"] = (live[0].endpoint,)
-    print()
+    else:
+        found = running_stacks(args.all)
+        print(stacks_table(found))
+        live = [s for s in found if s.running()]
+        if not os.environ.get("EDGETRACE_ZENOH_CONNECT") and not os.environ.get("EDGETRACE_ZENOH_CONFIG"):
+            if len(live) != 1:
+                return 0
+            overrides["connect"] = (live[0].endpoint,)
+        print()
     try:
         with Bus(BusConfig.from_env(**overrides), workers=1) as bus:
             tokens = bus.alive(timeout_s=args.timeout)

@@ -1,6 +1,6 @@
 """A recording replayed offline: each tap's taxels re-extracted from its recorded frames by the real pin
 extractor (services/pins/extract.py), and the model re-run on them in the run's own order — the
-reference from the first tap, every line offered to the model offered again, every prediction made
+reference tap and σn calibrated as the run did it, every line offered to the model offered again, every prediction made
 again — so a recording from the real rig is a dataset, and the extraction and model can be checked."""
 
 from __future__ import annotations
@@ -11,6 +11,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from services.coordinator import core
+from services.coordinator.presets import Policy, preset
+from services.coordinator.trace import Calibration
 from services.model.online import OnlineModel
 from services.model.settings import ModelSettings
 from services.observe.recording import Recording
@@ -92,13 +95,21 @@ def replay(rec: Recording, *, settings: ModelSettings | None = None) -> Replay:
             result.taxel_diff_px.append(float(np.abs(fresh[t.index] - recorded).max()))
         taxels[t.index] = fresh.get(t.index, recorded)
     model = OnlineModel(settings, name="replay")
-    model.set_reference(taxels[rec.taps[0].index])
+    cal = _calibration(rec, taxels)
+    model.set_reference(cal.reference, sigma_n=cal.sigma_n_px)
     for kind, at in rec.order:
         if kind == "line" and rec.lines[at].revision >= 0:
             _offer(model, rec, at, taxels, result)
         elif kind == "prediction" and at in rec.predictions:
             _predict(model, rec, at, taxels, result)
     return result
+
+
+def _calibration(rec: Recording, taxels: dict[int, np.ndarray]) -> Calibration:
+    """The reference tap and σn as the run took them: its policy's calibration of its reference taps."""
+    policy = Policy.from_dict(rec.settings) if rec.settings else preset("paper")
+    refs = [t.index for t in rec.taps if t.phase == "reference"] or [rec.taps[0].index]
+    return core.calibrate(policy, [taxels[i] for i in refs])
 
 
 def _offer(model: OnlineModel, rec: Recording, at: int, taxels: dict[int, np.ndarray],

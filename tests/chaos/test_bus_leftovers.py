@@ -14,7 +14,7 @@ from shared.errors import BusError, NoResponder, RequestTimeout
 from shared.messages import Array
 from shared.router import free_port
 from shared.sim_messages import SetStimulus
-from tests.foundation.stack_services import EchoReply, EchoRequest
+from foundation.stack_services import EchoReply, EchoRequest
 
 KEY = "edgetrace/@v1/test/chaos/echo"
 

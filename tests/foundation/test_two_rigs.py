@@ -95,7 +95,7 @@ def _trace_both(bus: Bus, tmp_path: Path) -> dict[str, RunReply]:
     def trace(rig: Rig) -> None:
         request = RunRequest(stimulus="circle", seed=rig.seed, model=rig.model,
                              settings={"step_mm": rig.step_mm, "taps_per_line": 6},
-                             out_dir=str(tmp_path / rig.name / "record"))
+                             out_dir="record")  # under the rig's coordinator's results root
         try:
             replies[rig.name] = bus.request(keys.coordinator(rig.name, "run"), request, RunReply,
                                             timeout_s=600.0)
@@ -128,7 +128,7 @@ def test_two_rigs_trace_at_once_on_one_bus_without_cross_talk(router: Any, bus: 
     for rig in RIGS:
         reply, record = replies[rig.name], records[rig.name]
         assert reply.completed, (rig.name, reply.reason)
-        assert Path(reply.record_dir) == (tmp_path / rig.name / "record").resolve()
+        assert Path(reply.record_dir) == (tmp_path / rig.name / "runs" / "record").resolve()
         assert record.rig == rig.name and record.model == rig.model
         assert len(record.taps) == reply.taps_total
     a, b = (records[rig.name].taps for rig in RIGS)
