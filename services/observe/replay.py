@@ -1,7 +1,8 @@
 """A recording replayed offline: each tap's taxels re-extracted from its recorded frames by the real pin
 extractor (services/pins/extract.py), and the model re-run on them in the run's own order — the
-reference tap and σn calibrated as the run did it, every line offered to the model offered again, every prediction made
-again — so a recording from the real rig is a dataset, and the extraction and model can be checked."""
+reference tap and σn calibrated as the run did it, every line offered to the model offered again, every
+prediction made again — so a recording from the real rig is a dataset, and the extraction and model can
+be checked."""
 
 from __future__ import annotations
 

@@ -8,13 +8,13 @@ import json
 
 import numpy as np
 import pytest
+from foundation.stack_services import EchoReply, EchoRequest
 
 from shared.bus import TRANSPORT_MAX_BYTES, Bus, BusConfig
 from shared.errors import BusError, NoResponder, RequestTimeout
 from shared.messages import Array
 from shared.router import free_port
 from shared.sim_messages import SetStimulus
-from foundation.stack_services import EchoReply, EchoRequest
 
 KEY = "edgetrace/@v1/test/chaos/echo"
 

@@ -32,6 +32,8 @@ CLIENT_MODULES = {
 # The observer is an offline tool over recordings as well as a live view: it rebuilds the run record and
 # its figure, re-runs the pin extractor on recorded frames and the model in process (edgetrace replay).
 OFFLINE_TOOLS = {"services.observe": ("services.coordinator.record", "services.coordinator.plot",
+                                      "services.coordinator.core", "services.coordinator.presets",
+                                      "services.coordinator.trace",
                                       "services.pins.extract", "services.pins.settings",
                                       "services.model.online", "services.model.settings")}
 
