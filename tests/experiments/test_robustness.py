@@ -1,0 +1,55 @@
+"""The robustness benchmark: its draws are reproducible, its aggregates and report say what ran, and a
+few real draws (random sensor × procedural shape) are traced to completion by the default preset."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from experiments import robustness as rb
+
+
+def _result(index: int, preset: str, *, ok: bool, error: float | None, model_taps: int) -> rb.Result:
+    draw = rb.Draw(index=index, sensor_seed=index, shape=f"shape:{index}", seed=index, pin_jitter_px=1.0)
+    return rb.Result(draw=draw, preset=preset, completed=True, tracked=ok, mean_error_mm=error,
+                     max_error_mm=None if error is None else 3 * error, taps_in_model=model_taps,
+                     taps_total=4 * model_taps, taps_per_mm=0.5, lines_added=1, wall_s=1.0,
+                     sensor=f"random:{index}", pins=127, reason="back within one step", plot="/none.png")
+
+
+def test_draws_are_reproducible_and_do_not_depend_on_how_many_are_asked_for() -> None:
+    few, many = rb.draws(3, 1.0), rb.draws(10, 1.0)
+    assert few == many[:3] and len({d.shape for d in many}) == 10
+    assert rb.draws(3, 2.0)[0] != few[0]  # another noise level, other draws
+    assert rb.sensor_of(few[0]).noise.pin_jitter_px == 1.0
+
+
+def test_a_trace_that_closes_its_loop_off_the_edge_is_a_failure() -> None:
+    off = _result(0, "improved", ok=False, error=20.0, model_taps=22)
+    assert off.completed and not off.ok
+
+
+def test_aggregates_count_ok_runs_and_take_medians_and_tails_per_preset(tmp_path: Path) -> None:
+    results = [_result(i, "improved", ok=i != 3, error=0.1 * (i + 1), model_taps=22 + 10 * i)
+               for i in range(5)]
+    results += [_result(i, "paper", ok=False, error=None, model_taps=400) for i in range(5)]
+    improved, paper = sorted(rb.aggregate(results), key=lambda a: a.preset)
+    assert (improved.runs, improved.ok, improved.max_taps_in_model) == (5, 4, 62)
+    assert improved.median_mean_error_mm == pytest.approx(0.3)
+    assert paper.ok == 0 and paper.median_mean_error_mm is None
+    assert rb.worst(results, 2)[0].preset == "paper"
+    path = rb.report(tmp_path, results, "edgetrace robustness --draws 5")
+    text = path.read_text()
+    assert "| improved | 1 | 5 | 4 (80 %)" in text and "edgetrace robustness --draws 5" in text
+    doc = json.loads((tmp_path / "results.json").read_text())
+    assert len(doc["runs"]) == 10 and doc["aggregates"][0]["runs"] == 5
+
+
+@pytest.mark.parametrize("index", [3])
+def test_a_random_sensor_on_a_procedural_shape_is_traced_round(index: int, tmp_path: Path) -> None:
+    draw = rb.draws(index + 1, rb.PAPER_NOISE_PX)[index]
+    result = rb.run_one((draw, "improved", str(tmp_path)))
+    assert result.ok, result.reason
+    assert result.taps_in_model <= 106 and result.mean_error_mm is not None
