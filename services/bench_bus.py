@@ -17,6 +17,7 @@ from shared.bench import Measurement, summarise, time_calls
 from shared.bench_messages import TaxelsEcho
 from shared.bus import Bus, BusConfig
 from shared.messages import Array, decode, encode
+from shared.process import stop_all
 from shared.rig_messages import N_TAXELS
 from shared.router import free_port
 from shared.service import run_service
@@ -79,13 +80,7 @@ def _through_router(req: TaxelsEcho, n: int) -> np.ndarray:
                 raise AssertionError("the echo server returned different taxels")
             return time_calls(lambda: bus.request(key, req, TaxelsEcho), repeat=n, warmup=50)
     finally:
-        for proc in (server, router):
-            proc.terminate()
-            try:
-                proc.wait(timeout=5)
-            except subprocess.TimeoutExpired:
-                proc.kill()
-                proc.wait()
+        stop_all((server, router))
 
 
 def main() -> None:

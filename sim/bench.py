@@ -16,6 +16,7 @@ import numpy as np
 from shared import keys
 from shared.bench import Measurement, summarise, time_calls
 from shared.bus import Bus, BusConfig
+from shared.process import stop_all
 from shared.rig_messages import Frame, Pose, TapReply, TapRequest
 from shared.router import free_port
 from sim.rig import SimRig
@@ -116,12 +117,7 @@ def through_service(quick: bool) -> list[Measurement]:
             with lock:
                 got = received[0]
     finally:
-        for proc in reversed(procs):
-            proc.terminate()
-            try:
-                proc.wait(timeout=5)
-            except subprocess.TimeoutExpired:
-                proc.kill()
+        stop_all(reversed(procs))
     rate = taps / elapsed
     per_tap = summarise(SECTION, "tap through the sim service (request → reply)", samples)
     return [

@@ -13,6 +13,7 @@ import pytest
 
 from shared.bus import Bus, BusConfig
 from shared.config import rig_name
+from shared.process import stop
 from shared.router import free_port
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -50,13 +51,7 @@ class Router:
 
 
 def _stop(proc: subprocess.Popen[bytes]) -> None:
-    if proc.poll() is None:
-        proc.terminate()
-        try:
-            proc.wait(timeout=5)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait()
+    stop(proc)
 
 
 @pytest.fixture(autouse=True)

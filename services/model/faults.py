@@ -42,6 +42,7 @@ from services.model.synthetic import EdgeSensor
 from shared.errors import Conflict, EdgetraceError
 from shared.messages import Array, encode
 from shared.model_messages import AddLineRequest, ImportRequest, PredictBatchRequest, SetReferenceRequest
+from shared.process import stop_all
 from shared.rig_messages import Empty
 from shared.service import one_blas_thread
 
@@ -427,13 +428,7 @@ def _served(folder: Path) -> Iterator[str]:
                                       stderr=subprocess.DEVNULL))
         yield endpoint
     finally:
-        for p in reversed(procs):
-            p.terminate()
-            try:
-                p.wait(timeout=10)
-            except subprocess.TimeoutExpired:
-                p.kill()
-                p.wait()
+        stop_all(reversed(procs), timeout_s=10.0)
 
 
 def table(rows: list[FaultRow]) -> str:

@@ -25,6 +25,7 @@ from shared.bus import Bus, BusConfig
 from shared.errors import BusError, NoResponder, RequestTimeout
 from shared.messages import Array, encode
 from shared.model_messages import PredictRequest
+from shared.process import stop
 from shared.rig_messages import Empty, Pose, PoseReply, StopRequest, TapReply, TapRequest
 from shared.router import free_port
 
@@ -54,13 +55,7 @@ class SecureBus:
 
 
 def _stop(proc: subprocess.Popen[bytes]) -> None:
-    if proc.poll() is None:
-        proc.terminate()
-        try:
-            proc.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait()
+    stop(proc, timeout_s=10.0)
 
 
 def _wait_alive(bus: Bus, stack: SecureBus, services: list[str], timeout_s: float = 120.0) -> None:

@@ -24,6 +24,7 @@ from services.observe.recording import Recording, read
 from services.observe.redraw import plot_recording
 from services.observe.replay import replay
 from shared.bus import Bus, BusConfig
+from shared.process import stop_all
 from shared.router import free_port
 from sim.rig import SimSettings
 
@@ -72,13 +73,7 @@ def observed(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Observed]:
                 client.close()
         yield Observed(outcome, client, tmp / "run.mcap")
     finally:
-        for proc in reversed(procs):
-            proc.terminate()
-            try:
-                proc.wait(timeout=10)
-            except subprocess.TimeoutExpired:
-                proc.kill()
-                proc.wait()
+        stop_all(reversed(procs), timeout_s=10.0)
 
 
 def test_a_foxglove_client_receives_the_runs_frames_taps_and_edges_live(observed: Observed) -> None:
