@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import graphlib
 import os
 import re
 import shlex
@@ -330,40 +331,34 @@ def _cycle_problems(services: Mapping[str, Any]) -> list[str]:
     graph = {
         n: [d for d in depends_on(s) if d in services] for n, s in services.items() if isinstance(s, dict)
     }
-    state: dict[str, int] = {}
-
-    def visit(node: str, trail: list[str]) -> str | None:
-        if state.get(node) == 1:
-            return " -> ".join([*trail[trail.index(node) :], node])
-        if state.get(node) == 2:
-            return None
-        state[node] = 1
-        for dep in graph.get(node, []):
-            if found := visit(dep, [*trail, node]):
-                return found
-        state[node] = 2
-        return None
-
-    for node in graph:
-        if cycle := visit(node, []):
-            return [f"depends_on has a cycle: {cycle}"]
+    try:
+        start_order(graph)
+    except graphlib.CycleError as exc:
+        return [f"depends_on has a cycle: {' -> '.join(reversed(exc.args[1]))}"]
     return []
 
 
+def start_order(graph: Mapping[str, list[str]]) -> list[str]:
+    """The services of ``graph`` (name → the names it depends on) with every one after its dependencies,
+    in the graph's own order among those that are ready together; graphlib.CycleError on a cycle."""
+    position = {name: i for i, name in enumerate(graph)}
+    sorter = graphlib.TopologicalSorter(graph)
+    sorter.prepare()
+    order: list[str] = []
+    while sorter.is_active():
+        ready = sorted(sorter.get_ready(), key=lambda n: position.get(n, len(position)))
+        order += [n for n in ready if n in position]
+        sorter.done(*ready)
+    return order
+
+
 def _topological(chosen: list[Service]) -> list[Service]:
-    names = {s.name for s in chosen}
-    done: list[Service] = []
-    placed: set[str] = set()
-    pending = list(chosen)
-    while pending:
-        ready = [s for s in pending if all(d in placed or d not in names for d in s.depends_on)]
-        if not ready:
-            raise ConfigError(f"depends_on has a cycle among {[s.name for s in pending]}")
-        for s in ready:
-            done.append(s)
-            placed.add(s.name)
-        pending = [s for s in pending if s.name not in placed]
-    return done
+    by_name = {s.name: s for s in chosen}
+    graph = {s.name: [d for d in s.depends_on if d in by_name] for s in chosen}
+    try:
+        return [by_name[n] for n in start_order(graph)]
+    except graphlib.CycleError as exc:
+        raise ConfigError(f"depends_on has a cycle: {' -> '.join(reversed(exc.args[1]))}") from None
 
 
 def _interpolate(value: Any, env: Mapping[str, str], missing: list[str]) -> Any:

@@ -183,3 +183,10 @@ def test_a_variable_without_default_must_be_set(tmp_path: Path) -> None:
     path.write_text(text)
     assert any("EDGETRACE_RIG" in p for p in validate(path, env={}))
     assert validate(path, env={"EDGETRACE_RIG": "sim"}) == []
+
+
+def test_services_start_after_what_they_depend_on_in_the_files_order_otherwise() -> None:
+    from services.launcher.compose import start_order
+
+    graph = {"coordinator": ["model", "pins"], "router": [], "pins": ["router"], "model": ["router"]}
+    assert start_order(graph) == ["router", "pins", "model", "coordinator"]
