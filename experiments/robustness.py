@@ -23,6 +23,7 @@ import numpy as np
 from experiments.local import run_local
 from experiments.pool import run_all
 from services.coordinator.presets import PresetName, preset
+from services.coordinator.scoring import Metrics
 
 PAPER_NOISE_PX = 1.0
 WORST_SHOWN = 5
@@ -87,22 +88,26 @@ def sensor_of(draw: Draw) -> Any:
 
 
 def run_one(job: tuple[Draw, str, str]) -> Result:
-    """One draw with one preset, in this process (top level so worker processes can call it)."""
+    """One draw with one preset, in this process (top level so worker processes can call it); a run an
+    earlier, interrupted benchmark finished (its metrics and plot saved) is read back, not redone."""
     draw, name, out_root = job
     from sim import shapes
 
     profile = sensor_of(draw)
     stimulus = shapes.load(draw.shape)
     out = Path(out_root) / "runs" / f"{draw.label}_{name}"
-    started = time.perf_counter()
-    outcome = run_local(stimulus, preset(name), draw.seed, out, sensor=profile)
-    m = outcome.metrics
     perimeter = _perimeter(np.asarray(stimulus.outline_mm, dtype=float))
+    if (out / "metrics.json").exists() and (out / "run.png").exists():  # done by an earlier, cut run
+        m = Metrics(**json.loads((out / "metrics.json").read_text()))
+        wall, plot = m.wall_s, out / "run.png"
+    else:
+        started = time.perf_counter()
+        outcome = run_local(stimulus, preset(name), draw.seed, out, sensor=profile)
+        m, wall, plot = outcome.metrics, round(time.perf_counter() - started, 2), outcome.plot
     return Result(draw=draw, preset=name, completed=m.completed, tracked=bool(m.tracked),
                   mean_error_mm=m.mean_error_mm, max_error_mm=m.max_error_mm, taps_in_model=m.taps_in_model,
                   taps_total=m.taps_total, taps_per_mm=m.taps_total / perimeter, lines_added=m.lines_added,
-                  wall_s=round(time.perf_counter() - started, 2), sensor=profile.name, pins=profile.pins,
-                  reason=m.reason, plot=str(outcome.plot))
+                  wall_s=wall, sensor=profile.name, pins=profile.pins, reason=m.reason, plot=str(plot))
 
 
 def _perimeter(outline: np.ndarray) -> float:
