@@ -77,6 +77,14 @@ class Retake:
 
 
 @dataclass(frozen=True)
+class CrossLine:
+    """Bootstrap: the line barely felt the object (it may have run along the edge): take another across
+    the start at right angles to it, and keep whichever felt the object more."""
+
+    reason: str
+
+
+@dataclass(frozen=True)
 class Stop:
     """End the run, with a reason for the record."""
 

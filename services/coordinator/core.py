@@ -21,6 +21,7 @@ from services.coordinator.actions import (
     AddLine,
     CollectLine,
     Correct,
+    CrossLine,
     Explained,
     Explore,
     KeepOut,
@@ -76,8 +77,20 @@ def bootstrap_line(state: TraceState, policy: Policy, reference: np.ndarray,
     corners = geo.triangle(state.origin + np.asarray(s.triangle_offset_mm), s.triangle_leg_mm)
     dissim = [float(np.linalg.norm(t - reference)) for t in triangle_taxels]
     descent = geo.steepest_descent(corners, dissim)
+    return descent, line_through_start(state, policy, descent)
+
+
+def line_through_start(state: TraceState, policy: Policy, direction: np.ndarray) -> list[Pose]:
+    s = policy.settings
     offsets = geo.line_positions(s.taps_per_line, s.line_half_width_mm)
-    return descent, [_pose(state.origin + o * descent, state.theta) for o in offsets]
+    return [_pose(state.origin + o * direction, state.theta) for o in offsets]
+
+
+def after_bootstrap_line(policy: Policy, levels: Levels, sigma_n_px: float | None,
+                         attempt: int) -> CrossLine | Stop | None:
+    """After the ``attempt``-th bootstrap line (0 first): a rule may cross it or stop the run."""
+    found = (v for rule in policy.rules if (v := rule.on_bootstrap_line(levels, sigma_n_px, attempt)))
+    return next(found, None)
 
 
 def orient(state: TraceState, descent: np.ndarray, norms: np.ndarray,
@@ -193,9 +206,13 @@ def after_prediction(state: TraceState, policy: Policy, frame: Frame, reached: P
 
 
 def line_allowed(state: TraceState, policy: Policy, step: int) -> Stop | None:
-    if state.lines_offered >= policy.settings.max_lines:
+    s = policy.settings
+    if state.lines_offered >= s.max_lines:
         return Stop(f"line limit reached: {state.lines_offered} lines offered to the model by step {step} "
                     "(the model keeps failing: the edge is lost)")
+    if state.model_taps + s.taps_per_line > s.max_model_taps:
+        return Stop(f"model limit reached: another line would take the model past {s.max_model_taps} taps "
+                    f"at step {step} (it has {state.model_taps}: the model keeps failing, the edge is lost)")
     return None
 
 

@@ -12,11 +12,13 @@ from dataclasses import dataclass
 import numpy as np
 
 from services.coordinator import core
+from services.coordinator import geometry as geo
 from services.coordinator.actions import (
     AcceptEdge,
     AddLine,
     CollectLine,
     Correct,
+    CrossLine,
     Explained,
     Explore,
     KeepOut,
@@ -37,6 +39,10 @@ from shared.errors import Conflict, EdgetraceError, RemoteError
 from shared.rig_messages import Pose
 
 log = logging.getLogger(__name__)
+
+
+def _norms(taps: list[TapSample]) -> np.ndarray:
+    return np.array([np.linalg.norm(t.taxels) for t in taps])
 
 
 @dataclass(frozen=True)
@@ -105,14 +111,13 @@ class ContourFollower:
         refs = [self._tap(at, Phase.REFERENCE, 0) for _ in range(core.reference_taps(self.policy))]
         cal = core.calibrate(self.policy, [t.taxels for t in refs])
         self.model.set_reference(cal.reference, sigma_n=cal.sigma_n_px)
+        self.state = self.state.replace(model_taps=1)
         self.record.calibration = {"reference_taps": len(refs), "sigma_n_px": cal.sigma_n_px}
         triangle = [self._tap(p, Phase.TRIANGLE, 0) for p in core.triangle(self.state, self.policy)]
         seen = [t.taxels for t in triangle]
         descent, poses = core.bootstrap_line(self.state, self.policy, cal.reference, seen)
-        taps = [self._tap(p, Phase.BOOTSTRAP_LINE, 0) for p in poses]
-        norms = np.array([np.linalg.norm(t.taxels) for t in taps])
-        reference_norm = float(np.linalg.norm(cal.reference))
-        self.state, frame, reverse = core.orient(self.state, descent, norms, reference_norm)
+        reference_norm = float(np.mean([np.linalg.norm(t.taxels) for t in refs]))
+        taps, frame, reverse = self._bootstrap_line(descent, poses, reference_norm, cal.sigma_n_px)
         levels = self.state.levels
         assert levels is not None
         self.record.calibration.update(free_level_px=levels.free, pressing_level_px=levels.pressing,
@@ -126,6 +131,31 @@ class ContourFollower:
         self.state, first = core.first_localisation(self.state, self.policy, frame)
         self._localise(first, 0, final=True)
         self.state = core.after_bootstrap(self.state, self.policy)
+
+    def _bootstrap_line(self, descent: np.ndarray, poses: list[Pose], reference_norm: float,
+                        sigma_n_px: float | None) -> tuple[list[TapSample], Frame, bool]:
+        """The bootstrap line's taps and frame; crossed by a second line at right angles if a rule says
+        the first barely felt the object (the one that felt more is kept)."""
+        start = self.state
+        taps = [self._tap(p, Phase.BOOTSTRAP_LINE, 0) for p in poses]
+        state, frame, reverse = core.orient(start, descent, _norms(taps), reference_norm)
+        assert state.levels is not None
+        verdict = core.after_bootstrap_line(self.policy, state.levels, sigma_n_px, 0)
+        if isinstance(verdict, CrossLine):
+            log.info("bootstrap: %s; crossing it at right angles", verdict.reason)
+            across = geo.left_normal(descent)
+            poses = core.line_through_start(start, self.policy, across)
+            cross = [self._tap(p, Phase.BOOTSTRAP_LINE, 0) for p in poses]
+            state2, frame2, reverse2 = core.orient(start, across, _norms(cross), reference_norm)
+            assert state2.levels is not None
+            if state2.levels.contrast(1.0) > state.levels.contrast(1.0):
+                state, frame, reverse, taps = state2, frame2, reverse2, cross
+            assert state.levels is not None
+            verdict = core.after_bootstrap_line(self.policy, state.levels, sigma_n_px, 1)
+        self.state = state.replace(taps=self.state.taps)
+        if isinstance(verdict, Stop):
+            raise RunStopped(verdict)
+        return taps, frame, reverse
 
     # Algorithms 1 and 2 --------------------------------------------------------------------------------
     def _step(self, frame: Frame) -> None:
@@ -240,7 +270,8 @@ class ContourFollower:
             return LineOutcome(frame, labels.edge_mm, False, contact, centre,
                                self.policy.settings.line_half_width_mm)
         self.state = self.state.replace(lines_offered=self.state.lines_offered + 1,
-                                        lines_added=self.state.lines_added + int(res.added))
+                                        lines_added=self.state.lines_added + int(res.added),
+                                        model_taps=self.state.model_taps + (res.n_taps if res.added else 0))
         self.rec.line(step, phase, entries, frame, positions, res.edge_mm, contact=contact,
                       bracketed=bool(res.bracketed), added=bool(res.added), revision=int(res.revision),
                       phi=float(res.phi))

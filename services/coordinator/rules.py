@@ -8,6 +8,7 @@ hooks it cares about:
     calibrate(taps)                    → the reference tap and the taxel noise σn from those taps, or None
     explore(state, step_mm)            → the next exploration point and direction, or None
     tolerance(pred, tolerance_mm)      → the localisation tolerance for this prediction
+    on_bootstrap_line(levels, σn, n)   → after the n-th bootstrap line: cross it, stop, or carry on (None)
     after_bootstrap(state)             → the state the trace starts from
     on_localised(view)                 → what to do with a finished localisation, or None
     contact(view)                      → whether a line touched the object, if the rule can tell
@@ -31,6 +32,7 @@ from services.coordinator.actions import (
     AcceptEdge,
     AddLine,
     CollectLine,
+    CrossLine,
     Explained,
     KeepOut,
     LabelLine,
@@ -38,9 +40,10 @@ from services.coordinator.actions import (
     LineView,
     LocalisationView,
     Retake,
+    Stop,
     Turn,
 )
-from services.coordinator.trace import Calibration, Contact, EdgeSource, TraceState
+from services.coordinator.trace import Calibration, Contact, EdgeSource, Levels, TraceState
 from shared.errors import ConfigError
 
 
@@ -60,6 +63,10 @@ class Rule:
 
     def tolerance(self, r_sd_mm: float, tolerance_mm: float) -> float:
         return tolerance_mm
+
+    def on_bootstrap_line(self, levels: Levels, sigma_n_px: float | None,
+                          attempt: int) -> CrossLine | Stop | None:
+        return None
 
     def after_bootstrap(self, state: TraceState) -> TraceState:
         return state
@@ -267,9 +274,41 @@ class AdaptiveTolerance(Rule):
         return max(tolerance_mm, self.sd * r_sd_mm)
 
 
+@dataclass(frozen=True)
+class FeelCheck(Rule):
+    """The bootstrap line must feel the object: its pressing end must move the pins more than its free
+    end by ``cross_below`` × the measured σn, else (the triangle's gradient may have pointed along the
+    edge) a second line is taken at right angles and the one that felt more is kept; below ``give_up`` ×
+    σn on both the run stops at once, saying so, instead of tracing noise (a very soft object, a weak
+    sensor or too shallow a tap)."""
+
+    name: ClassVar[str] = "feel_check"
+    cross_below: float = 8.0
+    give_up: float = 3.0
+
+    def __post_init__(self) -> None:
+        _check(math.isfinite(self.give_up) and self.give_up >= 0, self.name, "give_up must be >= 0",
+               self.give_up)
+        _check(math.isfinite(self.cross_below) and self.cross_below >= self.give_up, self.name,
+               "cross_below must be >= give_up", self.cross_below)
+
+    def on_bootstrap_line(self, levels: Levels, sigma_n_px: float | None,
+                          attempt: int) -> CrossLine | Stop | None:
+        if sigma_n_px is None:
+            return None
+        contrast = levels.contrast(sigma_n_px)
+        if attempt == 0 and contrast < self.cross_below:
+            return CrossLine(f"the bootstrap line felt the object at only {contrast:.1f} σn")
+        if attempt > 0 and contrast < self.give_up:
+            return Stop(f"the sensor barely feels the object: the better of two bootstrap lines across the "
+                        f"start moved the pins {contrast:.1f} σn more pressing than in free space (at least "
+                        f"{self.give_up:g} needed); tap deeper (--tap-depth), or check the sensor and object")
+        return None
+
+
 RULES: dict[str, type[Rule]] = {cls.name: cls for cls in (
     MeasureNoise, ContactGate, TurnRecovery, RetakeUnbracketed, SkipExplained, ArcExploration, RealignStart,
-    AdaptiveTolerance)}
+    AdaptiveTolerance, FeelCheck)}
 
 
 def rule_from_dict(values: dict[str, Any]) -> Rule:

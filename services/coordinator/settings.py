@@ -41,6 +41,9 @@ class PolicySettings:
     max_lines: int = 30
     """Stop once this many lines were collected: a model that keeps failing has lost the edge (the paper's
     worst case needed 5)."""
+    max_model_taps: int = 400
+    """Stop rather than add a line that would grow the model past this many taps: a model that keeps
+    growing has lost the edge (the paper's largest had 106), and each tap makes every prediction slower."""
     max_move_mm: float = 15.0
     """A predicted displacement is clipped to ±this before the corrective move (the authors' code: 15 mm)."""
     triangle_offset_mm: tuple[float, float] = (-3.0, 0.0)
@@ -72,9 +75,9 @@ class PolicySettings:
             raise ValueError(f"corrections must be >= 1; got {self.corrections} instead")
         if self.taps_per_line < 3:
             raise ValueError(f"taps_per_line must be at least 3; got {self.taps_per_line} instead")
-        if self.max_steps < 1 or self.max_taps < 1 or self.max_lines < 1:
-            raise ValueError("max_steps, max_taps and max_lines must be >= 1; got "
-                             f"{self.max_steps}, {self.max_taps}, {self.max_lines}")
+        if min(self.max_steps, self.max_taps, self.max_lines, self.max_model_taps) < 1:
+            raise ValueError("max_steps, max_taps, max_lines and max_model_taps must be >= 1; got "
+                             f"{self.max_steps}, {self.max_taps}, {self.max_lines}, {self.max_model_taps}")
         if self.tap_depth_mm is not None and not is_tap_depth(self.tap_depth_mm):
             raise ValueError(f"tap_depth_mm must be {TAP_DEPTH_TEXT} or None; got {self.tap_depth_mm}")
         if not 0 < self.max_sensor_turn_deg <= 180:

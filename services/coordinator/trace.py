@@ -67,6 +67,10 @@ class Levels:
     pressing: float
     reference: float
 
+    def contrast(self, sigma_n_px: float) -> float:
+        """How much more the pins move pressing than in free space, in units of the taxel noise σn."""
+        return (self.pressing - self.free) / max(sigma_n_px, 1e-9)
+
     def between_free_and_pressing(self, fraction: float) -> float:
         return self.free + fraction * abs(self.pressing - self.free)
 
@@ -98,6 +102,7 @@ class TraceState:
     taps: int = 0
     lines_offered: int = 0
     lines_added: int = 0
+    model_taps: int = 0
 
     @classmethod
     def at(cls, start: Pose) -> TraceState:

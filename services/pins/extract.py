@@ -1,6 +1,10 @@
-"""One tap's frames → 2P taxels, as the authors' code did: pin displacement relative to the tap's first
-frame, taken at the frame where the mean displacement over the pins peaks, laid out [dx(P), dy(P)] in the
-tracker's canonical order; each frame's camera shake, measured on the rim (register.py), is taken out.
+"""One tap's frames → 2P taxels: pin displacement at the press's peak relative to the sensor out of contact,
+laid out [dx(P), dy(P)] in the tracker's canonical order; each frame's camera shake, measured on the rim
+(register.py), is taken out. The authors' code took the one frame where the mean displacement over the pins
+peaks, relative to the tap's first frame; by default (``TrackSettings.average_frames``) the peak is the mean
+of the frames of the press's dwell and the baseline the mean of the tap's two end frames (both out of
+contact), which divides the pin jitter's share of the taxels by up to √(frames at the dwell): a camera's
+frames are independent looks at the same press.
 P is the sensor's pin count, read from the neutral frame (127 on the paper's tip: 254 taxels).
 
 Lost pins (the policy): a frame showing fewer than ``min_pins`` pins fails the tap with TooFewPins naming
@@ -33,6 +37,15 @@ class TapResult:
     peak_frame: int
     filled_pins: int
     positions: np.ndarray
+    window: tuple[int, ...] = ()
+    """The frames averaged for the peak (the press's dwell; the peak frame alone without averaging)."""
+    baseline: tuple[int, ...] = (0,)
+    """The frames averaged for the sensor out of contact (the two end frames; frame 0 without averaging)."""
+
+    def truth(self, pins: np.ndarray) -> np.ndarray:
+        """The taxels that ``pins`` (F×P×2, e.g. a simulator's true positions) give by this tap's frames."""
+        disp = pins[list(self.window)].mean(axis=0) - pins[list(self.baseline)].mean(axis=0)
+        return np.concatenate([disp[:, 0], disp[:, 1]])
 
 
 def check_frame(image: object, *, shape: tuple[int, ...] | None, track: TrackSettings,
@@ -133,17 +146,47 @@ class TapTrack:
         positions = np.stack(self._positions)
         lost = ~np.isfinite(positions[:, :, 0])
         filled = _fill_in_time(positions, lost, self.label) - np.stack(self._shifts)[:, None, :]
-        disp = filled - filled[0]
-        peak = int(np.argmax(np.linalg.norm(disp, axis=2).mean(axis=1)))
-        taxels = np.concatenate([disp[peak, :, 0], disp[peak, :, 1]]).astype(np.float64)
+        if self._ex.track_settings.average_frames and len(filled) >= 3:
+            base = np.array([0, len(filled) - 1])
+            disp = filled - filled[base].mean(axis=0)
+            window = dwell(np.linalg.norm(disp, axis=2).mean(axis=1))
+        else:
+            base = np.array([0])
+            disp = filled - filled[0]
+            window = np.array([int(np.argmax(np.linalg.norm(disp, axis=2).mean(axis=1)))])
+        peak = int(window[len(window) // 2])
+        at_peak = disp[window].mean(axis=0)
+        taxels = np.concatenate([at_peak[:, 0], at_peak[:, 1]]).astype(np.float64)
         return TapResult(
             taxels=taxels,
             pins_found=int(positions.shape[1] - lost.sum(axis=1).max()),
             frames_used=len(positions),
             peak_frame=peak,
-            filled_pins=int(np.count_nonzero(lost[0] | lost[peak])),
+            filled_pins=int(np.count_nonzero(lost[0] | lost[-1] | lost[window].any(axis=0))),
             positions=positions,
+            window=tuple(int(k) for k in window),
+            baseline=tuple(int(k) for k in base),
         )
+
+
+DWELL_SHARE = 0.9  # a frame is in the press's dwell if its smoothed displacement is within 10 % of the peak
+
+
+def dwell(magnitude: np.ndarray) -> np.ndarray:
+    """The frames of the press's dwell: the contiguous run about the peak of the mean pin displacement
+    (smoothed over neighbouring frames, so one noisy frame neither makes nor breaks the run) that stays
+    within ``DWELL_SHARE`` of it; the tap's end frames, the baseline, are never part of it."""
+    inner = magnitude[1:-1]
+    padded = np.pad(inner, 1, mode="edge")
+    smooth = 0.25 * padded[:-2] + 0.5 * padded[1:-1] + 0.25 * padded[2:]
+    top = int(np.argmax(smooth))
+    keep = smooth >= DWELL_SHARE * smooth[top]
+    lo = hi = top
+    while lo > 0 and keep[lo - 1]:
+        lo -= 1
+    while hi < len(inner) - 1 and keep[hi + 1]:
+        hi += 1
+    return np.arange(lo, hi + 1) + 1
 
 
 def _fill_in_time(positions: np.ndarray, lost: np.ndarray, label: str) -> np.ndarray:

@@ -62,6 +62,9 @@ class TrackSettings:
     blank_contrast: int = 20
     saturated_fraction: float = 0.3
     register_rim: bool = True
+    average_frames: bool = True
+    """Taxels = mean of the press's dwell frames − mean of the tap's two end frames (extract.py); False:
+    the peak frame − the first frame, as the authors' code did."""
     """Subtract each frame's camera shake, measured on the dome's rim outside the pins (register.py);
     off where the rim is not in view (then the shift is taken as zero anyway)."""
 

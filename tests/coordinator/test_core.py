@@ -15,6 +15,7 @@ from services.coordinator.actions import (
     AddLine,
     CollectLine,
     Correct,
+    CrossLine,
     Explained,
     Explore,
     KeepOut,
@@ -209,6 +210,13 @@ def test_the_line_limit_and_the_tap_limit_stop_the_run() -> None:
     assert isinstance(core.tap_allowed(_state(taps=10), policy), Stop)
 
 
+def test_the_model_limit_stops_before_a_line_would_grow_the_model_past_it() -> None:
+    policy = PAPER.replace(max_model_taps=64)
+    assert core.line_allowed(_state((0, 0), model_taps=43), policy, 3) is None
+    stop = core.line_allowed(_state((0, 0), model_taps=44), policy, 3)
+    assert isinstance(stop, Stop) and "model limit" in stop.reason and "64 taps" in stop.reason
+
+
 # Algorithm 4 -------------------------------------------------------------------------------------------
 def test_the_bootstrap_line_runs_down_the_dissimilarity_gradient_of_the_triangle() -> None:
     state = _state()
@@ -219,6 +227,19 @@ def test_the_bootstrap_line_runs_down_the_dissimilarity_gradient_of_the_triangle
     descent, poses = core.bootstrap_line(state, PAPER, reference, taxels)
     np.testing.assert_allclose(descent, [1.0, 0.0])
     assert len(poses) == 21 and poses[0].x_mm == -10.0 and poses[-1].x_mm == 10.0
+
+
+def test_a_bootstrap_line_that_barely_felt_the_object_is_crossed_then_the_run_gives_up() -> None:
+    feel = Policy(PolicySettings(), (r.FeelCheck(cross_below=8.0, give_up=3.0),))
+    weak = Levels(free=10.0, pressing=20.0, reference=15.0)
+    faint = Levels(free=10.0, pressing=12.0, reference=11.0)
+    assert LEVELS.contrast(2.0) == 50.0 and core.after_bootstrap_line(feel, LEVELS, 2.0, 0) is None
+    assert isinstance(core.after_bootstrap_line(feel, weak, 2.0, 0), CrossLine)  # 5 σn: cross it
+    assert core.after_bootstrap_line(feel, weak, 2.0, 1) is None  # the better line felt 5 σn: go on
+    stop = core.after_bootstrap_line(feel, faint, 2.0, 1)
+    assert isinstance(stop, Stop) and "barely feels" in stop.reason and not stop.completed
+    assert core.after_bootstrap_line(PAPER, faint, 2.0, 0) is None  # the paper always goes on
+    assert core.after_bootstrap_line(feel, faint, None, 0) is None  # no measured noise, no verdict
 
 
 def test_orient_points_the_line_outward_and_measures_the_levels() -> None:
@@ -241,9 +262,8 @@ def test_realign_start_takes_the_tangent_from_the_first_two_edges() -> None:
 def test_the_paper_preset_is_the_default_settings_with_no_rules() -> None:
     assert PAPER.rules == () and PAPER.settings == PolicySettings()
     assert [rule.name for rule in IMPROVED.rules] == [
-        "measure_noise", "contact_gate", "turn_recovery", "retake_unbracketed", "skip_explained",
-        "arc_exploration",
-        "realign_start", "adaptive_tolerance"]
+        "measure_noise", "feel_check", "contact_gate", "turn_recovery", "retake_unbracketed",
+        "skip_explained", "arc_exploration", "realign_start", "adaptive_tolerance"]
 
 
 def test_a_policy_survives_its_record_and_names_what_is_wrong() -> None:

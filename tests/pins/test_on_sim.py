@@ -55,8 +55,7 @@ def run() -> Run:
                     out.failed_at_default += 1
                 true = tap.pins_px[:, order]
                 true_disp = true - true[0]
-                peak = true_disp[result.peak_frame]
-                out.taxel_err.append(result.taxels - np.concatenate([peak[:, 0], peak[:, 1]]))
+                out.taxel_err.append(result.taxels - result.truth(true))
                 est = result.positions - result.positions[0]
                 seen = np.isfinite(est[..., 0])
                 out.disp_err.append((est - true_disp)[seen].ravel())

@@ -38,8 +38,7 @@ def _taps(spec: str) -> tuple[int, list[int], np.ndarray]:
             true = tap.pins_px[:, order]
             if tap.shake_px is not None:  # the extractor takes the camera's shake out (register.py)
                 true = true - tap.shake_px[:, None, :]
-            peak = (true - true[0])[result.peak_frame]
-            errors.append(result.taxels - np.r_[peak[:, 0], peak[:, 1]])
+            errors.append(result.taxels - result.truth(true))
     return extractor.pins, found, np.concatenate(errors)
 
 
