@@ -101,3 +101,16 @@ def test_a_tap_with_no_frames_is_an_error(extractor):
 def test_a_blank_neutral_frame_is_refused():
     with pytest.raises(BadFrame, match="neutral frame: frame is blank"):
         TapExtractor(np.zeros((W, H), np.uint8))
+
+
+def test_the_dwell_is_the_run_of_frames_about_the_peak_and_never_an_end_frame():
+    from services.pins.extract import dwell
+
+    press = np.array([0, 1, 3, 6, 9, 10, 10, 9, 6, 3, 1, 0], dtype=float)
+    assert dwell(press).tolist() == [5, 6]
+    spiky = press.copy()
+    spiky[9] = 14.0  # one noisy frame on the way up neither moves the dwell nor joins it
+    assert dwell(spiky).tolist() == [5, 6]
+    long = np.r_[0, np.linspace(1, 10, 6), np.full(6, 10.0), np.linspace(10, 1, 6), 0]
+    assert dwell(long).tolist() == list(range(6, 14))
+    assert dwell(np.array([5.0, 1.0, 2.0, 1.0, 9.0])).tolist() == [2]  # the ends are the baseline

@@ -107,3 +107,22 @@ def test_a_fast_press_keeps_every_pin_and_its_identity():
             err.append((result.positions - true)[seen].ravel())
     assert np.mean(np.array(found) == 127) >= 0.99
     assert float(np.max(np.abs(np.concatenate(err)))) < 1.0  # no pin took a neighbour's track
+
+
+def test_averaging_the_dwell_frames_takes_out_much_of_the_pin_jitter():
+    """The same taps read two ways: the mean of the press's dwell minus the two end frames scatters
+    less about the taps' mean than the peak frame minus the first (the authors' reading)."""
+    reads: dict[bool, list[np.ndarray]] = {True: [], False: []}
+    with sim_rig.SimRig("circle", seed=8, settings=SIM) as rig:
+        neutral = rig.neutral().frames[0]
+        extractors = {avg: TapExtractor(neutral, track=TrackSettings(average_frames=avg)) for avg in reads}
+        for _ in range(8):
+            frames = rig.tap(Pose(x_mm=-2.0, y_mm=0.0, theta_rad=0.0)).frames
+            for avg, ex in extractors.items():
+                result = ex.extract(frames)
+                reads[avg].append(result.taxels)
+                assert len(result.window) >= (2 if avg else 1) and 0 not in result.window
+    scatter = {avg: float(np.std(np.stack(v), axis=0).mean()) for avg, v in reads.items()}
+    print(f"taxel scatter over 8 taps at one pose: {scatter[False]:.3f} px peak frame, "
+          f"{scatter[True]:.3f} px dwell mean")
+    assert scatter[True] < 0.8 * scatter[False]
