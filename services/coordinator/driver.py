@@ -25,6 +25,7 @@ from services.coordinator.actions import (
     LabelLine,
     LineOutcome,
     LineView,
+    Reading,
     Retake,
     Stop,
     Turn,
@@ -174,11 +175,13 @@ class ContourFollower:
         tap = self._tap(frame.pose(), Phase.LOCALISE, step)
         pred = self._predict(tap)
         corrections = 0
+        earlier: list[Reading] = []
         while True:
             norm = float(np.linalg.norm(tap.taxels))
             action = core.after_prediction(self.state, self.policy, frame, tap.reached, pred.r_mm,
-                                           pred.r_sd_mm, norm, corrections, final)
+                                           pred.r_sd_mm, norm, corrections, final, tuple(earlier))
             if isinstance(action, Correct):
+                earlier.append(core.reading(frame, tap.reached, pred.r_mm, pred.r_sd_mm))
                 tap = self._tap(action.pose, Phase.LOCALISE, step)
                 pred = self._predict(tap)
                 corrections += 1
