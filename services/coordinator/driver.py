@@ -40,6 +40,8 @@ from shared.errors import Conflict, EdgetraceError, RemoteError
 from shared.rig_messages import Pose
 
 log = logging.getLogger(__name__)
+UNREADABLE = frozenset({"too_few_pins", "bad_frame"})
+"""Error codes of a tap whose frames could not be read: worth taking again (``tap_retries``)."""
 
 
 def _norms(taps: list[TapSample]) -> np.ndarray:
@@ -295,8 +297,17 @@ class ContourFollower:
         stop = core.tap_allowed(self.state, self.policy)
         if stop is not None:
             raise RunStopped(stop)
-        with self.rec.timed("taps"):
-            sample = self.rig.tap(pose, self.policy.settings.tap_depth_mm)
+        retries = self.policy.settings.tap_retries
+        for attempt in range(retries + 1):
+            try:
+                with self.rec.timed("taps"):
+                    sample = self.rig.tap(pose, self.policy.settings.tap_depth_mm)
+                break
+            except EdgetraceError as exc:
+                if exc.code not in UNREADABLE or attempt == retries:
+                    raise
+                log.warning("tap at (%.1f, %.1f) mm could not be read (%s); taking it again", pose.x_mm,
+                            pose.y_mm, exc)
         self.rec.tap(sample, pose, phase, step)
         self.state = self.state.replace(taps=self.state.taps + 1)
         return sample

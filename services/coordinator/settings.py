@@ -41,6 +41,9 @@ class PolicySettings:
     max_lines: int = 30
     """Stop once this many lines were collected: a model that keeps failing has lost the edge (the paper's
     worst case needed 5)."""
+    tap_retries: int = 2
+    """A tap whose frames could not be read (too few pins found, a bad frame) is taken again, at the same
+    pose, up to this many times before the run stops (a real camera drops a frame now and then)."""
     max_model_taps: int = 400
     """Stop rather than add a line that would grow the model past this many taps: a model that keeps
     growing has lost the edge (the paper's largest had 106), and each tap makes every prediction slower."""
@@ -71,6 +74,8 @@ class PolicySettings:
         for name, value in positive.items():
             if not (math.isfinite(value) and value > 0):
                 raise ValueError(f"{name} must be a positive finite number; got {value!r} instead")
+        if self.tap_retries < 0:
+            raise ValueError(f"tap_retries must be >= 0; got {self.tap_retries} instead")
         if self.corrections < 1:
             raise ValueError(f"corrections must be >= 1; got {self.corrections} instead")
         if self.taps_per_line < 3:

@@ -79,3 +79,38 @@ def test_the_improved_policy_keeps_free_space_lines_out_of_the_model(tmp_path) -
     blind = [line for line in record.lines if line.contact == "none"]
     assert blind and not any(line.added or line.revision >= 0 for line in blind)
     assert all(tap.phase != "localise" or tap.r_mm is not None for tap in record.taps)
+
+
+class DroppingRig:
+    """The local rig, whose camera loses pins on the taps numbered in ``drop`` (1-based), as a real
+    camera now and then does: those calls fail with the pins service's TooFewPins."""
+
+    def __init__(self, sim: object, drop: set[int]) -> None:
+        self.local = LocalRig(sim)
+        self.drop = drop
+        self.calls = 0
+
+    def tap(self, pose: Pose, depth_mm: float | None = None) -> TapSample:
+        from services.pins.errors import TooFewPins
+
+        self.calls += 1
+        if self.calls in self.drop:
+            raise TooFewPins(f"call {self.calls}: found 100 of 127 pins", field="image")
+        return self.local.tap(pose, depth_mm)
+
+    def unwind(self, turns: int) -> None:
+        self.local.unwind(turns)
+
+
+def test_a_tap_whose_pins_were_lost_is_taken_again_and_the_run_goes_on() -> None:
+    policy = preset("paper", step_mm=10.0, taps_per_line=6, max_steps=2, tap_retries=2)
+    with sim_rig.SimRig("circle", seed=2) as sim:
+        rig = DroppingRig(sim, drop={3, 9, 10})
+        record = ContourFollower(rig, online.OnlineModel(), policy).run()
+    assert "step limit" in record.reason, record.reason
+    assert rig.calls == len(record.taps) + 3  # each lost read was taken again, at the same pose
+    with sim_rig.SimRig("circle", seed=2) as sim:
+        rig = DroppingRig(sim, drop={3, 4, 5})
+        record = ContourFollower(rig, online.OnlineModel(), policy).run()
+    assert not record.completed and "TooFewPins" in record.reason and "call 5" in record.reason
+    assert len(record.taps) == 2 and rig.calls == 5
