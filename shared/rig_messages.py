@@ -188,8 +188,9 @@ class TaxelsRequest(Message):
 
 
 class TapTaxels(Message):
-    """One tap as the model sees it: ``taxels`` = [dx(P), dy(P)] px at the peak frame (P pins, in the pins
-    service's canonical order: 127 on the paper's tip), plus quality."""
+    """One tap as the model sees it: ``taxels`` = [dx(P), dy(P)] px at the press's peak (the mean of
+    its dwell frames relative to the tap's two end frames; ``peak_frame`` is the dwell's middle), P pins
+    in the pins service's canonical order (127 on the paper's tip), plus quality."""
 
     tap_id: int
     taxels: Array

@@ -44,7 +44,7 @@ _DURATIONS = {"timeout_s", "wall_s"}
 
 # dtype and shape of every Array field (k taps of a line or batch, n taps of a model, P = 127 pins).
 ARRAYS = {
-    "taxels": "float [2P = 254]: dx of the P pins, then dy, at the tap's peak frame",
+    "taxels": "float [2P = 254]: dx of the P pins, then dy, at the press's peak (dwell mean − end frames)",
     "AddLineRequest.taxels": "float [k, 254], k ≥ 2 taps along the line",
     "PredictBatchRequest.taxels": "float [k, 254]",
     "ModelDocument.taxels": "float64 [n, 254]; row 0 is the reference tap",

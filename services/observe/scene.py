@@ -111,7 +111,7 @@ def line(ln: LineDone, index: int, stamp_s: float) -> SceneUpdate:
 
 
 def taxel_field(t: TapDone, pins_px: np.ndarray, stamp_s: float) -> SceneUpdate:
-    """Each pin's displacement at the tap's peak frame as an arrow from its neutral place (image pixels,
+    """Each pin's displacement at the press's peak as an arrow from its neutral place (image pixels,
     y down in the image drawn up: the camera's view seen from above)."""
     values = t.taxels.numpy().astype(float)
     n = len(values) // 2
