@@ -102,16 +102,6 @@ class Explore:
 
 
 @dataclass(frozen=True)
-class Reading:
-    """One localisation tap's edge estimate: where it was minus its predicted r along the frame's normal,
-    with the prediction's r and r standard deviation (mm)."""
-
-    point: np.ndarray
-    r_mm: float
-    r_sd_mm: float
-
-
-@dataclass(frozen=True)
 class LocalisationView:
     """A finished localisation: the last tap's pin movement, whether its prediction was within tolerance,
     and whether this is the step's last chance (no more turns)."""

@@ -29,7 +29,6 @@ from services.coordinator.actions import (
     LineOutcome,
     LineView,
     LocalisationView,
-    Reading,
     Retake,
     Stop,
     Turn,
@@ -186,14 +185,12 @@ def tolerance(policy: Policy, r_sd_mm: float) -> float:
 
 
 def after_prediction(state: TraceState, policy: Policy, frame: Frame, reached: Pose, r_mm: float,
-                     r_sd_mm: float, tap_norm: float, corrections: int, final: bool,
-                     earlier: Sequence[Reading] = ()) -> Correct | AcceptEdge | CollectLine | Turn:
+                     r_sd_mm: float, tap_norm: float, corrections: int,
+                     final: bool) -> Correct | AcceptEdge | CollectLine | Turn:
     """Localisation: move by the predicted r and tap again (always once, then while it is out of
-    tolerance, up to the settings' corrections); then accept the edge (the last tap's estimate, or a rule's
-    pooling of it with the ``earlier`` taps' of this localisation) or ask for a line."""
+    tolerance, up to the settings' corrections); then accept the edge or ask for a line."""
     s = policy.settings
-    tol = tolerance(policy, r_sd_mm)
-    located = abs(r_mm) <= tol
+    located = abs(r_mm) <= tolerance(policy, r_sd_mm)
     if corrections == 0 or (not located and corrections < s.corrections):
         move = float(np.clip(r_mm, -s.max_move_mm, s.max_move_mm))
         return Correct(_pose(_xy(reached) - move * frame.normal, frame.theta))
@@ -204,15 +201,8 @@ def after_prediction(state: TraceState, policy: Policy, frame: Frame, reached: P
             return verdict
     if not located:
         return CollectLine()
-    edge = reading(frame, reached, r_mm, r_sd_mm).point if s.refine_edge else _xy(reached)
-    readings = (*earlier, Reading(edge, r_mm, r_sd_mm))
-    pooled = next((p for rule in policy.rules if (p := rule.pool(readings, tol)) is not None), edge)
-    return AcceptEdge(pooled, EdgeSource.PREDICTION)
-
-
-def reading(frame: Frame, reached: Pose, r_mm: float, r_sd_mm: float) -> Reading:
-    """A localisation tap's edge estimate: where it was, moved by its predicted r along the frame's normal."""
-    return Reading(_xy(reached) - r_mm * frame.normal, r_mm, r_sd_mm)
+    edge = _xy(reached) - r_mm * frame.normal if s.refine_edge else _xy(reached)
+    return AcceptEdge(edge, EdgeSource.PREDICTION)
 
 
 def line_allowed(state: TraceState, policy: Policy, step: int) -> Stop | None:

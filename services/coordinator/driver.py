@@ -25,7 +25,6 @@ from services.coordinator.actions import (
     LabelLine,
     LineOutcome,
     LineView,
-    Reading,
     Retake,
     Stop,
     Turn,
@@ -177,13 +176,11 @@ class ContourFollower:
         tap = self._tap(frame.pose(), Phase.LOCALISE, step)
         pred = self._predict(tap)
         corrections = 0
-        earlier: list[Reading] = []
         while True:
             norm = float(np.linalg.norm(tap.taxels))
             action = core.after_prediction(self.state, self.policy, frame, tap.reached, pred.r_mm,
-                                           pred.r_sd_mm, norm, corrections, final, tuple(earlier))
+                                           pred.r_sd_mm, norm, corrections, final)
             if isinstance(action, Correct):
-                earlier.append(core.reading(frame, tap.reached, pred.r_mm, pred.r_sd_mm))
                 tap = self._tap(action.pose, Phase.LOCALISE, step)
                 pred = self._predict(tap)
                 corrections += 1

@@ -68,7 +68,7 @@ def _improved() -> Policy:
     rules = (r.MeasureNoise(taps=3), r.FeelCheck(cross_below=8.0, give_up=3.0),
              r.ContactGate(fraction=0.1), r.TurnRecovery(turns=2, turn_deg=45.0, grazing_fraction=0.45),
              r.RetakeUnbracketed(times=2), r.SkipExplained(), r.ArcExploration(max_turn_deg=30.0),
-             r.RealignStart(), r.AdaptiveTolerance(sd=2.0), r.PoolReadings(floor_mm=0.05))
+             r.RealignStart(), r.AdaptiveTolerance(sd=2.0))
     return Policy(PolicySettings(triangle_leg_mm=3.0, corrections=2), rules, PresetName.IMPROVED)
 
 

@@ -8,7 +8,6 @@ hooks it cares about:
     calibrate(taps)                    → the reference tap and the taxel noise σn from those taps, or None
     explore(state, step_mm)            → the next exploration point and direction, or None
     tolerance(pred, tolerance_mm)      → the localisation tolerance for this prediction
-    pool(readings, tolerance_mm)       → one edge estimate from a localisation's taps, or None (the last)
     on_bootstrap_line(levels, σn, n)   → after the n-th bootstrap line: cross it, stop, or carry on (None)
     after_bootstrap(state)             → the state the trace starts from
     on_localised(view)                 → what to do with a finished localisation, or None
@@ -40,7 +39,6 @@ from services.coordinator.actions import (
     LineOutcome,
     LineView,
     LocalisationView,
-    Reading,
     Retake,
     Stop,
     Turn,
@@ -68,9 +66,6 @@ class Rule:
 
     def on_bootstrap_line(self, levels: Levels, sigma_n_px: float | None,
                           attempt: int) -> CrossLine | Stop | None:
-        return None
-
-    def pool(self, readings: tuple[Reading, ...], tolerance_mm: float) -> np.ndarray | None:
         return None
 
     def after_bootstrap(self, state: TraceState) -> TraceState:
@@ -311,31 +306,9 @@ class FeelCheck(Rule):
         return None
 
 
-@dataclass(frozen=True)
-class PoolReadings(Rule):
-    """A localisation taps two or three times, and every tap whose predicted |r| is within the tolerance
-    estimates the same edge point (each on the frame's normal): the edge is their mean weighted by the
-    inverse of each prediction's r variance (SD at least ``floor_mm``), not the last tap's alone."""
-
-    name: ClassVar[str] = "pool_readings"
-    floor_mm: float = 0.05
-
-    def __post_init__(self) -> None:
-        _check(math.isfinite(self.floor_mm) and self.floor_mm > 0, self.name, "floor_mm must be positive",
-               self.floor_mm)
-
-    def pool(self, readings: tuple[Reading, ...], tolerance_mm: float) -> np.ndarray | None:
-        near = [rd for rd in readings if abs(rd.r_mm) <= tolerance_mm]
-        if len(near) < 2:
-            return None
-        weights = np.array([1.0 / max(rd.r_sd_mm, self.floor_mm) ** 2 for rd in near])
-        points = np.stack([rd.point for rd in near])
-        return (weights[:, None] * points).sum(axis=0) / weights.sum()
-
-
 RULES: dict[str, type[Rule]] = {cls.name: cls for cls in (
     MeasureNoise, ContactGate, TurnRecovery, RetakeUnbracketed, SkipExplained, ArcExploration, RealignStart,
-    AdaptiveTolerance, FeelCheck, PoolReadings)}
+    AdaptiveTolerance, FeelCheck)}
 
 
 def rule_from_dict(values: dict[str, Any]) -> Rule:

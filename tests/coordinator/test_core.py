@@ -21,7 +21,6 @@ from services.coordinator.actions import (
     KeepOut,
     LabelLine,
     LineOutcome,
-    Reading,
     Retake,
     Stop,
     Turn,
@@ -126,19 +125,6 @@ def test_improved_corrects_twice_and_its_tolerance_grows_with_the_uncertainty() 
     assert isinstance(_predicted(IMPROVED, 2.5, sd=1.5, corrections=2), AcceptEdge)  # 2 × 1.5 mm
     assert isinstance(_predicted(IMPROVED, 2.5, sd=0.5, corrections=2), CollectLine)
     assert core.tolerance(IMPROVED, 3.0) == 6.0 and core.tolerance(PAPER, 3.0) == 2.0
-
-
-def test_pooling_weighs_each_near_taps_estimate_by_its_certainty() -> None:
-    pool = Policy(PolicySettings(), (r.PoolReadings(floor_mm=0.05),))
-    sure, vague, far = (Reading(np.array([0.0, 5.0]), 0.5, 0.1), Reading(np.array([2.0, 5.0]), 1.0, 0.2),
-                        Reading(np.array([9.0, 5.0]), 6.0, 0.1))
-    reached = Pose(x_mm=1.0, y_mm=5.0, theta_rad=0.0)  # this tap: r 0.5, SD 0.1 → estimate (0.5, 5)
-    edge = core.after_prediction(_state((0, 0)), pool, _frame(), reached, 0.5, 0.1, 60.0, 1, False,
-                                 (sure, vague, far))
-    assert isinstance(edge, AcceptEdge)  # weights 100, 25, 100 (the far one, |r| > 2 mm, is left out)
-    np.testing.assert_allclose(edge.point, [(0.0 * 100 + 2.0 * 25 + 0.5 * 100) / 225, 5.0])
-    alone = _predicted(pool, 0.5)
-    assert isinstance(alone, AcceptEdge) and np.allclose(alone.point, [0.5, 5.0])  # one reading: itself
 
 
 def test_the_contact_gate_refuses_a_located_tap_that_touched_nothing() -> None:
@@ -277,7 +263,7 @@ def test_the_paper_preset_is_the_default_settings_with_no_rules() -> None:
     assert PAPER.rules == () and PAPER.settings == PolicySettings()
     assert [rule.name for rule in IMPROVED.rules] == [
         "measure_noise", "feel_check", "contact_gate", "turn_recovery", "retake_unbracketed",
-        "skip_explained", "arc_exploration", "realign_start", "adaptive_tolerance", "pool_readings"]
+        "skip_explained", "arc_exploration", "realign_start", "adaptive_tolerance"]
 
 
 def test_a_policy_survives_its_record_and_names_what_is_wrong() -> None:
