@@ -4,7 +4,8 @@ tracker's canonical order; each frame's camera shake, measured on the rim (regis
 P is the sensor's pin count, read from the neutral frame (127 on the paper's tip: 254 taxels).
 
 Lost pins (the policy): a frame showing fewer than ``min_pins`` pins fails the tap with TooFewPins naming
-the tap, the frame and the count. Otherwise a pin missing from a frame is filled by linear interpolation
+the tap, the frame and the count. Otherwise a pin missing from a frame is filled from its neighbours
+(``fill_lost``): their mean displacement in that frame plus the pin's own offset from them, interpolated
 in time between the nearest frames of the same tap where it was found (held at the ends); a pin found in
 no frame fails the tap. ``TapResult.filled_pins`` counts the pins whose taxels used a filled value, and
 ``pins_found`` is the fewest pins found in any frame, so no filled value goes unreported.
@@ -13,6 +14,7 @@ no frame fails the tap. ``TapResult.filled_pins`` counts the pins whose taxels u
 from __future__ import annotations
 
 import dataclasses
+import warnings
 
 import numpy as np
 
@@ -132,7 +134,9 @@ class TapTrack:
             raise NoFrames(f"{self.label} has no frames: nothing to extract")
         positions = np.stack(self._positions)
         lost = ~np.isfinite(positions[:, :, 0])
-        filled = _fill_in_time(positions, lost, self.label) - np.stack(self._shifts)[:, None, :]
+        tracker = self._ex.tracker
+        filled = (fill_lost(positions, lost, tracker.neutral, tracker.hood, self.label)
+                  - np.stack(self._shifts)[:, None, :])
         disp = filled - filled[0]
         peak = int(np.argmax(np.linalg.norm(disp, axis=2).mean(axis=1)))
         taxels = np.concatenate([disp[peak, :, 0], disp[peak, :, 1]]).astype(np.float64)
@@ -146,15 +150,32 @@ class TapTrack:
         )
 
 
-def _fill_in_time(positions: np.ndarray, lost: np.ndarray, label: str) -> np.ndarray:
-    """Positions with each lost value interpolated in time from the same pin's found frames."""
+def fill_lost(positions: np.ndarray, lost: np.ndarray, neutral: np.ndarray, hood: np.ndarray,
+              label: str) -> np.ndarray:
+    """Positions with each lost value filled: the mean displacement of the pin's found neighbours in that
+    frame (the skin moves them together) plus the pin's own offset from them, interpolated in time from
+    the frames where it was found (its difference from its neighbours changes slowly); where none of its
+    neighbours was found either, its own position interpolated in time."""
     out = positions.copy()
     frames = np.arange(len(positions))
+    moved = positions - neutral[None]
+    padded = np.concatenate([moved, np.full((len(positions), 1, 2), np.nan)], axis=1)
     for pin in np.flatnonzero(lost.any(axis=0)):
         seen = ~lost[:, pin]
         if not seen.any():
             raise TooFewPins(f"{label}: pin {pin} was found in none of its {len(positions)} frames",
                              field="image")
+        others = hood[pin][hood[pin] != pin]
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)  # a frame with no neighbour found gives NaN
+            near = np.nanmean(padded[:, others], axis=1)
+        offset = moved[:, pin] - near
+        usable = seen & np.isfinite(offset[:, 0])
         for axis in (0, 1):
-            out[~seen, pin, axis] = np.interp(frames[~seen], frames[seen], positions[seen, pin, axis])
+            own = np.interp(frames[~seen], frames[seen], positions[seen, pin, axis])
+            if usable.any():
+                rel = np.interp(frames[~seen], frames[usable], offset[usable, axis])
+                spatial = neutral[pin, axis] + near[~seen, axis] + rel
+                own = np.where(np.isfinite(spatial), spatial, own)
+            out[~seen, pin, axis] = own
     return out

@@ -16,6 +16,7 @@ previous one, so the order survives even a layout this cannot read.
 from __future__ import annotations
 
 import itertools
+import warnings
 from collections import deque
 
 import numpy as np
@@ -25,8 +26,12 @@ from scipy.spatial import Delaunay, cKDTree
 from services.pins.errors import TooFewPins
 
 _FAR = 1e9
-PREDICTION_ROUNDS = 3
-WIDE_GATE = 1.5  # leftover pins may match leftover detections up to 0.75 pin spacings away (by default)
+GATE_SHARE = 0.7  # a detection may be a pin's up to 0.7 of the pin's local spacing from where it is predicted
+SETTLE_ROUNDS = 3
+SETTLE_SHARE = GATE_SHARE  # settling heeds the detections within a pin's gate
+RESIDUAL_SHARE = 0.25  # a pin's lasting offset from its neighbourhood is at most this share of its spacing
+RESIDUAL_GAIN = 0.3  # share of a pin's new offset from its neighbourhood taken into its lasting offset
+SETTLED_PX = 0.02  # a prediction that moves less than this in a settling round has settled
 
 
 def hexagonal_counts(up_to: int) -> list[int]:
@@ -165,19 +170,20 @@ class PinTracker:
     """Pins locked to a neutral frame's canonical order; ``sequence()`` follows them frame by frame. The
     pin count is the neutral's (``expected`` > 0 insists on one).
 
-    Each frame is matched one-to-one to the pins' last known positions (gated by ``gate_px``, default half
-    the neutral pin spacing); a pin with no match within the gate is NaN for that frame, never guessed.
+    The neutral lattice sets the tracking's scales: each pin's neighbours (Delaunay edges no longer than
+    1.6 pin spacings), its local spacing (the median length of those edges, which the dome's projection
+    shrinks towards the rim and pin jitter does not bias) and its gate, ``gate_px`` or GATE_SHARE of its
+    local spacing: the furthest a detection may lie from where the pin is predicted and still be that pin.
     """
 
     def __init__(self, neutral_points: np.ndarray, *, gate_px: float = 0.0,
                  previous: np.ndarray | None = None, expected: int = 0) -> None:
         points = neutral_pins(np.asarray(neutral_points, dtype=np.float64).reshape(-1, 2), expected)
         self.spacing = pin_spacing(points)
-        self.gate_px = gate_px if gate_px > 0 else 0.5 * self.spacing
+        self.gate_px = gate_px if gate_px > 0 else GATE_SHARE * self.spacing
         self.neutral = self._ordered(points, previous)
-        near = cKDTree(self.neutral).query_pairs(1.6 * self.spacing, output_type="ndarray")
-        self.neighbours = np.eye(len(points))
-        self.neighbours[near[:, 0], near[:, 1]] = self.neighbours[near[:, 1], near[:, 0]] = 1.0
+        self.hood, self.local_spacing = lattice_neighbours(self.neutral, self.spacing)
+        self.gates = np.full(len(points), gate_px) if gate_px > 0 else GATE_SHARE * self.local_spacing
 
     def _ordered(self, points: np.ndarray, previous: np.ndarray | None) -> np.ndarray:
         """Canonical order, or the previous neutral's order when every pin matches it within the gate."""
@@ -189,72 +195,141 @@ class PinTracker:
 
     def sequence(self) -> PinSequence:
         """A new sequence of frames (one tap) starting from the neutral positions."""
-        return PinSequence(self.neutral.copy(), self.gate_px, self.neighbours)
+        return PinSequence(self.neutral.copy(), self.gates, self.hood)
+
+
+def lattice_neighbours(points: np.ndarray, spacing: float) -> tuple[np.ndarray, np.ndarray]:
+    """Each pin's neighbourhood as a P×K index array (itself first, padded with P, an index past the last
+    pin) and its local spacing (median length of its edges; ``spacing`` for a pin with none)."""
+    limit = 1.6 * spacing
+    edges: set[tuple[int, int]] = set()
+    for tri in Delaunay(points).simplices:
+        for a, b in ((tri[0], tri[1]), (tri[1], tri[2]), (tri[2], tri[0])):
+            if np.linalg.norm(points[a] - points[b]) <= limit:
+                edges.add((int(min(a, b)), int(max(a, b))))
+    lists: list[list[int]] = [[i] for i in range(len(points))]
+    for a, b in sorted(edges):
+        lists[a].append(b)
+        lists[b].append(a)
+    width = max(len(nb) for nb in lists)
+    hood = np.full((len(points), width), len(points))
+    local = np.full(len(points), spacing)
+    for i, nb in enumerate(lists):
+        hood[i, :len(nb)] = nb
+        if len(nb) > 1:
+            local[i] = float(np.median(np.linalg.norm(points[nb[1:]] - points[i], axis=1)))
+    return hood, local
+
+
+def hood_median(values: np.ndarray, hood: np.ndarray) -> np.ndarray:
+    """Per pin, the median of ``values`` (P×2, NaN = unknown) over its neighbourhood; NaN where all are."""
+    padded = np.vstack([values, np.full((1, values.shape[1]), np.nan)])
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN neighbourhoods give NaN, as intended
+        return np.nanmedian(padded[hood], axis=1)
 
 
 class PinSequence:
-    """One run of frames: each frame matched to where every pin was last seen in this run.
+    """One run of frames (a tap), each frame's detections matched one-to-one to the pins.
 
-    When some pins find no match within the gate (a fast press moves them further than the gate between
-    frames), the frame is matched again, keeping whichever matching finds more pins: to where each pin's
-    last step would take it (the press is steady), then, up to PREDICTION_ROUNDS times, to each pin's
-    last position moved by the mean step of itself and its neutral neighbours that did match (the skin
-    is continuous, so neighbours move together; each round reaches a ring of neighbours further). Pins
-    still unmatched then take leftover detections near their predicted place (``_leftovers``)."""
+    Each pin is predicted from the neutral lattice, not from its own last detection, so a jitter step or a
+    wrong match is not carried into the next frame: its neutral place, plus its neighbourhood's median
+    displacement in the last frame (the skin is continuous; a median of seven ignores one pin's jitter
+    and a stray), plus its own offset from that median, low-passed over frames (RESIDUAL_GAIN: the pin's
+    lasting difference from its neighbours, e.g. at an edge, without its frame-to-frame jitter). The
+    prediction is made twice, as it was and moved on by the neighbourhood's last step (a steady press),
+    and each settles on the frame, SETTLE_ROUNDS times moved by its neighbourhood's median offset to the
+    nearest detections (a whole-frame shake moves all the pins). The one that leaves the detections
+    nearer wins, and the detections are assigned to it one-to-one (``match``): a pin's squared distance
+    to a detection within its gate, or its gate squared for none, so no blob goes to two pins and a
+    missing blob is not filled by a chain of neighbours each taking the next one's. A pin with no match
+    is NaN for that frame, never guessed."""
 
-    def __init__(self, start: np.ndarray, gate_px: float, neighbours: np.ndarray | None = None) -> None:
-        self._last = start
+    def __init__(self, start: np.ndarray, gates: np.ndarray | float, hood: np.ndarray | None = None) -> None:
+        self._rest = start.copy()
+        self._field = np.zeros_like(start)
+        self._residual = np.zeros_like(start)
         self._step = np.zeros_like(start)
-        self._gate_px = gate_px
-        self._neighbours = np.eye(len(start)) if neighbours is None else neighbours
+        self._gates = np.broadcast_to(np.asarray(gates, dtype=np.float64), (len(start),)).copy()
+        self._hood = np.arange(len(start))[:, None] if hood is None else hood
 
     def update(self, points: np.ndarray) -> np.ndarray:
         """This frame's pins (P×2, canonical order; NaN rows where a pin was not found)."""
-        match = assign(self._last, points, self._gate_px)
-        if not np.all(match >= 0) and len(points):
-            match = self._recover(points, match)
-        found = match >= 0
-        out = np.full_like(self._last, np.nan)
-        out[found] = points[match[found]]
-        self._step[found] = out[found] - self._last[found]
-        self._last[found] = out[found]
+        points = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+        points = points[np.isfinite(points).all(axis=1)]
+        out = np.full_like(self._rest, np.nan)
+        if len(points) == 0:
+            return out
+        tree = cKDTree(points)
+        base = self._rest + self._field + self._residual
+        starts = [base] if not self._step.any() else [base, base + self._step]
+        settled = [self._settle(tree, points, s) for s in starts]
+        predicted = settled[int(np.argmin([self._cost(tree, p) for p in settled]))]
+        found_at = match(predicted, points, self._gates)
+        found = found_at >= 0
+        out[found] = points[found_at[found]]
+        moved = out - self._rest
+        field = hood_median(moved - self._residual, self._hood)
+        field = np.where(np.isfinite(field), field, predicted - self._rest - self._residual)
+        self._step = field - self._field
+        self._field = field
+        own = moved - field
+        self._residual[found] += RESIDUAL_GAIN * (own[found] - self._residual[found])
+        size = np.linalg.norm(self._residual, axis=1)
+        cap = RESIDUAL_SHARE / GATE_SHARE * self._gates
+        self._residual *= np.minimum(1.0, cap / np.maximum(size, 1e-12))[:, None]
         return out
 
-    def _recover(self, points: np.ndarray, match: np.ndarray) -> np.ndarray:
-        """A better matching than ``match`` from the predictions described in the class docstring."""
-        best = match
-        steady = assign(self._last + self._step, points, self._gate_px)
-        if np.count_nonzero(steady >= 0) > np.count_nonzero(best >= 0):
-            best = steady
-        for _ in range(PREDICTION_ROUNDS):
-            if np.all(best >= 0) or not np.any(best >= 0):
+    def _settle(self, tree: cKDTree, points: np.ndarray, predicted: np.ndarray) -> np.ndarray:
+        """``predicted`` moved, round by round, by each neighbourhood's median offset to its nearest
+        detections within SETTLE_SHARE of a local spacing (see the class docstring)."""
+        out = predicted.copy()
+        reach = SETTLE_SHARE / GATE_SHARE * self._gates
+        for _ in range(SETTLE_ROUNDS):
+            dist, idx = tree.query(out, distance_upper_bound=float(reach.max()))
+            near = dist <= reach
+            offset = np.full_like(out, np.nan)
+            offset[near] = points[idx[near]] - out[near]
+            move = np.nan_to_num(hood_median(offset, self._hood))
+            out += move
+            if np.abs(move).max() < SETTLED_PX:
                 break
-            again = assign(self._predicted(points, best), points, self._gate_px)
-            if np.count_nonzero(again >= 0) <= np.count_nonzero(best >= 0):
-                break
-            best = again
-        if not np.any(best >= 0):
-            return best
-        return self._leftovers(self._predicted(points, best), points, best)
-
-    def _leftovers(self, predicted: np.ndarray, points: np.ndarray, match: np.ndarray) -> np.ndarray:
-        """``match`` with the pins still unmatched matched, within WIDE_GATE × the gate of their predicted
-        place, to the detections no pin took: a noisy sensor's pins jitter further than the gate between
-        two frames, and a detection left over next to a pin left over is that pin."""
-        lost = np.flatnonzero(match < 0)
-        free = np.setdiff1d(np.arange(len(points)), match[match >= 0])
-        if len(lost) == 0 or len(free) == 0:
-            return match
-        extra = assign(predicted[lost], points[free], WIDE_GATE * self._gate_px)
-        out = match.copy()
-        out[lost[extra >= 0]] = free[extra[extra >= 0]]
         return out
 
-    def _predicted(self, points: np.ndarray, match: np.ndarray) -> np.ndarray:
-        """Last positions moved by the mean step of each pin's matched neighbourhood (itself included)."""
-        found = match >= 0
-        step = np.zeros_like(self._last)
-        step[found] = points[match[found]] - self._last[found]
-        weight = self._neighbours @ found.astype(np.float64)
-        mean = (self._neighbours @ step) / np.maximum(weight, 1.0)[:, None]
-        return self._last + mean
+    def _cost(self, tree: cKDTree, predicted: np.ndarray) -> float:
+        """Sum over pins of the squared distance to the nearest detection, capped at the gate squared."""
+        dist, _ = tree.query(predicted, distance_upper_bound=float(self._gates.max()))
+        return float(np.sum(np.minimum(dist, self._gates) ** 2))
+
+
+def match(predicted: np.ndarray, points: np.ndarray, gates: np.ndarray) -> np.ndarray:
+    """For each pin, the index of its detection in ``points`` or −1: the one-to-one assignment of least
+    total cost, a pin's squared distance to a detection within its gate or its gate squared unmatched.
+
+    Exact and cheap: a pin whose candidates (detections within its gate) no other pin has takes the
+    nearest; only pins that share a candidate with another pin are solved together (linear_sum_assignment
+    on them, their candidates and one "unmatched" column each)."""
+    out = np.full(len(predicted), -1)
+    pairs = cKDTree(predicted).sparse_distance_matrix(cKDTree(points), float(gates.max()),
+                                                      output_type="ndarray")
+    pairs = pairs[pairs["v"] <= gates[pairs["i"]]]
+    if len(pairs) == 0:
+        return out
+    claims = np.bincount(pairs["j"], minlength=len(points))
+    shared_rows = np.unique(pairs["i"][claims[pairs["j"]] > 1])
+    mixed = np.isin(pairs["i"], shared_rows)
+    alone = pairs[~mixed]
+    alone = alone[np.lexsort((alone["v"], alone["i"]))]
+    first = np.r_[True, alone["i"][1:] != alone["i"][:-1]] if len(alone) else np.zeros(0, bool)
+    out[alone["i"][first]] = alone["j"][first]
+    group = pairs[mixed]
+    if len(group):
+        rows = shared_rows
+        cols = np.unique(group["j"])
+        cost = np.full((len(rows), len(cols) + len(rows)), _FAR)
+        cost[np.searchsorted(rows, group["i"]), np.searchsorted(cols, group["j"])] = group["v"] ** 2
+        cost[np.arange(len(rows)), len(cols) + np.arange(len(rows))] = gates[rows] ** 2
+        r, c = linear_sum_assignment(cost)
+        real = c < len(cols)
+        out[rows[r[real]]] = cols[c[real]]
+    return out
