@@ -16,7 +16,6 @@ previous one, so the order survives even a layout this cannot read.
 from __future__ import annotations
 
 import itertools
-import warnings
 from collections import deque
 
 import numpy as np
@@ -222,11 +221,16 @@ def lattice_neighbours(points: np.ndarray, spacing: float) -> tuple[np.ndarray, 
 
 
 def hood_median(values: np.ndarray, hood: np.ndarray) -> np.ndarray:
-    """Per pin, the median of ``values`` (P×2, NaN = unknown) over its neighbourhood; NaN where all are."""
+    """Per pin, the median of ``values`` (P×2, NaN = unknown) over its neighbourhood; NaN where all are.
+    (A sort of the few values per pin: np.nanmedian is far slower on many short rows.)"""
     padded = np.vstack([values, np.full((1, values.shape[1]), np.nan)])
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN neighbourhoods give NaN, as intended
-        return np.nanmedian(padded[hood], axis=1)
+    ordered = np.sort(padded[hood], axis=1)  # NaN last
+    count = np.count_nonzero(np.isfinite(ordered), axis=1)
+    lo = np.maximum(count - 1, 0) // 2
+    hi = count // 2
+    low = np.take_along_axis(ordered, lo[:, None, :], axis=1)[:, 0]
+    high = np.take_along_axis(ordered, np.minimum(hi, ordered.shape[1] - 1)[:, None, :], axis=1)[:, 0]
+    return np.where(count > 0, 0.5 * (low + high), np.nan)
 
 
 class PinSequence:

@@ -1,0 +1,65 @@
+"""Tracking that holds on dense, jittery, shaken tips of the sensor family (issue 11): the lattice-anchored
+prediction, the one-to-one assignment with a miss cost, the neighbour fill, and the 331-pin draw that
+used to fail its taps with TooFewPins."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from services.pins.extract import TapExtractor, fill_lost
+from services.pins.settings import TrackSettings
+from services.pins.tracker import PinTracker, match
+from shared.rig_messages import Pose
+
+from .synth import hex_pins
+
+sim_rig = pytest.importorskip("sim.rig")
+sensor = pytest.importorskip("sim.sensor")
+
+DENSE = 1452951065  # 331 pins on a 346×260 image, shake 0.85 px: TooFewPins on 4 of 7 taps before
+
+
+def test_a_missing_blob_leaves_its_pin_unmatched_not_a_chain_shifted():
+    """Pins on a row 10 px apart, the middle blob missing and the rest a little off: no pin takes its
+    neighbour's blob (a chain shift would match one more pin at a far greater cost)."""
+    predicted = np.array([[0.0, 0.0], [10.0, 0.0], [20.0, 0.0], [30.0, 0.0]])
+    points = np.array([[1.0, 0.0], [21.0, 0.0], [31.0, 0.0]])
+    out = match(predicted, points, np.full(4, 7.0))
+    assert out.tolist() == [0, -1, 1, 2]
+
+
+def test_no_blob_goes_to_two_pins():
+    predicted = np.array([[0.0, 0.0], [6.0, 0.0]])
+    points = np.array([[3.0, 0.0]])
+    out = match(predicted, points, np.full(2, 4.0))
+    assert sorted(out.tolist()) == [-1, 0]
+
+
+def test_a_lost_pin_is_filled_from_its_neighbours_in_that_frame():
+    """The skin moves a lost pin with its neighbours: lost at the peak of a uniform push, its fill is
+    the push, where interpolating its own track in time would give the frames either side."""
+    base = hex_pins(320, 320)
+    tracker = PinTracker(base)
+    push = np.array([0.0, 1.0, 4.0, 1.0, 0.0])
+    positions = tracker.neutral[None] + push[:, None, None] * np.array([1.0, 0.5])
+    lost = np.zeros(positions.shape[:2], dtype=bool)
+    lost[2, 40] = True
+    shown = positions.copy()
+    shown[2, 40] = np.nan
+    filled = fill_lost(shown, lost, tracker.neutral, tracker.hood, "tap")
+    np.testing.assert_allclose(filled[2, 40], positions[2, 40])
+
+
+def test_the_dense_draw_no_longer_fails_its_taps():
+    """The robustness benchmark's first failure (random:1452951065 at 1 px jitter): taps at 2–6 mm on and
+    off the edge pass the default floor and every pin gets taxels."""
+    profile = sensor.draw(DENSE, pin_jitter_px=1.0)
+    assert profile.pins == 331
+    with sim_rig.SimRig("circle", seed=3, sensor=profile) as rig:
+        extractor = TapExtractor(rig.neutral().frames[0])
+        floor = TrackSettings().min_pins_for(331)
+        for x, depth in ((-2.0, 2.0), (0.0, 4.0), (2.0, 6.0)):
+            result = extractor.extract(rig.tap(Pose(x_mm=x, y_mm=0.0, theta_rad=0.3), depth).frames)
+            assert result.pins_found >= floor
+            assert result.taxels.shape == (662,) and np.all(np.isfinite(result.taxels))
