@@ -118,14 +118,15 @@ class TapTrack:
         where = f"{self.label} frame {len(self._positions)}"
         ex = self._ex
         check_frame(image, shape=ex.shape, track=ex.track_settings, where=where)
-        pins = self._sequence.update(ex.detector.detect(image))
+        reg = ex.registration
+        shift = reg.shift(image) if reg is not None else np.zeros(2)
+        pins = self._sequence.update(ex.detector.detect(image), shift)
         found = int(np.count_nonzero(np.isfinite(pins[:, 0])))
         if found < ex.min_pins:
             raise TooFewPins(f"{where}: found {found} of {ex.pins} pins, fewer than the {ex.min_pins} "
                              "needed (EDGETRACE_PINS_MIN_PINS)", field="image")
         self._positions.append(pins)
-        reg = ex.registration
-        self._shifts.append(reg.shift(image) if reg is not None else np.zeros(2))
+        self._shifts.append(shift)
         return pins
 
     def result(self) -> TapResult:

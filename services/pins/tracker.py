@@ -257,24 +257,27 @@ class PinSequence:
         self._gates = np.broadcast_to(np.asarray(gates, dtype=np.float64), (len(start),)).copy()
         self._hood = np.arange(len(start))[:, None] if hood is None else hood
 
-    def update(self, points: np.ndarray) -> np.ndarray:
-        """This frame's pins (P×2, canonical order; NaN rows where a pin was not found)."""
+    def update(self, points: np.ndarray, shift: np.ndarray | None = None) -> np.ndarray:
+        """This frame's pins (P×2, canonical order; NaN rows where a pin was not found). ``shift`` (x, y
+        px), the frame's camera shake against the neutral when it is known (register.py), moves every
+        prediction with it; the pins' motion is followed without it."""
+        offset = np.zeros(2) if shift is None else np.asarray(shift, dtype=np.float64)
         points = np.asarray(points, dtype=np.float64).reshape(-1, 2)
         points = points[np.isfinite(points).all(axis=1)]
         out = np.full_like(self._rest, np.nan)
         if len(points) == 0:
             return out
         tree = cKDTree(points)
-        base = self._rest + self._field + self._residual
+        base = self._rest + self._field + self._residual + offset
         starts = [base] if not self._step.any() else [base, base + self._step]
         settled = [self._settle(tree, points, s) for s in starts]
         predicted = settled[int(np.argmin([self._cost(tree, p) for p in settled]))]
         found_at = match(predicted, points, self._gates)
         found = found_at >= 0
         out[found] = points[found_at[found]]
-        moved = out - self._rest
+        moved = out - offset - self._rest
         field = hood_median(moved - self._residual, self._hood)
-        field = np.where(np.isfinite(field), field, predicted - self._rest - self._residual)
+        field = np.where(np.isfinite(field), field, predicted - offset - self._rest - self._residual)
         self._step = field - self._field
         self._field = field
         own = moved - field
