@@ -1,4 +1,5 @@
-"""Pin tracking: a neutral frame's pins in a canonical order, then a gated one-to-one assignment per frame.
+"""Pin tracking: a neutral frame's pins in a canonical order, then a gated one-to-one assignment per frame
+to predictions anchored on the neutral lattice (PinSequence).
 
 The pin count is the sensor's, read from the neutral frame: any centred hexagonal number (1 + 3k(k+1):
 127 on the paper's 6-ring tip, 331 on the 10-ring one). A few extra detections (glints on the dome's
@@ -27,10 +28,12 @@ from services.pins.errors import TooFewPins
 _FAR = 1e9
 GATE_SHARE = 0.7  # a detection may be a pin's up to 0.7 of the pin's local spacing from where it is predicted
 SETTLE_ROUNDS = 3
+REFINE_ROUNDS = 2
+CLEAR_SHARE = 0.5  # a frame whose pins all lie this share of their gates from prediction is clear
 SETTLE_SHARE = GATE_SHARE  # settling heeds the detections within a pin's gate
 RESIDUAL_SHARE = 0.25  # a pin's lasting offset from its neighbourhood is at most this share of its spacing
 RESIDUAL_GAIN = 0.3  # share of a pin's new offset from its neighbourhood taken into its lasting offset
-SETTLED_PX = 0.02  # a prediction that moves less than this in a settling round has settled
+SETTLED_PX = 0.1  # a prediction whose pins (95 %) move less than this in a settling round has settled
 
 
 def hexagonal_counts(up_to: int) -> list[int]:
@@ -236,18 +239,22 @@ def hood_median(values: np.ndarray, hood: np.ndarray) -> np.ndarray:
 class PinSequence:
     """One run of frames (a tap), each frame's detections matched one-to-one to the pins.
 
-    Each pin is predicted from the neutral lattice, not from its own last detection, so a jitter step or a
-    wrong match is not carried into the next frame: its neutral place, plus its neighbourhood's median
-    displacement in the last frame (the skin is continuous; a median of seven ignores one pin's jitter
-    and a stray), plus its own offset from that median, low-passed over frames (RESIDUAL_GAIN: the pin's
-    lasting difference from its neighbours, e.g. at an edge, without its frame-to-frame jitter). The
-    prediction is made twice, as it was and moved on by the neighbourhood's last step (a steady press),
-    and each settles on the frame, SETTLE_ROUNDS times moved by its neighbourhood's median offset to the
-    nearest detections (a whole-frame shake moves all the pins). The one that leaves the detections
-    nearer wins, and the detections are assigned to it one-to-one (``match``): a pin's squared distance
-    to a detection within its gate, or its gate squared for none, so no blob goes to two pins and a
-    missing blob is not filled by a chain of neighbours each taking the next one's. A pin with no match
-    is NaN for that frame, never guessed."""
+    Each pin is predicted from the neutral lattice, not from its own last detection, so neither a jitter
+    step nor a wrong match is carried into the next frame: its neutral place, plus the frame's shake (when
+    the rim measures it), plus its neighbourhood's median displacement in the last frame (the skin is
+    continuous; a median of seven ignores one pin's jitter and a stray), plus its own lasting offset from
+    that median, low-passed over frames (RESIDUAL_GAIN, at most RESIDUAL_SHARE of its spacing: the pin's
+    steady difference from its neighbours, e.g. at an edge, without its frame-to-frame jitter).
+
+    A frame in which every pin's nearest detection is near its prediction and no two share one is clear:
+    those are the matches. Otherwise the prediction settles on the frame, up to SETTLE_ROUNDS times moved
+    by its neighbourhood's median offset to its one-to-one matches (when that leaves some pin far from
+    every detection, the prediction moved on by the last step, a steady press, is settled too and the
+    nearer kept); then the detections are matched to it (``match``: a pin's squared distance to a
+    detection within its gate, or its gate squared for none, so no blob goes to two pins and a missing
+    blob is not filled by a chain of neighbours each taking the next one's), and REFINE_ROUNDS times
+    predicted again from the matched neighbourhoods of this very frame and matched again. A pin with no
+    match is NaN for that frame, never guessed."""
 
     def __init__(self, start: np.ndarray, gates: np.ndarray | float, hood: np.ndarray | None = None) -> None:
         self._rest = start.copy()
@@ -269,15 +276,14 @@ class PinSequence:
             return out
         tree = cKDTree(points)
         base = self._rest + self._field + self._residual + offset
-        starts = [base] if not self._step.any() else [base, base + self._step]
-        settled = [self._settle(tree, points, s) for s in starts]
-        predicted = settled[int(np.argmin([self._cost(tree, p) for p in settled]))]
-        found_at = match(predicted, points, self._gates)
+        found_at = self._clear(tree, base)
+        if found_at is None:
+            found_at = self._matched(tree, points, base, offset)
         found = found_at >= 0
         out[found] = points[found_at[found]]
         moved = out - offset - self._rest
         field = hood_median(moved - self._residual, self._hood)
-        field = np.where(np.isfinite(field), field, predicted - offset - self._rest - self._residual)
+        field = np.where(np.isfinite(field), field, self._field)
         self._step = field - self._field
         self._field = field
         own = moved - field
@@ -287,37 +293,69 @@ class PinSequence:
         self._residual *= np.minimum(1.0, cap / np.maximum(size, 1e-12))[:, None]
         return out
 
+    def _clear(self, tree: cKDTree, base: np.ndarray) -> np.ndarray | None:
+        """The nearest detection of every pin when each lies within CLEAR_SHARE of the pin's gate from
+        its prediction and no two pins share one (a frame with nothing to resolve), else None."""
+        dist, idx = tree.query(base, distance_upper_bound=float(self._gates.max()))
+        if not np.all(dist <= CLEAR_SHARE * self._gates) or len(np.unique(idx)) != len(idx):
+            return None
+        return idx
+
+    def _matched(self, tree: cKDTree, points: np.ndarray, base: np.ndarray,
+                 offset: np.ndarray) -> np.ndarray:
+        """The assignment of a frame that needs resolving: the prediction settled (and, when some pin is
+        left far from every detection, the steady press's too, the better kept), then matched and
+        predicted again from the matched pins' neighbourhoods REFINE_ROUNDS times."""
+        predicted = self._settle(tree, points, base)
+        cost, complete = self._cost(tree, predicted)
+        if not complete and self._step.any():
+            steady = self._settle(tree, points, base + self._step)
+            if self._cost(tree, steady)[0] < cost:
+                predicted = steady
+        found_at = match(predicted, points, self._gates, tree)
+        for _ in range(REFINE_ROUNDS):
+            moved = np.full_like(base, np.nan)
+            found = found_at >= 0
+            moved[found] = points[found_at[found]] - offset - self._rest[found]
+            field = hood_median(moved - self._residual, self._hood)
+            field = np.where(np.isfinite(field), field, predicted - offset - self._rest - self._residual)
+            predicted = self._rest + offset + field + self._residual
+            found_at = match(predicted, points, self._gates, tree)
+        return found_at
+
     def _settle(self, tree: cKDTree, points: np.ndarray, predicted: np.ndarray) -> np.ndarray:
-        """``predicted`` moved, round by round, by each neighbourhood's median offset to its nearest
-        detections within SETTLE_SHARE of a local spacing (see the class docstring)."""
+        """``predicted`` moved, round by round, by each neighbourhood's median offset to its one-to-one
+        matches within SETTLE_SHARE of a local spacing (see the class docstring)."""
         out = predicted.copy()
         reach = SETTLE_SHARE / GATE_SHARE * self._gates
         for _ in range(SETTLE_ROUNDS):
-            dist, idx = tree.query(out, distance_upper_bound=float(reach.max()))
-            near = dist <= reach
+            idx = match(out, points, reach, tree)
+            near = idx >= 0
             offset = np.full_like(out, np.nan)
             offset[near] = points[idx[near]] - out[near]
             move = np.nan_to_num(hood_median(offset, self._hood))
             out += move
-            if np.abs(move).max() < SETTLED_PX:
+            if np.percentile(np.abs(move), 95) < SETTLED_PX:
                 break
         return out
 
-    def _cost(self, tree: cKDTree, predicted: np.ndarray) -> float:
-        """Sum over pins of the squared distance to the nearest detection, capped at the gate squared."""
+    def _cost(self, tree: cKDTree, predicted: np.ndarray) -> tuple[float, bool]:
+        """Sum over pins of the squared distance to the nearest detection, capped at the gate squared, and
+        whether every pin has a detection within half its gate."""
         dist, _ = tree.query(predicted, distance_upper_bound=float(self._gates.max()))
-        return float(np.sum(np.minimum(dist, self._gates) ** 2))
+        return float(np.sum(np.minimum(dist, self._gates) ** 2)), bool(np.all(dist <= 0.5 * self._gates))
 
 
-def match(predicted: np.ndarray, points: np.ndarray, gates: np.ndarray) -> np.ndarray:
+def match(predicted: np.ndarray, points: np.ndarray, gates: np.ndarray,
+          tree: cKDTree | None = None) -> np.ndarray:
     """For each pin, the index of its detection in ``points`` or −1: the one-to-one assignment of least
     total cost, a pin's squared distance to a detection within its gate or its gate squared unmatched.
 
     Exact and cheap: a pin whose candidates (detections within its gate) no other pin has takes the
     nearest; only pins that share a candidate with another pin are solved together (linear_sum_assignment
-    on them, their candidates and one "unmatched" column each)."""
+    on them, their candidates and one "unmatched" column each). ``tree``: ``points``' cKDTree if built."""
     out = np.full(len(predicted), -1)
-    pairs = cKDTree(predicted).sparse_distance_matrix(cKDTree(points), float(gates.max()),
+    pairs = cKDTree(predicted).sparse_distance_matrix(tree or cKDTree(points), float(gates.max()),
                                                       output_type="ndarray")
     pairs = pairs[pairs["v"] <= gates[pairs["i"]]]
     if len(pairs) == 0:
