@@ -36,6 +36,25 @@ def test_no_blob_goes_to_two_pins():
     assert sorted(out.tolist()) == [-1, 0]
 
 
+@pytest.mark.parametrize("shake_share, known", [(0.25, True), (0.05, False)])
+def test_jitter_of_a_tenth_of_the_spacing_keeps_every_pin_its_own(shake_share: float, known: bool):
+    """Per-frame pin jitter of a tenth of the spacing (the family's worst is an eighth, at the rim) on a
+    331-pin lattice, with a whole-frame shake the rim measures (up to ~0.75 spacings) or a small one it
+    does not: every pin is found on every frame, each on its own track."""
+    rng = np.random.default_rng(7)
+    base = hex_pins(320, 320, rings=10)
+    spacing = 12.3
+    tracker = PinTracker(base + rng.normal(0, 0.1 * spacing, base.shape))
+    assert abs(float(np.median(tracker.local_spacing)) - spacing) < 0.5
+    order = np.argmin(np.linalg.norm(base[None] - tracker.neutral[:, None], axis=2), axis=1)
+    seq = tracker.sequence()
+    for _ in range(30):
+        shake = rng.normal(0, shake_share * spacing, 2)
+        truth = base[order] + shake + rng.normal(0, 0.1 * spacing, base.shape)
+        out = seq.update(truth[rng.permutation(len(truth))], shake if known else None)
+        np.testing.assert_allclose(out, truth)
+
+
 def test_a_lost_pin_is_filled_from_its_neighbours_in_that_frame():
     """The skin moves a lost pin with its neighbours: lost at the peak of a uniform push, its fill is
     the push, where interpolating its own track in time would give the frames either side."""
