@@ -6,10 +6,11 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from scipy.spatial import cKDTree
 
 from services.pins.extract import TapExtractor, fill_lost
 from services.pins.settings import TrackSettings
-from services.pins.tracker import PinTracker, match
+from services.pins.tracker import PinTracker, assign, match
 from shared.rig_messages import Pose
 
 from .synth import hex_pins
@@ -70,15 +71,27 @@ def test_a_lost_pin_is_filled_from_its_neighbours_in_that_frame():
     np.testing.assert_allclose(filled[2, 40], positions[2, 40])
 
 
-def test_the_dense_draw_no_longer_fails_its_taps():
-    """The robustness benchmark's first failure (random:1452951065 at 1 px jitter): taps at 2–6 mm on and
-    off the edge pass the default floor and every pin gets taxels."""
-    profile = sensor.draw(DENSE, pin_jitter_px=1.0)
-    assert profile.pins == 331
+@pytest.mark.parametrize("seed, jitter, pins", [(DENSE, 1.0, 331), (1446976552, 1.0, 217), (10, 2.0, 331)])
+def test_dense_draws_keep_every_tap_and_every_pin_on_its_track(seed: int, jitter: float, pins: int):
+    """The robustness benchmark's first failure (random:1452951065 at 1 px jitter), the 217-pin tip that
+    lost the edge, and a 331-pin tip at 2 px: taps at 2–6 mm on and off the edge pass the default floor,
+    every pin gets taxels, and no tracked pin is on another's track (beyond half its rest spacing from
+    the sim's true pin)."""
+    profile = sensor.draw(seed, pin_jitter_px=jitter)
+    assert profile.pins == pins
     with sim_rig.SimRig("circle", seed=3, sensor=profile) as rig:
-        extractor = TapExtractor(rig.neutral().frames[0])
-        floor = TrackSettings().min_pins_for(331)
+        rest = rig.rest_px
+        gap = cKDTree(rest).query(rest, k=2)[0][:, 1]
+        neutral = rig.neutral()
+        extractor = TapExtractor(neutral.frames[0])
+        order = assign(extractor.neutral_pins, neutral.pins_px[0], 0.5 * float(gap.min()))
+        assert np.all(order >= 0)
+        floor = TrackSettings().min_pins_for(pins)
         for x, depth in ((-2.0, 2.0), (0.0, 4.0), (2.0, 6.0)):
-            result = extractor.extract(rig.tap(Pose(x_mm=x, y_mm=0.0, theta_rad=0.3), depth).frames)
+            tap = rig.tap(Pose(x_mm=x, y_mm=0.0, theta_rad=0.3), depth)
+            result = extractor.extract(tap.frames)
             assert result.pins_found >= floor
-            assert result.taxels.shape == (662,) and np.all(np.isfinite(result.taxels))
+            assert result.taxels.shape == (2 * pins,) and np.all(np.isfinite(result.taxels))
+            off = np.linalg.norm(result.positions - tap.pins_px[:, order], axis=2)
+            seen = np.isfinite(off)
+            assert not np.any(off[seen] > 0.5 * np.broadcast_to(gap[order], off.shape)[seen])
