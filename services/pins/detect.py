@@ -29,7 +29,9 @@ class ComponentsDetector:
     each one's centroid weighted by intensity above the threshold (sub-pixel, unbiased for round dots).
 
     Pins pressed together merge at a global threshold: a region larger than ``split_area`` × the median
-    region is thresholded again, higher, until it falls apart into separate pins (or stays one)."""
+    region is thresholded again, higher, until it falls apart into separate pins (or stays one). A region
+    larger than ``merge_area`` × the median is more than a few pins pressed together (the rim's bright
+    ring, a glare) and is dropped: the centroid of an arc of the rim lies among the pins."""
 
     def __init__(self, settings: DetectorSettings | None = None) -> None:
         self.settings = settings or DetectorSettings()
@@ -56,7 +58,9 @@ class ComponentsDetector:
         keep[0] = False
         if not keep.any():
             return np.empty((0, 2))
-        merged = keep & (area > self.settings.split_area * np.median(area[keep]))
+        typical = float(np.median(area[keep]))
+        keep &= area <= self.settings.merge_area * typical  # the rim's ring or a glare: not pins
+        merged = keep & (area > self.settings.split_area * typical)
         keep &= ~merged
         centres = [np.column_stack([cx[keep] / total[keep], cy[keep] / total[keep]])]
         for label in np.flatnonzero(merged):

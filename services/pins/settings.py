@@ -17,7 +17,8 @@ MIN_PINS_SHARE = 0.944  # a frame must show 94.4 % of the pins: 120 of the paper
 @dataclasses.dataclass(frozen=True)
 class DetectorSettings:
     """Pin detection. ``threshold`` 0 = Otsu; ``background_px`` > 0 removes an uneven background with a
-    top-hat of that size first; a region over ``split_area`` × the median is split (merged pins).
+    top-hat of that size first; a region over ``split_area`` × the median is split (merged pins), one over
+    ``merge_area`` × the median is not pins (the rim's ring, a glare) and is dropped.
     ``blob_*`` are cv2.SimpleBlobDetector parameters (bright blobs)."""
 
     detector: str = "components"
@@ -26,6 +27,7 @@ class DetectorSettings:
     min_area: float = 3.0
     max_area: float = 2000.0
     split_area: float = 1.6
+    merge_area: float = 8.0
     blob_min_threshold: float = 30.0
     blob_max_threshold: float = 200.0
     blob_threshold_step: float = 10.0
@@ -44,6 +46,9 @@ class DetectorSettings:
                              f"got {self.threshold} instead")
         if self.background_px < 0:
             raise ValueError(f"EDGETRACE_PINS_BACKGROUND_PX must be >= 0; got {self.background_px} instead")
+        if not 1.0 < self.split_area < self.merge_area:
+            raise ValueError("need 1 < EDGETRACE_PINS_SPLIT_AREA < EDGETRACE_PINS_MERGE_AREA; got "
+                             f"{self.split_area}, {self.merge_area} instead")
         if not 0 < self.min_area < self.max_area:
             raise ValueError(f"need 0 < min_area < max_area; got {self.min_area}, {self.max_area} instead")
 
