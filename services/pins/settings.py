@@ -55,7 +55,9 @@ class DetectorSettings:
 
 @dataclasses.dataclass(frozen=True)
 class TrackSettings:
-    """Tracking and per-tap quality: ``gate_px`` 0 = half the neutral pin spacing; ``pins`` 0 = as many
+    """Tracking and per-tap quality: ``gate_px`` is how far (px) a detection may lie from where a pin is
+    predicted and still be that pin, 0 = 0.7 of each pin's own spacing in the neutral lattice
+    (tracker.GATE_SHARE); ``pins`` 0 = as many
     pins as the neutral frame shows (any hexagonal count), else the count it must show; a frame with fewer
     than ``min_pins`` pins fails its tap (0 = auto, MIN_PINS_SHARE of the neutral's: 120 of 127, 313 of
     331); a blank frame has max−min below ``blank_contrast``; a saturated one has more than
