@@ -31,7 +31,9 @@ class ComponentsDetector:
     Pins pressed together merge at a global threshold: a region larger than ``split_area`` × the median
     region is thresholded again, higher, until it falls apart into separate pins (or stays one). A region
     larger than ``merge_area`` × the median is more than a few pins pressed together (the rim's bright
-    ring, a glare) and is dropped: the centroid of an arc of the rim lies among the pins."""
+    ring, a glare) and is dropped: the centroid of an arc of the rim lies among the pins. One smaller than
+    ``min_area_share`` × the median is a speck (camera noise on the rim's ring breaks it into dozens) and
+    is dropped too: every pin's dot is about the same size."""
 
     def __init__(self, settings: DetectorSettings | None = None) -> None:
         self.settings = settings or DetectorSettings()
@@ -60,6 +62,7 @@ class ComponentsDetector:
             return np.empty((0, 2))
         typical = float(np.median(area[keep]))
         keep &= area <= self.settings.merge_area * typical  # the rim's ring or a glare: not pins
+        keep &= area >= self.settings.min_area_share * typical  # a speck of noise or of the rim
         merged = keep & (area > self.settings.split_area * typical)
         keep &= ~merged
         centres = [np.column_stack([cx[keep] / total[keep], cy[keep] / total[keep]])]

@@ -18,7 +18,8 @@ MIN_PINS_SHARE = 0.944  # a frame must show 94.4 % of the pins: 120 of the paper
 class DetectorSettings:
     """Pin detection. ``threshold`` 0 = Otsu; ``background_px`` > 0 removes an uneven background with a
     top-hat of that size first; a region over ``split_area`` × the median is split (merged pins), one over
-    ``merge_area`` × the median is not pins (the rim's ring, a glare) and is dropped.
+    ``merge_area`` × the median is not pins (the rim's ring, a glare) and is dropped, and so is one under
+    ``min_area_share`` × the median (a speck of noise or of the rim; every pin's dot is about one size).
     ``blob_*`` are cv2.SimpleBlobDetector parameters (bright blobs)."""
 
     detector: str = "components"
@@ -28,6 +29,7 @@ class DetectorSettings:
     max_area: float = 2000.0
     split_area: float = 1.6
     merge_area: float = 8.0
+    min_area_share: float = 0.25
     blob_min_threshold: float = 30.0
     blob_max_threshold: float = 200.0
     blob_threshold_step: float = 10.0
@@ -49,6 +51,9 @@ class DetectorSettings:
         if not 1.0 < self.split_area < self.merge_area:
             raise ValueError("need 1 < EDGETRACE_PINS_SPLIT_AREA < EDGETRACE_PINS_MERGE_AREA; got "
                              f"{self.split_area}, {self.merge_area} instead")
+        if not 0.0 <= self.min_area_share < 1.0:
+            raise ValueError("EDGETRACE_PINS_MIN_AREA_SHARE must be in [0, 1); "
+                             f"got {self.min_area_share} instead")
         if not 0 < self.min_area < self.max_area:
             raise ValueError(f"need 0 < min_area < max_area; got {self.min_area}, {self.max_area} instead")
 

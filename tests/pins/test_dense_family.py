@@ -97,11 +97,13 @@ def test_dense_draws_keep_every_tap_and_every_pin_on_its_track(seed: int, jitter
             assert not np.any(off[seen] > 0.5 * np.broadcast_to(gap[order], off.shape)[seen])
 
 
-def test_the_rim_ring_is_not_taken_for_a_pin():
-    """On a small noisy image (random:44: 245×245, camera noise 7 grey levels) the rim's bright ring passes
-    the threshold as one huge region; the centroid of an arc of it lies among the pins and used to
-    replace a real pin in the neutral. Every neutral pin is now a true pin."""
-    profile = sensor.draw(44, pin_jitter_px=1.0)
+@pytest.mark.parametrize("seed", [44, 109])
+def test_the_rim_ring_is_not_taken_for_pins(seed: int):
+    """On noisy images the rim's bright ring passes the threshold as one huge region (random:44: 245×245,
+    camera noise 7 grey levels), whose arcs' centroids lie among the pins and replaced a real pin in the
+    neutral, or as dozens of specks (random:109: noise 7.8), which made the neutral look like a 169-pin
+    tip missing 19 pins. Every neutral pin is now a true pin."""
+    profile = sensor.draw(seed, pin_jitter_px=1.0)
     with sim_rig.SimRig("circle", seed=3, sensor=profile) as rig:
         neutral = rig.neutral()
         pins = TapExtractor(neutral.frames[0]).neutral_pins
