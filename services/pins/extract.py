@@ -8,7 +8,8 @@ frames are independent looks at the same press.
 P is the sensor's pin count, read from the neutral frame (127 on the paper's tip: 254 taxels).
 
 Lost pins (the policy): a frame showing fewer than ``min_pins`` pins fails the tap with TooFewPins naming
-the tap, the frame and the count. Otherwise a pin missing from a frame is filled by linear interpolation
+the tap, the frame and the count. Otherwise a pin missing from a frame is filled from its neighbours
+(``fill_lost``): their mean displacement in that frame plus the pin's own offset from them, interpolated
 in time between the nearest frames of the same tap where it was found (held at the ends); a pin found in
 no frame fails the tap. ``TapResult.filled_pins`` counts the pins whose taxels used a filled value, and
 ``pins_found`` is the fewest pins found in any frame, so no filled value goes unreported.
@@ -17,6 +18,7 @@ no frame fails the tap. ``TapResult.filled_pins`` counts the pins whose taxels u
 from __future__ import annotations
 
 import dataclasses
+import warnings
 
 import numpy as np
 
@@ -129,14 +131,15 @@ class TapTrack:
         where = f"{self.label} frame {len(self._positions)}"
         ex = self._ex
         check_frame(image, shape=ex.shape, track=ex.track_settings, where=where)
-        pins = self._sequence.update(ex.detector.detect(image))
+        reg = ex.registration
+        shift = reg.shift(image) if reg is not None else np.zeros(2)
+        pins = self._sequence.update(ex.detector.detect(image), shift)
         found = int(np.count_nonzero(np.isfinite(pins[:, 0])))
         if found < ex.min_pins:
             raise TooFewPins(f"{where}: found {found} of {ex.pins} pins, fewer than the {ex.min_pins} "
                              "needed (EDGETRACE_PINS_MIN_PINS)", field="image")
         self._positions.append(pins)
-        reg = ex.registration
-        self._shifts.append(reg.shift(image) if reg is not None else np.zeros(2))
+        self._shifts.append(shift)
         return pins
 
     def result(self) -> TapResult:
@@ -145,7 +148,9 @@ class TapTrack:
             raise NoFrames(f"{self.label} has no frames: nothing to extract")
         positions = np.stack(self._positions)
         lost = ~np.isfinite(positions[:, :, 0])
-        filled = _fill_in_time(positions, lost, self.label) - np.stack(self._shifts)[:, None, :]
+        tracker = self._ex.tracker
+        filled = (fill_lost(positions, lost, tracker.neutral, tracker.hood, self.label)
+                  - np.stack(self._shifts)[:, None, :])
         if self._ex.track_settings.average_frames and len(filled) >= 3:
             base = np.array([0, len(filled) - 1])
             disp = filled - filled[base].mean(axis=0)
@@ -189,15 +194,32 @@ def dwell(magnitude: np.ndarray) -> np.ndarray:
     return np.arange(lo, hi + 1) + 1
 
 
-def _fill_in_time(positions: np.ndarray, lost: np.ndarray, label: str) -> np.ndarray:
-    """Positions with each lost value interpolated in time from the same pin's found frames."""
+def fill_lost(positions: np.ndarray, lost: np.ndarray, neutral: np.ndarray, hood: np.ndarray,
+              label: str) -> np.ndarray:
+    """Positions with each lost value filled: the mean displacement of the pin's found neighbours in that
+    frame (the skin moves them together) plus the pin's own offset from them, interpolated in time from
+    the frames where it was found (its difference from its neighbours changes slowly); where none of its
+    neighbours was found either, its own position interpolated in time."""
     out = positions.copy()
     frames = np.arange(len(positions))
+    moved = positions - neutral[None]
+    padded = np.concatenate([moved, np.full((len(positions), 1, 2), np.nan)], axis=1)
     for pin in np.flatnonzero(lost.any(axis=0)):
         seen = ~lost[:, pin]
         if not seen.any():
             raise TooFewPins(f"{label}: pin {pin} was found in none of its {len(positions)} frames",
                              field="image")
+        others = hood[pin][hood[pin] != pin]
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)  # a frame with no neighbour found gives NaN
+            near = np.nanmean(padded[:, others], axis=1)
+        offset = moved[:, pin] - near
+        usable = seen & np.isfinite(offset[:, 0])
         for axis in (0, 1):
-            out[~seen, pin, axis] = np.interp(frames[~seen], frames[seen], positions[seen, pin, axis])
+            own = np.interp(frames[~seen], frames[seen], positions[seen, pin, axis])
+            if usable.any():
+                rel = np.interp(frames[~seen], frames[usable], offset[usable, axis])
+                spatial = neutral[pin, axis] + near[~seen, axis] + rel
+                own = np.where(np.isfinite(spatial), spatial, own)
+            out[~seen, pin, axis] = own
     return out
