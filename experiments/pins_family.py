@@ -2,7 +2,7 @@
 at contact depths across the tap-depth range and one in free space, run through the real extractor
 (services/pins: detect, track, register), scored against the sim's true pin positions.
 
-    python -m experiments.pins_family --seeds 0:200 --extra 1452951065,1446976552,1729685080 --jitter 1 2
+    python -m edgetrace.experiments.pins_family --seeds 0:200 --extra 1452951065,1446976552,1729685080 --jitter 1 2
 
 Per sensor: taps that would fail with TooFewPins at the default floor (or fail otherwise), the fewest
 detections and tracked pins per frame against the true count, the tracked displacement error (each
@@ -77,7 +77,7 @@ class Pooled:
 
 
 def _poses(rng: np.random.Generator) -> list[tuple[Any, float]]:
-    from shared.rig_messages import Pose
+    from edgetrace.shared.rig_messages import Pose
 
     return [(Pose(x_mm=x, y_mm=float(rng.uniform(-3, 3)), theta_rad=float(rng.uniform(-0.8, 0.8))), depth)
             for x, depth in TAPS]
@@ -85,12 +85,12 @@ def _poses(rng: np.random.Generator) -> list[tuple[Any, float]]:
 
 def score_sensor(job: tuple[int, float]) -> tuple[SensorScore, np.ndarray, np.ndarray]:
     """Score one sensor (seed, pin jitter px); also return its pooled displacement and taxel errors."""
-    from services.pins.extract import TapExtractor
-    from services.pins.settings import TrackSettings
-    from services.pins.tracker import assign
-    from shared.errors import EdgetraceError
-    from sim import sensor
-    from sim.rig import SimRig
+    from edgetrace.services.pins.extract import TapExtractor
+    from edgetrace.services.pins.settings import TrackSettings
+    from edgetrace.services.pins.tracker import assign
+    from edgetrace.shared.errors import EdgetraceError
+    from edgetrace.sim import sensor
+    from edgetrace.sim.rig import SimRig
 
     seed, jitter = job
     profile = sensor.draw(seed, pin_jitter_px=jitter)
@@ -227,9 +227,9 @@ def _seeds(spec: str) -> list[int]:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    from experiments.pool import run_all
+    from edgetrace.experiments.pool import run_all
 
-    p = argparse.ArgumentParser(prog="python -m experiments.pins_family", description=__doc__.split("\n")[0])
+    p = argparse.ArgumentParser(prog="python -m edgetrace.experiments.pins_family", description=__doc__.split("\n")[0])
     p.add_argument("--seeds", default="0:200", help="sensor seeds, A:B or a list (default 0:200)")
     p.add_argument("--extra", default="", help="more sensor seeds, comma-separated")
     p.add_argument("--robustness", type=int, default=0, metavar="N",
@@ -243,7 +243,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     for jitter in args.jitter:
         seeds = _seeds(args.seeds) + (_seeds(args.extra) if args.extra else [])
         if args.robustness:
-            from experiments.robustness import draws
+            from edgetrace.experiments.robustness import draws
 
             seeds += [d.sensor_seed for d in draws(args.robustness, jitter)]
         work += [(seed, jitter) for seed in dict.fromkeys(seeds)]

@@ -27,8 +27,8 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from services.coordinator import geometry as geo
-from services.coordinator.actions import (
+from edgetrace.services.coordinator import geometry as geo
+from edgetrace.services.coordinator.actions import (
     AcceptEdge,
     AddLine,
     CollectLine,
@@ -43,8 +43,8 @@ from services.coordinator.actions import (
     Stop,
     Turn,
 )
-from services.coordinator.trace import Calibration, Contact, EdgeSource, Levels, TraceState
-from shared.errors import ConfigError
+from edgetrace.services.coordinator.trace import Calibration, Contact, EdgeSource, Levels, TraceState
+from edgetrace.shared.errors import ConfigError
 
 
 class Rule:

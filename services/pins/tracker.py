@@ -23,7 +23,7 @@ import numpy as np
 from scipy.optimize import linear_sum_assignment
 from scipy.spatial import Delaunay, cKDTree
 
-from services.pins.errors import TooFewPins
+from edgetrace.services.pins.errors import TooFewPins
 
 _FAR = 1e9
 GATE_SHARE = 0.7  # a detection may be a pin's up to 0.7 of the pin's local spacing from where it is predicted

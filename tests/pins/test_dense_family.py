@@ -8,15 +8,15 @@ import numpy as np
 import pytest
 from scipy.spatial import cKDTree
 
-from services.pins.extract import TapExtractor, fill_lost
-from services.pins.settings import TrackSettings
-from services.pins.tracker import PinTracker, assign, match
-from shared.rig_messages import Pose
+from edgetrace.services.pins.extract import TapExtractor, fill_lost
+from edgetrace.services.pins.settings import TrackSettings
+from edgetrace.services.pins.tracker import PinTracker, assign, match
+from edgetrace.shared.rig_messages import Pose
 
 from .synth import hex_pins
 
-sim_rig = pytest.importorskip("sim.rig")
-sensor = pytest.importorskip("sim.sensor")
+sim_rig = pytest.importorskip("edgetrace.sim.rig")
+sensor = pytest.importorskip("edgetrace.sim.sensor")
 
 DENSE = 1452951065  # 331 pins on a 346×260 image, shake 0.85 px: TooFewPins on 4 of 7 taps before
 

@@ -5,10 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from services.pins.errors import BadFrame, NoFrames, TooFewPins
-from services.pins.extract import TapExtractor
-from services.pins.settings import TrackSettings
-from services.pins.tracker import assign
+from edgetrace.services.pins.errors import BadFrame, NoFrames, TooFewPins
+from edgetrace.services.pins.extract import TapExtractor
+from edgetrace.services.pins.settings import TrackSettings
+from edgetrace.services.pins.tracker import assign
 
 from .synth import hex_pins, render, tap_frames
 
@@ -104,7 +104,7 @@ def test_a_blank_neutral_frame_is_refused():
 
 
 def test_the_dwell_is_the_run_of_frames_about_the_peak_and_never_an_end_frame():
-    from services.pins.extract import dwell
+    from edgetrace.services.pins.extract import dwell
 
     press = np.array([0, 1, 3, 6, 9, 10, 10, 9, 6, 3, 1, 0], dtype=float)
     assert dwell(press).tolist() == [5, 6]
