@@ -62,4 +62,4 @@ status: $(STAMP)
 	$(BIN)/edgetrace status
 
 chaos: $(STAMP)
-	$(BIN)/python -m services.chaos --out results/chaos
+	$(BIN)/python -m edgetrace.services.chaos --out results/chaos

@@ -52,7 +52,7 @@ services:
 
   model:
     <<: *python-service
-    command: ["python", "-m", "services.model"]
+    command: ["python", "-m", "edgetrace.services.model"]
     environment:
       <<: *common-env
       EDGETRACE_MODEL_STORE_DIR: /data/models
@@ -60,7 +60,7 @@ services:
       - models:/data/models
     # healthchecks look for the service's token on this stack's rig (EDGETRACE_RIG); the model's is rig-less
     healthcheck:
-      test: ["CMD", "python", "-m", "services.launcher.health", "model"]
+      test: ["CMD", "python", "-m", "edgetrace.services.launcher.health", "model"]
       interval: 15s
       timeout: 10s
       retries: 3
@@ -68,12 +68,12 @@ services:
 
   pins:
     <<: *python-service
-    command: ["python", "-m", "services.pins"]
+    command: ["python", "-m", "edgetrace.services.pins"]
     environment:
       <<: *common-env
       EDGETRACE_PINS_SOURCE: ${EDGETRACE_PINS_SOURCE:-zenoh}
     healthcheck:
-      test: ["CMD", "python", "-m", "services.launcher.health", "pins"]
+      test: ["CMD", "python", "-m", "edgetrace.services.launcher.health", "pins"]
       interval: 15s
       timeout: 10s
       retries: 3
@@ -81,7 +81,7 @@ services:
 
   coordinator:
     <<: *python-service
-    command: ["python", "-m", "services.coordinator"]
+    command: ["python", "-m", "edgetrace.services.coordinator"]
     depends_on:
       router:
         condition: service_healthy
@@ -102,7 +102,7 @@ services:
     volumes:
       - results:/data/results
     healthcheck:
-      test: ["CMD", "python", "-m", "services.launcher.health", "coordinator"]
+      test: ["CMD", "python", "-m", "edgetrace.services.launcher.health", "coordinator"]
       interval: 15s
       timeout: 10s
       retries: 3
@@ -111,11 +111,11 @@ services:
   sim:
     <<: *python-service
     profiles: ["sim"]
-    command: ["python", "-m", "sim"]
+    command: ["python", "-m", "edgetrace.sim"]
     environment:
       <<: *common-env
     healthcheck:
-      test: ["CMD", "python", "-m", "services.launcher.health", "sim"]
+      test: ["CMD", "python", "-m", "edgetrace.services.launcher.health", "sim"]
       interval: 15s
       timeout: 10s
       retries: 3
@@ -124,13 +124,13 @@ services:
   arm:
     <<: *python-service
     profiles: ["rig"]
-    command: ["python", "-m", "services.arm"]
+    command: ["python", "-m", "edgetrace.services.arm"]
     environment:
       <<: *common-env
       EDGETRACE_ARM_HOST: ${EDGETRACE_ARM_HOST:-127.0.0.1}
       EDGETRACE_ARM_PORT: ${EDGETRACE_ARM_PORT:-5000}
     healthcheck:
-      test: ["CMD", "python", "-m", "services.launcher.health", "arm"]
+      test: ["CMD", "python", "-m", "edgetrace.services.launcher.health", "arm"]
       interval: 15s
       timeout: 10s
       retries: 3
@@ -140,14 +140,14 @@ services:
   rig-check:
     <<: *python-service
     restart: "no"
-    command: ["python", "-m", "services.launcher.rigcheck", "--wait-s", "120"]
+    command: ["python", "-m", "edgetrace.services.launcher.rigcheck", "--wait-s", "120"]
     environment:
       <<: *common-env
 
   view:
     <<: *python-service
     profiles: ["view"]
-    command: ["python", "-m", "services.observe"]
+    command: ["python", "-m", "edgetrace.services.observe"]
     environment:
       <<: *common-env
       EDGETRACE_VIEW_HOST: 0.0.0.0
@@ -158,7 +158,7 @@ services:
     volumes:
       - results:/data/results
     healthcheck:
-      test: ["CMD", "python", "-m", "services.launcher.health", "view"]
+      test: ["CMD", "python", "-m", "edgetrace.services.launcher.health", "view"]
       interval: 15s
       timeout: 10s
       retries: 3

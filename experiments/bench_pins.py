@@ -7,11 +7,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from services.pins.detect import BlobDetector, ComponentsDetector
-from services.pins.extract import TapExtractor
-from services.pins.settings import DetectorSettings
-from shared.bench import Measurement, summarise, time_calls
-from shared.rig_messages import Pose
+from edgetrace.services.pins.detect import BlobDetector, ComponentsDetector
+from edgetrace.services.pins.extract import TapExtractor
+from edgetrace.services.pins.settings import DetectorSettings
+from edgetrace.shared.bench import Measurement, summarise, time_calls
+from edgetrace.shared.rig_messages import Pose
 
 SECTION = "pins"
 SIZES = ((320, 320), (640, 480))
@@ -19,7 +19,7 @@ SIZES = ((320, 320), (640, 480))
 
 def sim_frames(width: int, height: int) -> tuple[np.ndarray, list[np.ndarray]]:
     """A neutral frame and one tap's frames (on the circle's edge) from the simulator at this size."""
-    from sim.rig import SimRig, SimSettings
+    from edgetrace.sim.rig import SimRig, SimSettings
 
     with SimRig("circle", seed=0, settings=SimSettings(width=width, height=height)) as rig:
         neutral = rig.neutral().frames[0]

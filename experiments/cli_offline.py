@@ -7,9 +7,9 @@ import json
 import sys
 from pathlib import Path
 
-from experiments.offline import Labels, OfflineRow, OfflineSettings, evaluate
-from experiments.paper_targets import PAPER_TABLE_I
-from shared.errors import EdgetraceError
+from edgetrace.experiments.offline import Labels, OfflineRow, OfflineSettings, evaluate
+from edgetrace.experiments.paper_targets import PAPER_TABLE_I
+from edgetrace.shared.errors import EdgetraceError
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:

@@ -15,7 +15,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from experiments.paper import (
+from edgetrace.experiments.paper import (
     CONFIGS,
     Config,
     RunResult,
@@ -26,8 +26,8 @@ from experiments.paper import (
     saved_results,
     write_report,
 )
-from services.coordinator.presets import DEFAULT_PRESET, PresetName
-from shared.errors import EdgetraceError
+from edgetrace.services.coordinator.presets import DEFAULT_PRESET, PresetName
+from edgetrace.shared.errors import EdgetraceError
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:

@@ -10,9 +10,9 @@ import sys
 import time
 from pathlib import Path
 
-from experiments import robustness as rb
-from experiments.robustness import PAPER_NOISE_PX, PRESETS, Result
-from shared.errors import EdgetraceError
+from edgetrace.experiments import robustness as rb
+from edgetrace.experiments.robustness import PAPER_NOISE_PX, PRESETS, Result
+from edgetrace.shared.errors import EdgetraceError
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:

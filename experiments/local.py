@@ -9,18 +9,18 @@ from pathlib import Path
 
 import numpy as np
 
-from services.coordinator.driver import ContourFollower, Progress
-from services.coordinator.presets import Policy
-from services.coordinator.record import RunRecord
-from services.coordinator.rig import TapSample
-from services.coordinator.runner import RunOutcome, write_outputs
-from services.model.online import OnlineModel
-from services.pins.extract import TapExtractor
-from shared.errors import HardwareError
-from shared.rig_messages import Pose
-from sim.rig import SimRig
-from sim.sensor import SensorProfile
-from sim.stimuli import Stimulus, load
+from edgetrace.services.coordinator.driver import ContourFollower, Progress
+from edgetrace.services.coordinator.presets import Policy
+from edgetrace.services.coordinator.record import RunRecord
+from edgetrace.services.coordinator.rig import TapSample
+from edgetrace.services.coordinator.runner import RunOutcome, write_outputs
+from edgetrace.services.model.online import OnlineModel
+from edgetrace.services.pins.extract import TapExtractor
+from edgetrace.shared.errors import HardwareError
+from edgetrace.shared.rig_messages import Pose
+from edgetrace.sim.rig import SimRig
+from edgetrace.sim.sensor import SensorProfile
+from edgetrace.sim.stimuli import Stimulus, load
 
 
 class LocalRig:

@@ -26,10 +26,10 @@ from typing import Any
 
 import numpy as np
 
-from experiments.local import LocalRig
-from services.coordinator import geometry as geo
-from shared.errors import ConfigError
-from shared.rig_messages import Pose
+from edgetrace.experiments.local import LocalRig
+from edgetrace.services.coordinator import geometry as geo
+from edgetrace.shared.errors import ConfigError
+from edgetrace.shared.rig_messages import Pose
 
 # Training angles: one line at the reference angle (0°); more lines spread evenly over the test range
 # −45…45° with its ends included, so no test angle is extrapolated in φ. The order (0° first, then
@@ -118,8 +118,8 @@ class EdgeFrame:
 def evaluate(settings: OfflineSettings, *, model_factory: Any = None,
              progress: Any = None) -> list[OfflineRow]:
     """Table I on the simulated rig: one row per number of training lines."""
-    from sim.rig import SimRig
-    from sim.stimuli import load
+    from edgetrace.sim.rig import SimRig
+    from edgetrace.sim.stimuli import load
 
     stimulus = load(settings.stimulus)
     rig = LocalRig(SimRig(stimulus, seed=settings.seed))
@@ -196,7 +196,7 @@ def _add(model: Any, taxels: np.ndarray, r_mm: np.ndarray, labels: str) -> bool:
 
 
 def _online_model() -> Any:
-    from services.model.online import OnlineModel
+    from edgetrace.services.model.online import OnlineModel
 
     return OnlineModel()
 

@@ -19,19 +19,19 @@ from typing import Any
 
 import numpy as np
 
-from experiments.offline import OfflineRow, OfflineSettings, evaluate
-from experiments.paper_targets import (
+from edgetrace.experiments.offline import OfflineRow, OfflineSettings, evaluate
+from edgetrace.experiments.paper_targets import (
     PAPER_CIRCLE_STEPS,
     PAPER_CIRCLE_TAPS,
     PAPER_MAX_MODEL_TAPS,
     PAPER_OTHER,
     PAPER_TABLE_I,
 )
-from services.coordinator import presets
-from services.coordinator.record import RECORD_JSON
-from services.coordinator.runner import METRICS_JSON, PLOT_PNG
-from services.coordinator.scoring import TRACKED_MAX_ERROR_MM
-from shared.errors import EdgetraceError
+from edgetrace.services.coordinator import presets
+from edgetrace.services.coordinator.record import RECORD_JSON
+from edgetrace.services.coordinator.runner import METRICS_JSON, PLOT_PNG
+from edgetrace.services.coordinator.scoring import TRACKED_MAX_ERROR_MM
+from edgetrace.shared.errors import EdgetraceError
 
 OFFLINE_JSON = "offline.json"
 _PNG_END = b"IEND\xaeB`\x82"  # the last chunk of every complete PNG file
@@ -112,7 +112,7 @@ def saved_results(out_root: Path, seeds: int, preset: str,
 
 def run_one(config: Config, seed: int, preset: str, out_root: str) -> RunResult:
     """One online run (top level so worker processes can call it)."""
-    from experiments.local import run_local
+    from edgetrace.experiments.local import run_local
 
     policy = _policy(config, preset)
     out = run_dir(out_root, config, seed)
@@ -150,9 +150,9 @@ def rescore(out_root: Path, seeds: int, configs: Iterable[Config] = CONFIGS,
             ) -> tuple[list[RunResult], list[str]]:
     """RunResults rebuilt from the records saved under ``out_root/runs`` (scored again, plots kept), and
     the runs that have no finished record there ('label seed k')."""
-    from services.coordinator.record import RunRecord
-    from services.coordinator.scoring import score
-    from sim.stimuli import load
+    from edgetrace.services.coordinator.record import RunRecord
+    from edgetrace.services.coordinator.scoring import score
+    from edgetrace.sim.stimuli import load
 
     results, missing = [], []
     for c in configs:

@@ -2,8 +2,8 @@
 shapes nobody tuned the policy on — traced by each preset side by side, scored, and summarised.
 
 A draw fixes the pin jitter (paper-level ≈ 1 px, or twice that) and draws everything else: the TacTip
-(sim.sensor.draw: pin count, camera, distortion, frames, magnitudes, creep, robot error) and the shape
-(sim.shapes: smooth stars and polygons with 60°–160° corners, concave stretches, rounded and soft
+(edgetrace.sim.sensor.draw: pin count, camera, distortion, frames, magnitudes, creep, robot error) and the shape
+(edgetrace.sim.shapes: smooth stars and polygons with 60°–160° corners, concave stretches, rounded and soft
 edges, starts at a vertex, mid-edge or in a concave stretch).
 """
 
@@ -20,10 +20,10 @@ from typing import Any
 
 import numpy as np
 
-from experiments.local import run_local
-from experiments.pool import run_all
-from services.coordinator.presets import PresetName, preset
-from services.coordinator.scoring import Metrics
+from edgetrace.experiments.local import run_local
+from edgetrace.experiments.pool import run_all
+from edgetrace.services.coordinator.presets import PresetName, preset
+from edgetrace.services.coordinator.scoring import Metrics
 
 PAPER_NOISE_PX = 1.0
 WORST_SHOWN = 5
@@ -82,7 +82,7 @@ def draws(count: int, pin_jitter_px: float, first: int = 0, seed: int = 2026) ->
 
 
 def sensor_of(draw: Draw) -> Any:
-    from sim import sensor
+    from edgetrace.sim import sensor
 
     return sensor.draw(draw.sensor_seed, pin_jitter_px=draw.pin_jitter_px)
 
@@ -91,7 +91,7 @@ def run_one(job: tuple[Draw, str, str]) -> Result:
     """One draw with one preset, in this process (top level so worker processes can call it); a run an
     earlier, interrupted benchmark finished (its metrics and plot saved) is read back, not redone."""
     draw, name, out_root = job
-    from sim import shapes
+    from edgetrace.sim import shapes
 
     profile = sensor_of(draw)
     stimulus = shapes.load(draw.shape)

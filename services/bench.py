@@ -15,13 +15,13 @@ import traceback
 from pathlib import Path
 from typing import Any
 
-from shared.bench import Measurement, table
+from edgetrace.shared.bench import Measurement, table
 
 SECTIONS: dict[str, str] = {
-    "bus": "services.bench_bus",
-    "model": "services.model.bench",
-    "sim": "sim.bench",
-    "pins": "experiments.bench_pins",
+    "bus": "edgetrace.services.bench_bus",
+    "model": "edgetrace.services.model.bench",
+    "sim": "edgetrace.sim.bench",
+    "pins": "edgetrace.experiments.bench_pins",
 }
 DEFAULT_OUT = Path("results/bench")
 

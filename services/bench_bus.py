@@ -1,7 +1,7 @@
 """Bench section "bus": a 2.3 KB request/reply (254 float64 taxels in an Array) through a real router,
 beside the same handler called in-process (the baseline) and with msgpack encode/decode but no network.
 
-    python -m services.bench_bus      # the echo server this section starts as a separate process
+    python -m edgetrace.services.bench_bus      # the echo server this section starts as a separate process
 """
 
 from __future__ import annotations
@@ -12,15 +12,15 @@ import sys
 
 import numpy as np
 
-from shared import keys
-from shared.bench import Measurement, summarise, time_calls
-from shared.bench_messages import TaxelsEcho
-from shared.bus import Bus, BusConfig
-from shared.messages import Array, decode, encode
-from shared.process import stop_all
-from shared.rig_messages import N_TAXELS
-from shared.router import free_port
-from shared.service import run_service
+from edgetrace.shared import keys
+from edgetrace.shared.bench import Measurement, summarise, time_calls
+from edgetrace.shared.bench_messages import TaxelsEcho
+from edgetrace.shared.bus import Bus, BusConfig
+from edgetrace.shared.messages import Array, decode, encode
+from edgetrace.shared.process import stop_all
+from edgetrace.shared.rig_messages import N_TAXELS
+from edgetrace.shared.router import free_port
+from edgetrace.shared.service import run_service
 
 SECTION = "bus"
 SERVICE = "bench-echo"
@@ -60,12 +60,12 @@ def _through_router(req: TaxelsEcho, n: int) -> np.ndarray:
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     env = {"EDGETRACE_ZENOH_CONNECT": endpoint, "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1"}
     router = subprocess.Popen(
-        [sys.executable, "-m", "shared.router", "--listen", endpoint],
+        [sys.executable, "-m", "edgetrace.shared.router", "--listen", endpoint],
         stdout=subprocess.DEVNULL,
         stderr=subprocess.DEVNULL,
     )
     server = subprocess.Popen(
-        [sys.executable, "-m", "services.bench_bus"],
+        [sys.executable, "-m", "edgetrace.services.bench_bus"],
         env={**os.environ, **env},
         stdout=subprocess.DEVNULL,
         stderr=subprocess.DEVNULL,

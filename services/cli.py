@@ -13,19 +13,19 @@ from importlib import metadata
 from typing import NoReturn
 
 COMMANDS: dict[str, tuple[str, str]] = {
-    "up": ("services.launcher.cli_up", "start the local stack from compose.yaml (no Docker needed)"),
-    "down": ("services.launcher.cli_down", "stop a local stack started by 'edgetrace up'"),
-    "secure": ("services.launcher.secure", "make the certificates, passwords and configs of a secure bus"),
-    "bench": ("services.bench", "run the benchmarks; write DIR/bench.json"),
-    "model": ("services.model.cli", "query a model server: list, info, predict, export, import, reset"),
-    "run": ("services.coordinator.cli_run", "trace one contour on a stack's rig, end to end"),
-    "offline": ("experiments.cli_offline", "the paper's offline test (Table I)"),
-    "paper": ("experiments.cli_paper", "every experiment of the paper beside its figures"),
-    "robustness": ("experiments.cli_robustness", "the policy on random sensors and shapes, both presets"),
-    "view": ("services.observe.cli", "serve a rig's runs live in Foxglove and/or record them to MCAP"),
-    "replay": ("services.observe.cli_replay", "re-extract a recording's taxels and re-run its model offline"),
-    "schema": ("services.cli_schema", "regenerate docs/schema/*.json and docs/protocol.md's tables"),
-    "status": ("services.cli_status", "list the local stacks, and every service live on the bus by rig"),
+    "up": ("edgetrace.services.launcher.cli_up", "start the local stack from compose.yaml (no Docker needed)"),
+    "down": ("edgetrace.services.launcher.cli_down", "stop a local stack started by 'edgetrace up'"),
+    "secure": ("edgetrace.services.launcher.secure", "make the certificates, passwords and configs of a secure bus"),
+    "bench": ("edgetrace.services.bench", "run the benchmarks; write DIR/bench.json"),
+    "model": ("edgetrace.services.model.cli", "query a model server: list, info, predict, export, import, reset"),
+    "run": ("edgetrace.services.coordinator.cli_run", "trace one contour on a stack's rig, end to end"),
+    "offline": ("edgetrace.experiments.cli_offline", "the paper's offline test (Table I)"),
+    "paper": ("edgetrace.experiments.cli_paper", "every experiment of the paper beside its figures"),
+    "robustness": ("edgetrace.experiments.cli_robustness", "the policy on random sensors and shapes, both presets"),
+    "view": ("edgetrace.services.observe.cli", "serve a rig's runs live in Foxglove and/or record them to MCAP"),
+    "replay": ("edgetrace.services.observe.cli_replay", "re-extract a recording's taxels and re-run its model offline"),
+    "schema": ("edgetrace.services.cli_schema", "regenerate docs/schema/*.json and docs/protocol.md's tables"),
+    "status": ("edgetrace.services.cli_status", "list the local stacks, and every service live on the bus by rig"),
 }
 
 

@@ -7,8 +7,8 @@ import argparse
 import sys
 from pathlib import Path
 
-from shared import schema
-from shared.errors import EdgetraceError
+from edgetrace.shared import schema
+from edgetrace.shared.errors import EdgetraceError
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:

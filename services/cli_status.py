@@ -12,10 +12,10 @@ import argparse
 import os
 import sys
 
-from services.launcher.cli_status import running_stacks, stacks_table
-from shared.bus import Bus, BusConfig
-from shared.errors import EdgetraceError
-from shared.keys import NO_RIG, AliveKey
+from edgetrace.services.launcher.cli_status import running_stacks, stacks_table
+from edgetrace.shared.bus import Bus, BusConfig
+from edgetrace.shared.errors import EdgetraceError
+from edgetrace.shared.keys import NO_RIG, AliveKey
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:

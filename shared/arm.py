@@ -1,7 +1,7 @@
 """The arm interface every rig backend implements (the ABB IRB120 in services/arm, the simulated rig in
 sim/): planar work-frame poses with θ unwrapped, taps pressed to a depth fixed in the work frame, whole-turn
 unwinds, and a latch that holds every motion after a stop or a hardware error until it is cleared.
-One file per backend; ``shared.arm_server`` serves any of them on the rig's arm keys."""
+One file per backend; ``edgetrace.shared.arm_server`` serves any of them on the rig's arm keys."""
 
 from __future__ import annotations
 
@@ -12,8 +12,8 @@ from contextlib import contextmanager
 from dataclasses import dataclass
 from typing import Self
 
-from shared.errors import EdgetraceError, HardwareError, SafetyError
-from shared.rig_messages import Pose
+from edgetrace.shared.errors import EdgetraceError, HardwareError, SafetyError
+from edgetrace.shared.rig_messages import Pose
 
 OnPress = Callable[[Pose], int]
 """Called by a tap once the arm is above the pose and about to press; returns the tap's id."""

@@ -2,7 +2,7 @@
 events from any Arm backend, so the ABB bridge and the sim service answer with the same keys, messages and
 errors.
 
-The rig lease (``shared.lease``) is arbitrated here: while it is held, move, tap, unwind and clear need its
+The rig lease (``edgetrace.shared.lease``) is arbitrated here: while it is held, move, tap, unwind and clear need its
 lease_id (Conflict naming the holder otherwise); stop and pose are served to anyone. A hardware error
 during a motion latches in the arm: every motion is refused (``unsafe``, field ``fault``) until clear.
 
@@ -20,13 +20,13 @@ import threading
 import time
 from collections.abc import Callable
 
-from shared import keys
-from shared.arm import Arm
-from shared.bus import READ_CONCURRENCY, Bus
-from shared.errors import EdgetraceError, HardwareError
-from shared.lease import LeaseTable
-from shared.messages import Message
-from shared.rig_messages import (
+from edgetrace.shared import keys
+from edgetrace.shared.arm import Arm
+from edgetrace.shared.bus import READ_CONCURRENCY, Bus
+from edgetrace.shared.errors import EdgetraceError, HardwareError
+from edgetrace.shared.lease import LeaseTable
+from edgetrace.shared.messages import Message
+from edgetrace.shared.rig_messages import (
     ClearRequest,
     Empty,
     LeaseReply,

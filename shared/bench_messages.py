@@ -2,8 +2,8 @@
 
 from __future__ import annotations
 
-from shared.messages import Array, Message, finite_array
-from shared.rig_messages import N_TAXELS
+from edgetrace.shared.messages import Array, Message, finite_array
+from edgetrace.shared.rig_messages import N_TAXELS
 
 
 class TaxelsEcho(Message):

@@ -7,7 +7,7 @@ is bounded (DEFAULT_MAX_BYTES unless the queryable says otherwise) and so is the
 at once (READ_CONCURRENCY, WRITE_CONCURRENCY), so a stray or malicious client gets an error reply, not
 a side effect, an allocation or a queue without end.
 
-Zenoh errors are translated into shared.errors at this boundary. Sessions must be closed (an open
+Zenoh errors are translated into edgetrace.shared.errors at this boundary. Sessions must be closed (an open
 one hangs the interpreter at exit): use ``Bus`` as a context manager, or ``run_service``.
 """
 
@@ -26,9 +26,9 @@ from typing import Any, Literal, TypeVar
 
 import zenoh
 
-from shared import keys
-from shared.config import from_env, rig_name
-from shared.errors import (
+from edgetrace.shared import keys
+from edgetrace.shared.config import from_env, rig_name
+from edgetrace.shared.errors import (
     BusError,
     ConfigError,
     Conflict,
@@ -38,7 +38,7 @@ from shared.errors import (
     RemoteError,
     RequestTimeout,
 )
-from shared.messages import ErrorReply, Message, check_size, decode, encode
+from edgetrace.shared.messages import ErrorReply, Message, check_size, decode, encode
 
 log = logging.getLogger(__name__)
 R = TypeVar("R", bound=Message)
@@ -181,7 +181,7 @@ def default_instance() -> str:
 
 def token_rig(service: str, rig: str | None = None) -> str | None:
     """The rig of ``service``'s liveliness token: ``rig`` if given; else EDGETRACE_RIG (the rig the process
-    serves, as its keys use) for the rig services of shared.keys.RIG_SERVICES, and none for the others."""
+    serves, as its keys use) for the rig services of edgetrace.shared.keys.RIG_SERVICES, and none for the others."""
     if rig is not None:
         return rig
     return rig_name() if service in keys.RIG_SERVICES else None

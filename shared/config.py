@@ -12,7 +12,7 @@ import types
 from collections.abc import Mapping
 from typing import Any, Literal, TypeVar, Union, get_args, get_origin, get_type_hints
 
-from shared.errors import ConfigError
+from edgetrace.shared.errors import ConfigError
 
 T = TypeVar("T")
 
@@ -67,7 +67,7 @@ def _parse(text: str, hint: Any, var: str) -> Any:
 
 def rig_name(env: Mapping[str, str] | None = None) -> str:
     """The rig this process serves or drives (``EDGETRACE_RIG``, default ``sim``)."""
-    from shared.keys import check_name
+    from edgetrace.shared.keys import check_name
 
     env = os.environ if env is None else env
     return check_name(env.get("EDGETRACE_RIG", "sim"), "EDGETRACE_RIG")

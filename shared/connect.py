@@ -7,8 +7,8 @@ from __future__ import annotations
 import argparse
 import os
 
-from shared.bus import Bus, BusConfig
-from shared.errors import BusError, ConfigError
+from edgetrace.shared.bus import Bus, BusConfig
+from edgetrace.shared.errors import BusError, ConfigError
 
 DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
 """Where ``make up`` / ``edgetrace up`` and compose put the router by default."""

@@ -13,9 +13,9 @@ from typing import Any, Literal
 
 import msgspec
 
-from shared.errors import InvalidName
-from shared.keys import check_name
-from shared.messages import Message
+from edgetrace.shared.errors import InvalidName
+from edgetrace.shared.keys import check_name
+from edgetrace.shared.messages import Message
 
 RECORD_FILES = ("run.json", "taps.npz", "metrics.json", "run.png")
 """The files of a run record, as ``RunReply.files`` carries them."""

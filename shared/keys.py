@@ -31,7 +31,7 @@ import re
 from dataclasses import dataclass
 from enum import StrEnum
 
-from shared.errors import InvalidName
+from edgetrace.shared.errors import InvalidName
 
 PREFIX = "edgetrace/@v1"
 _NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.\-]{0,63}$")

@@ -1,6 +1,6 @@
 """The rig lease: one run drives a rig at a time, whoever starts it (the coordinator service or the CLI).
 
-The arm server (``shared.arm_server``, both backends) holds at most one lease per rig. A holder acquires it
+The arm server (``edgetrace.shared.arm_server``, both backends) holds at most one lease per rig. A holder acquires it
 with a name for people and the key of its own liveliness token; while it is held every move, tap, unwind
 and clear must carry its ``lease_id``, and a second acquire is refused at once (Conflict naming the
 holder). Stop is always accepted from anyone. The lease ends on release, or when the holder's token goes
@@ -23,10 +23,10 @@ from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
 
-from shared import keys
-from shared.bus import Bus
-from shared.errors import BusError, Conflict, NotFound
-from shared.rig_messages import LeaseReply, LeaseRequest, ReleaseRequest
+from edgetrace.shared import keys
+from edgetrace.shared.bus import Bus
+from edgetrace.shared.errors import BusError, Conflict, NotFound
+from edgetrace.shared.rig_messages import LeaseReply, LeaseRequest, ReleaseRequest
 
 log = logging.getLogger(__name__)
 

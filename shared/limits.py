@@ -11,7 +11,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 
-from shared.errors import SafetyError
+from edgetrace.shared.errors import SafetyError
 
 TAP_DEPTH_MM = (0.0, 10.0)
 """A tap presses more than 0 and at most 10 mm (open below, closed above)."""

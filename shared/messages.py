@@ -22,7 +22,7 @@ from typing import Annotated, Any, TypeVar
 import msgspec
 import numpy as np
 
-from shared.errors import MessageError
+from edgetrace.shared.errors import MessageError
 
 SCHEMA_VERSION = 1
 _DTYPES = ("float64", "float32", "uint8", "uint16", "int32", "int64", "bool")

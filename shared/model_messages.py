@@ -13,7 +13,7 @@ import math
 import msgspec
 import numpy as np
 
-from shared.messages import Array, Message, check_finite, finite_array
+from edgetrace.shared.messages import Array, Message, check_finite, finite_array
 
 DOCUMENT_FORMAT = "edgetrace-gplvm"
 DOCUMENT_VERSION = 1

@@ -10,11 +10,11 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Literal
 
-from shared import keys
-from shared.bench_messages import TaxelsEcho
-from shared.coordinator_messages import RunProgress, RunReply, RunRequest, RunStatus
-from shared.messages import ErrorReply, Message
-from shared.model_messages import (
+from edgetrace.shared import keys
+from edgetrace.shared.bench_messages import TaxelsEcho
+from edgetrace.shared.coordinator_messages import RunProgress, RunReply, RunRequest, RunStatus
+from edgetrace.shared.messages import ErrorReply, Message
+from edgetrace.shared.model_messages import (
     AddLineRequest,
     ExportReply,
     ImportRequest,
@@ -31,7 +31,7 @@ from shared.model_messages import (
     ResetReply,
     SetReferenceRequest,
 )
-from shared.rig_messages import (
+from edgetrace.shared.rig_messages import (
     ClearRequest,
     Empty,
     Frame,
@@ -50,16 +50,16 @@ from shared.rig_messages import (
     Truth,
     UnwindRequest,
 )
-from shared.run_events import RunEvent
-from shared.sim_messages import SetStimulus
+from edgetrace.shared.run_events import RunEvent
+from edgetrace.shared.sim_messages import SetStimulus
 
 Kind = Literal["queryable", "publication", "liveliness"]
 
-ARM = "sim (`python -m sim`) or ABB bridge (`python -m services.arm`)"
-MODEL = "model server (`python -m services.model`)"
-PINS = "pins (`python -m services.pins`)"
-SIM = "sim (`python -m sim`)"
-COORDINATOR = "coordinator (`python -m services.coordinator`)"
+ARM = "sim (`python -m edgetrace.sim`) or ABB bridge (`python -m edgetrace.services.arm`)"
+MODEL = "model server (`python -m edgetrace.services.model`)"
+PINS = "pins (`python -m edgetrace.services.pins`)"
+SIM = "sim (`python -m edgetrace.sim`)"
+COORDINATOR = "coordinator (`python -m edgetrace.services.coordinator`)"
 MODEL_KEY = ("invalid_name", "the name segment is not a valid name, or is a wildcard")
 MODEL_NAME = ("not_found", "no model of that name (set_reference or import creates one)")
 MODEL_FILE = ("conflict", "the model's store file failed to load at start (the message names the file)")
@@ -69,7 +69,7 @@ MODEL_FILE = ("conflict", "the model's store file failed to load at start (the m
 class Endpoint:
     """One key expression of the protocol.
 
-    ``builder`` is the shared.keys function that builds it and ``fixed`` its arguments that are constant
+    ``builder`` is the edgetrace.shared.keys function that builds it and ``fixed`` its arguments that are constant
     here (an operation); the others are the key's variable segments. ``reply`` is what a publication
     carries. ``keyed`` says what the server reads from the query's key ("model", "tap"): the key must
     name exactly one, so a wildcard there is refused. ``errors`` are (code, when) beyond a malformed request.
@@ -218,7 +218,7 @@ ENDPOINTS: tuple[Endpoint, ...] = (
            "deletes the model and its store file"),
     Endpoint(keys.models_list, "queryable", MODEL, "every model the server holds, and store files it could "
              "not load", Empty, ModelList),
-    Endpoint(keys.bench, "queryable", "`edgetrace bench` (`python -m services.bench_bus`, only while the "
+    Endpoint(keys.bench, "queryable", "`edgetrace bench` (`python -m edgetrace.services.bench_bus`, only while the "
              "bench runs)", "echo 254 taxels back negated (bus round-trip benchmark)", TaxelsEcho, TaxelsEcho,
              fixed={"name": "echo"}),
     Endpoint(keys.alive, "liveliness", "every service, under its rig and service name", "liveliness token: "

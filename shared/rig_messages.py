@@ -9,10 +9,10 @@ from typing import Any, Literal
 import msgspec
 import numpy as np
 
-from shared import keys
-from shared.errors import EdgetraceError
-from shared.limits import check_tap_depth, check_unwind_turns
-from shared.messages import Array, Message, check_finite, finite_array
+from edgetrace.shared import keys
+from edgetrace.shared.errors import EdgetraceError
+from edgetrace.shared.limits import check_tap_depth, check_unwind_turns
+from edgetrace.shared.messages import Array, Message, check_finite, finite_array
 
 # The pin count is not part of the protocol: a sensor has P pins (127 on the paper's TacTip, 331 on the
 # larger one, any centred hexagonal number) and its taxels are 2 × P numbers (see ``taxels_array``). These

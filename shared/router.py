@@ -1,8 +1,8 @@
 """A zenoh router in a Python process (zenohd is not on PyPI): what the local launcher and the tests run
 in place of compose's eclipse/zenoh container. Listens on loopback unless told otherwise.
 
-    python -m shared.router --listen tcp/127.0.0.1:7447
-    python -m shared.router --config DIR/router/router.json5 --listen tls/127.0.0.1:7447
+    python -m edgetrace.shared.router --listen tcp/127.0.0.1:7447
+    python -m edgetrace.shared.router --config DIR/router/router.json5 --listen tls/127.0.0.1:7447
 
 ``--config`` is a zenoh configuration file (TLS, user/password, access control; see deploy/zenoh/);
 ``--listen`` overrides its listen endpoints.
@@ -19,9 +19,9 @@ import sys
 import threading
 from pathlib import Path
 
-from shared.bus import Bus, BusConfig
-from shared.errors import EdgetraceError
-from shared.service import setup_logging
+from edgetrace.shared.bus import Bus, BusConfig
+from edgetrace.shared.errors import EdgetraceError
+from edgetrace.shared.service import setup_logging
 
 log = logging.getLogger(__name__)
 DEFAULT_LISTEN = "tcp/127.0.0.1:7447"

@@ -13,8 +13,8 @@ from typing import Any
 
 import msgspec
 
-from shared.messages import Array, Message
-from shared.rig_messages import Pose
+from edgetrace.shared.messages import Array, Message
+from edgetrace.shared.rig_messages import Pose
 
 KINDS = ("start", "tap", "prediction", "line", "edge", "phase", "end")
 

@@ -14,9 +14,9 @@ from typing import Any
 import msgspec
 import msgspec.inspect as mi
 
-from shared import errors
-from shared.messages import Message
-from shared.protocol import ENDPOINTS, SELECTORS, Endpoint, message_types
+from edgetrace.shared import errors
+from edgetrace.shared.messages import Message
+from edgetrace.shared.protocol import ENDPOINTS, SELECTORS, Endpoint, message_types
 
 DIALECT = "https://json-schema.org/draft/2020-12/schema"
 SCHEMA_DIR = Path("docs/schema")

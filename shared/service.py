@@ -16,7 +16,7 @@ import threading
 from collections.abc import Callable
 from typing import Any
 
-from shared.bus import Bus, BusConfig, alive_key, default_instance
+from edgetrace.shared.bus import Bus, BusConfig, alive_key, default_instance
 
 log = logging.getLogger(__name__)
 
@@ -47,7 +47,7 @@ def instance_name() -> str:
 
 def token_key(service: str) -> str:
     """The liveliness key ``run_service`` announces for ``service`` in this process: under EDGETRACE_RIG
-    for a rig service (shared.keys.RIG_SERVICES), rig-less for the others."""
+    for a rig service (edgetrace.shared.keys.RIG_SERVICES), rig-less for the others."""
     return alive_key(service, instance_name())
 
 

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from shared.messages import Message
+from edgetrace.shared.messages import Message
 
 MAX_SPEC_CHARS = 1_000_000
 SET_STIMULUS_MAX_BYTES = 4 * MAX_SPEC_CHARS + 4096

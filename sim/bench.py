@@ -13,13 +13,13 @@ from pathlib import Path
 
 import numpy as np
 
-from shared import keys
-from shared.bench import Measurement, summarise, time_calls
-from shared.bus import Bus, BusConfig
-from shared.process import stop_all
-from shared.rig_messages import Frame, Pose, TapReply, TapRequest
-from shared.router import free_port
-from sim.rig import SimRig
+from edgetrace.shared import keys
+from edgetrace.shared.bench import Measurement, summarise, time_calls
+from edgetrace.shared.bus import Bus, BusConfig
+from edgetrace.shared.process import stop_all
+from edgetrace.shared.rig_messages import Frame, Pose, TapReply, TapRequest
+from edgetrace.shared.router import free_port
+from edgetrace.sim.rig import SimRig
 
 SECTION = "sim"
 ROOT = Path(__file__).resolve().parent.parent
@@ -69,7 +69,7 @@ def through_service(quick: bool) -> list[Measurement]:
         "EDGETRACE_ZENOH_CONNECT": endpoint,
         "EDGETRACE_RIG": "bench",
     }
-    procs = [_spawn(["-m", "shared.router", "--listen", endpoint], env)]
+    procs = [_spawn(["-m", "edgetrace.shared.router", "--listen", endpoint], env)]
     try:
         config = BusConfig(connect=(endpoint,), connect_timeout_s=30.0)
         deadline = time.monotonic() + 30
@@ -82,7 +82,7 @@ def through_service(quick: bool) -> list[Measurement]:
                     raise
                 time.sleep(0.2)
         with bus:
-            procs.append(_spawn(["-m", "sim"], env))
+            procs.append(_spawn(["-m", "edgetrace.sim"], env))
             bus.wait_alive(["sim"], timeout_s=60)
             received = [0]
             lock = threading.Lock()

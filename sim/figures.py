@@ -1,4 +1,4 @@
-"""``python -m sim.figures [OUT]``: the README figure docs/img/sim-taps.png — the peak frame of an on-edge
+"""``python -m edgetrace.sim.figures [OUT]``: the README figure docs/img/sim-taps.png — the peak frame of an on-edge
 and an off-edge tap on the circle, with each pin's displacement from the tap's first frame as arrows."""
 
 from __future__ import annotations
@@ -12,8 +12,8 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 
-from shared.rig_messages import Pose
-from sim.rig import SimRig, SimTap
+from edgetrace.shared.rig_messages import Pose
+from edgetrace.sim.rig import SimRig, SimTap
 
 DEFAULT_OUT = Path(__file__).resolve().parent.parent / "docs" / "img" / "sim-taps.png"
 ARROW_GAIN = 3.0

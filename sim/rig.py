@@ -6,7 +6,7 @@
 
 A tap starts ``clearance_mm`` above the highest top (frame 0 is out of contact), presses to
 ``depth_mm`` below z = 0 (the stimulus top at the start point, fixed in the work frame) and comes back.
-The sensor is a ``sim.sensor.SensorProfile`` (pins, image, noise, magnitudes, skin memory, robot error).
+The sensor is a ``edgetrace.sim.sensor.SensorProfile`` (pins, image, noise, magnitudes, skin memory, robot error).
 Noise, all drawn from the seed: robot position and angle, tap depth, per-pin jitter, camera noise, and
 with profiles that have them, whole-frame shake and the neutral's creep.
 """
@@ -22,18 +22,18 @@ from typing import Any
 
 import numpy as np
 
-from shared.config import from_env
-from shared.errors import ConfigError, SafetyError
-from shared.limits import TAP_DEPTH_TEXT, check_tap_depth, is_tap_depth
-from shared.messages import Array
-from shared.rig_messages import Pose, Truth
-from sim import stimuli
-from sim.camera import Camera, Optics
-from sim.sensor import MIN_SPACING_PX, REFERENCE_RINGS, SensorProfile
-from sim.sensor import profile as named_profile
-from sim.stimuli import Stimulus
-from sim.tactip import Mechanics, TacTip
-from sim.world import World
+from edgetrace.shared.config import from_env
+from edgetrace.shared.errors import ConfigError, SafetyError
+from edgetrace.shared.limits import TAP_DEPTH_TEXT, check_tap_depth, is_tap_depth
+from edgetrace.shared.messages import Array
+from edgetrace.shared.rig_messages import Pose, Truth
+from edgetrace.sim import stimuli
+from edgetrace.sim.camera import Camera, Optics
+from edgetrace.sim.sensor import MIN_SPACING_PX, REFERENCE_RINGS, SensorProfile
+from edgetrace.sim.sensor import profile as named_profile
+from edgetrace.sim.stimuli import Stimulus
+from edgetrace.sim.tactip import Mechanics, TacTip
+from edgetrace.sim.world import World
 
 ENV_PREFIX = "EDGETRACE_SIM_"
 WORKSPACE_MM = ((-150.0, 150.0), (-150.0, 150.0))
@@ -45,7 +45,7 @@ class SimSettings:
     """Everything tunable about the sim (env ``EDGETRACE_SIM_<FIELD>``); ``noise_scale`` scales all noise.
 
     ``sensor`` picks the sensor: ``default`` is today's, built from the fields below (width … gel_push_mm);
-    a named profile (sim.sensor.PROFILES) or ``random:SEED`` replaces those sensor fields with its own,
+    a named profile (edgetrace.sim.sensor.PROFILES) or ``random:SEED`` replaces those sensor fields with its own,
     except that noise_scale, grid_mm and the mechanics' base lengths (which its magnitudes multiply) apply."""
 
     stimulus: str = "circle"
@@ -182,7 +182,7 @@ def build_camera(settings: SimSettings, profile: SensorProfile, tips_rest: np.nd
 class SimRig:
     """The simulated TacTip on a kinematic arm over one stimulus; every random draw comes from ``seed``.
 
-    ``sensor`` (a spec for sim.sensor.profile, or a SensorProfile) overrides ``settings.sensor``."""
+    ``sensor`` (a spec for edgetrace.sim.sensor.profile, or a SensorProfile) overrides ``settings.sensor``."""
 
     def __init__(
         self, stimulus: str | Path | Stimulus | None, *, seed: int = 0, settings: SimSettings | None = None,

@@ -19,10 +19,10 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from shared.errors import ConfigError
+from edgetrace.shared.errors import ConfigError
 
 if TYPE_CHECKING:
-    from sim.rig import SimSettings
+    from edgetrace.sim.rig import SimSettings
 
 RANDOM_PREFIX = "random:"
 REFERENCE_RINGS = 6  # the paper's 127-pin tip: stalks and gel bounds scale with the spacing 6 / rings
@@ -261,8 +261,8 @@ def draw(seed: int, pin_jitter_px: float | None = None) -> SensorProfile:
 
 def min_spacing_px(rings: int, size_px: int, distortion: float) -> float:
     """Smallest distance (px) between neighbouring pins at rest on a square ``size_px`` image."""
-    from sim.camera import Camera, Optics
-    from sim.tactip import Mechanics, TacTip
+    from edgetrace.sim.camera import Camera, Optics
+    from edgetrace.sim.tactip import Mechanics, TacTip
 
     tips = TacTip.rest_tips(Mechanics(rings=rings, stalk_mm=3.0 * REFERENCE_RINGS / rings))
     optics = Optics(width=size_px, height=size_px, distortion=distortion)
@@ -277,7 +277,7 @@ def profile(spec: str | SensorProfile | None, settings: SimSettings | None = Non
     key = "default" if spec is None else str(spec).strip()
     if key == "default":
         if settings is None:
-            from sim.rig import SimSettings
+            from edgetrace.sim.rig import SimSettings
 
             settings = SimSettings()
         return SensorProfile.from_settings(settings)

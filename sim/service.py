@@ -6,12 +6,12 @@
     camera/frames  every Frame of a tap, lossless, between its start and end events
     sim/truth      Empty → Truth          sim/stimulus  SetStimulus → Truth (stimulus, seed, sensor)
 
-The sensor is ``EDGETRACE_SIM_SENSOR`` (default, random:SEED or a named profile; sim.sensor) until a
+The sensor is ``EDGETRACE_SIM_SENSOR`` (default, random:SEED or a named profile; edgetrace.sim.sensor) until a
 SetStimulus names another; Truth carries the sensor profile in force, so a run records its sensor.
 
-Move, tap, stop, clear and stimulus act only on an explicit request sent to their exact key (shared.bus).
+Move, tap, stop, clear and stimulus act only on an explicit request sent to their exact key (edgetrace.shared.bus).
 
-The arm keys are shared.arm_server's over a SimArm (the ABB bridge serves the same over an AbbArm);
+The arm keys are edgetrace.shared.arm_server's over a SimArm (the ABB bridge serves the same over an AbbArm);
 requests are served one at a time (a lock around the rig); a stop takes effect at once for every later
 motion, until clear.
 """
@@ -21,20 +21,20 @@ from __future__ import annotations
 import logging
 from collections.abc import Callable
 
-from shared import keys
-from shared.arm_server import ArmServer
-from shared.bus import Bus
-from shared.config import rig_name
-from shared.errors import ConfigError
-from shared.rig_messages import (
+from edgetrace.shared import keys
+from edgetrace.shared.arm_server import ArmServer
+from edgetrace.shared.bus import Bus
+from edgetrace.shared.config import rig_name
+from edgetrace.shared.errors import ConfigError
+from edgetrace.shared.rig_messages import (
     Empty,
     Truth,
 )
-from shared.sim_messages import SET_STIMULUS_MAX_BYTES, SetStimulus
-from sim import shapes, stimuli
-from sim.rig import SimRig, SimSettings, sensor_profile
-from sim.sim_arm import SimArm
-from sim.stimuli import Stimulus
+from edgetrace.shared.sim_messages import SET_STIMULUS_MAX_BYTES, SetStimulus
+from edgetrace.sim import shapes, stimuli
+from edgetrace.sim.rig import SimRig, SimSettings, sensor_profile
+from edgetrace.sim.sim_arm import SimArm
+from edgetrace.sim.stimuli import Stimulus
 
 log = logging.getLogger(__name__)
 
@@ -96,7 +96,7 @@ class SimService:
 
 
 def setup(bus: Bus) -> Callable[[], None]:
-    """Declare the sim service on ``bus`` (run by ``python -m sim``); returns its closer."""
+    """Declare the sim service on ``bus`` (run by ``python -m edgetrace.sim``); returns its closer."""
     service = SimService(bus, rig_name(), SimSettings.from_env())
     log.info("sim serving rig %r with stimulus %s", service.rig_name, service.settings.stimulus)
     return service.close

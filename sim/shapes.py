@@ -6,7 +6,7 @@
     shape:SEED     one or the other, chosen by the seed
     …@vertex, …@mid, …@concave   force the kind of start (else the seed picks one the shape has)
 
-Every draw is checked: a simple counter-clockwise outline (sim.stimuli.check_outline), within the sim's
+Every draw is checked: a simple counter-clockwise outline (edgetrace.sim.stimuli.check_outline), within the sim's
 workspace with room for the sensor round it, edges of at least 15 mm (three 5 mm steps), a concave
 curvature radius of at least 8 mm, and a perimeter of 150–650 mm (30–130 steps of 5 mm). Edge radius
 0–3 mm, height 5–30 mm, compliance 0–0.8. ``Stimulus.info`` (and the sim's Truth) records the draw.
@@ -18,8 +18,8 @@ import re
 
 import numpy as np
 
-from shared.errors import ConfigError
-from sim.stimuli import Stimulus, _make, check_outline
+from edgetrace.shared.errors import ConfigError
+from edgetrace.sim.stimuli import Stimulus, _make, check_outline
 
 SPEC = re.compile(r"^(?P<kind>star|polygon|shape):(?P<seed>\d{1,18})(?:@(?P<start>vertex|mid|concave))?$")
 STARTS = ("vertex", "mid", "concave")

@@ -12,8 +12,8 @@ import threading
 import time
 from collections.abc import Callable
 
-from shared.arm import Arm, OnPress, Tapped
-from shared.limits import (
+from edgetrace.shared.arm import Arm, OnPress, Tapped
+from edgetrace.shared.limits import (
     MAX_ROTATION_DEG,
     MAX_TOTAL_ROTATION_DEG,
     check_rotation,
@@ -21,9 +21,9 @@ from shared.limits import (
     check_unwind_turns,
     unwind_angles,
 )
-from shared.messages import Array, Message
-from shared.rig_messages import Frame, Pose
-from sim.rig import SimRig, check_pose
+from edgetrace.shared.messages import Array, Message
+from edgetrace.shared.rig_messages import Frame, Pose
+from edgetrace.sim.rig import SimRig, check_pose
 
 
 class SimArm(Arm):

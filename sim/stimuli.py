@@ -15,7 +15,7 @@ at ``default_start``: the middle of the longest stretch that is nearly straight 
 (turning by less than 10°), so never at a sharp vertex — mid-way along a triangle's longest side, a
 rounded square's side; on an outline curved everywhere (a small disc), its least curved point.
 
-Procedural stimuli (``sim.shapes``) load by name too: ``star:SEED``, ``polygon:SEED``, ``shape:SEED``.
+Procedural stimuli (``edgetrace.sim.shapes``) load by name too: ``star:SEED``, ``polygon:SEED``, ``shape:SEED``.
 """
 
 from __future__ import annotations
@@ -29,8 +29,8 @@ from typing import Any
 
 import numpy as np
 
-from shared.errors import ConfigError
-from shared.keys import check_name
+from edgetrace.shared.errors import ConfigError
+from edgetrace.shared.keys import check_name
 
 # top height (mm, work frame) of the stimulus at native points ``xy`` whose inside distance is ``sd``
 TopFunction = Callable[[np.ndarray, np.ndarray], np.ndarray]
@@ -433,8 +433,8 @@ def from_json(text: str, source: str = "stimulus") -> Stimulus:
 
 def load(name_or_path: str | Path) -> Stimulus:
     """A built-in stimulus by name (circle, flower, foam_brick, banana), a procedural one (``star:SEED``,
-    ``polygon:SEED``, ``shape:SEED``; see sim.shapes) or a user JSON file by path."""
-    from sim import shapes
+    ``polygon:SEED``, ``shape:SEED``; see edgetrace.sim.shapes) or a user JSON file by path."""
+    from edgetrace.sim import shapes
 
     key = str(name_or_path)
     if key in BUILT_IN:

@@ -26,7 +26,7 @@ import math
 import cv2
 import numpy as np
 
-from sim.world import World
+from edgetrace.sim.world import World
 
 
 @dataclasses.dataclass(frozen=True)

@@ -17,8 +17,8 @@ import pybullet
 from matplotlib.path import Path as PolyPath
 from scipy.spatial import cKDTree
 
-from shared.errors import HardwareError
-from sim.stimuli import Stimulus
+from edgetrace.shared.errors import HardwareError
+from edgetrace.sim.stimuli import Stimulus
 
 log = logging.getLogger(__name__)
 

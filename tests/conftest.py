@@ -11,10 +11,10 @@ from pathlib import Path
 
 import pytest
 
-from shared.bus import Bus, BusConfig
-from shared.config import rig_name
-from shared.process import stop
-from shared.router import free_port
+from edgetrace.shared.bus import Bus, BusConfig
+from edgetrace.shared.config import rig_name
+from edgetrace.shared.process import stop
+from edgetrace.shared.router import free_port
 
 ROOT = Path(__file__).resolve().parent.parent
 ONE_THREAD = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
@@ -67,7 +67,7 @@ def edgetrace_home(tmp_path_factory: pytest.TempPathFactory, monkeypatch: pytest
 def router() -> Iterator[Router]:
     """A Python zenoh router on a free loopback port, and cleanup of every process spawned through it."""
     endpoint = f"tcp/127.0.0.1:{free_port()}"
-    proc = subprocess.Popen([sys.executable, "-m", "shared.router", "--listen", endpoint], cwd=ROOT)
+    proc = subprocess.Popen([sys.executable, "-m", "edgetrace.shared.router", "--listen", endpoint], cwd=ROOT)
     r = Router(endpoint, proc)
     try:
         with Bus(r.config) as bus:

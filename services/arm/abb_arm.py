@@ -19,15 +19,15 @@ import threading
 import time
 from dataclasses import dataclass
 
-from services.arm import frames
-from services.arm.abb_client import AbbClient
-from services.arm.abb_protocol import CartesianPose, Zone
-from services.arm.errors import ConnectionLost, ControllerUnreachable
-from services.arm.settings import ArmSettings
-from shared.arm import Arm, OnPress, Tapped
-from shared.errors import HardwareError
-from shared.limits import check_unwind_turns, unwind_angles
-from shared.rig_messages import Pose
+from edgetrace.services.arm import frames
+from edgetrace.services.arm.abb_client import AbbClient
+from edgetrace.services.arm.abb_protocol import CartesianPose, Zone
+from edgetrace.services.arm.errors import ConnectionLost, ControllerUnreachable
+from edgetrace.services.arm.settings import ArmSettings
+from edgetrace.shared.arm import Arm, OnPress, Tapped
+from edgetrace.shared.errors import HardwareError
+from edgetrace.shared.limits import check_unwind_turns, unwind_angles
+from edgetrace.shared.rig_messages import Pose
 
 log = logging.getLogger(__name__)
 

@@ -1,5 +1,5 @@
 """A socket client for the cri RAPID server: one request, one exactly-sized reply, a deadline on every
-reply, no sleeps. Socket errors become services.arm.errors (HardwareError) at this boundary.
+reply, no sleeps. Socket errors become edgetrace.services.arm.errors (HardwareError) at this boundary.
 
 A request that loses its socket or times out is never resent: its effect on the arm is unknown, so the
 client closes the socket and raises ConnectionLost; the caller reconnects and reads the pose.
@@ -14,9 +14,9 @@ import threading
 import time
 from collections.abc import Sequence
 
-from services.arm import abb_protocol as proto
-from services.arm.abb_protocol import CartesianPose, Command, Zone
-from services.arm.errors import (
+from edgetrace.services.arm import abb_protocol as proto
+from edgetrace.services.arm.abb_protocol import CartesianPose, Command, Zone
+from edgetrace.services.arm.errors import (
     ConnectionLost,
     ControllerRefused,
     ControllerUnreachable,

@@ -14,7 +14,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from enum import IntEnum
 
-from services.arm.errors import ProtocolError
+from edgetrace.services.arm.errors import ProtocolError
 
 ACK_OK = 1
 ACK_ERROR = 0

@@ -1,4 +1,4 @@
-"""The arm bridge service: the ABB IRB120 backend served on the rig's arm keys by shared.arm_server,
+"""The arm bridge service: the ABB IRB120 backend served on the rig's arm keys by edgetrace.shared.arm_server,
 exactly as the sim service serves its simulated arm. ``frames`` in tap events is 0: the USB camera is
 read by the pins service, not here."""
 
@@ -7,13 +7,13 @@ from __future__ import annotations
 import logging
 from collections.abc import Callable
 
-from services.arm.abb_arm import AbbArm
-from services.arm.settings import ArmSettings
-from shared import keys
-from shared.arm_server import ArmServer
-from shared.bus import Bus
-from shared.config import rig_name
-from shared.errors import HardwareError
+from edgetrace.services.arm.abb_arm import AbbArm
+from edgetrace.services.arm.settings import ArmSettings
+from edgetrace.shared import keys
+from edgetrace.shared.arm_server import ArmServer
+from edgetrace.shared.bus import Bus
+from edgetrace.shared.config import rig_name
+from edgetrace.shared.errors import HardwareError
 
 log = logging.getLogger(__name__)
 

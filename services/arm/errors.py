@@ -1,4 +1,4 @@
-"""Errors of the ABB bridge, all under shared.errors.HardwareError (code "hardware") so remote clients
+"""Errors of the ABB bridge, all under edgetrace.shared.errors.HardwareError (code "hardware") so remote clients
 handle them alike; socket errors are translated into these at the client boundary.
 
     HardwareError (shared)
@@ -11,7 +11,7 @@ handle them alike; socket errors are translated into these at the client boundar
 
 from __future__ import annotations
 
-from shared.errors import HardwareError
+from edgetrace.shared.errors import HardwareError
 
 
 class ControllerUnreachable(HardwareError):

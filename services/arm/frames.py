@@ -15,8 +15,8 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 
-from services.arm.abb_protocol import CartesianPose
-from shared.rig_messages import Pose
+from edgetrace.services.arm.abb_protocol import CartesianPose
+from edgetrace.shared.rig_messages import Pose
 
 Quaternion = tuple[float, float, float, float]
 

@@ -10,10 +10,10 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from services.arm import frames
-from services.arm.abb_protocol import CartesianPose
-from shared.errors import SafetyError
-from shared.limits import MAX_ROTATION_DEG, MAX_TOTAL_ROTATION_DEG, check_rotation, check_total_rotation_limit
+from edgetrace.services.arm import frames
+from edgetrace.services.arm.abb_protocol import CartesianPose
+from edgetrace.shared.errors import SafetyError
+from edgetrace.shared.limits import MAX_ROTATION_DEG, MAX_TOTAL_ROTATION_DEG, check_rotation, check_total_rotation_limit
 
 
 @dataclass(frozen=True)

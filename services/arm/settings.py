@@ -12,9 +12,9 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
-from services.arm.safety import Limits
-from shared.config import from_env
-from shared.limits import check_tap_depth
+from edgetrace.services.arm.safety import Limits
+from edgetrace.shared.config import from_env
+from edgetrace.shared.limits import check_tap_depth
 
 ENV_PREFIX = "EDGETRACE_ARM_"
 

@@ -1,8 +1,8 @@
-"""``python -m services.chaos``: run the campaign, print its table, write REPORT.md and results.json; exit 1
+"""``python -m edgetrace.services.chaos``: run the campaign, print its table, write REPORT.md and results.json; exit 1
 if anything was lost.
 
-    python -m services.chaos --out results/chaos                 # the full campaign (make chaos)
-    python -m services.chaos --per-target 20 --kills sim --model-kills 0 --flips 0 --no-served-files
+    python -m edgetrace.services.chaos --out results/chaos                 # the full campaign (make chaos)
+    python -m edgetrace.services.chaos --per-target 20 --kills sim --model-kills 0 --flips 0 --no-served-files
 """
 
 from __future__ import annotations
@@ -14,8 +14,8 @@ import time
 from dataclasses import asdict
 from pathlib import Path
 
-from services.chaos import campaign, report
-from shared.service import one_blas_thread
+from edgetrace.services.chaos import campaign, report
+from edgetrace.shared.service import one_blas_thread
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -42,7 +42,7 @@ def main(argv: list[str] | None = None) -> int:
                          files_in_process=not args.no_served_files)
     started = time.monotonic()
     rows = campaign.run(plan)
-    command = "python -m services.chaos " + " ".join(argv if argv is not None else sys.argv[1:])
+    command = "python -m edgetrace.services.chaos " + " ".join(argv if argv is not None else sys.argv[1:])
     report.write(rows, args.out, command.strip(), time.monotonic() - started, asdict(plan))
     print(report.detail(rows))
     print()

@@ -16,20 +16,20 @@ from pathlib import Path
 
 import numpy as np
 
-from services.chaos import fuzz, kills
-from services.chaos.mutate import Mutator
-from services.chaos.report import Row
-from services.chaos.state import Places, snapshot
-from services.chaos.targets import READ_MODEL, Context, Target, sensor_data, targets
-from services.launcher.restart import RestartPolicy
-from services.launcher.stack import LocalStack, Process
-from services.model import faults
-from services.model.synthetic import EdgeSensor
-from shared import keys
-from shared.bus import Bus
-from shared.messages import Array, encode
-from shared.model_messages import AddLineRequest, ExportReply, LineReply, ModelInfo, SetReferenceRequest
-from shared.rig_messages import (
+from edgetrace.services.chaos import fuzz, kills
+from edgetrace.services.chaos.mutate import Mutator
+from edgetrace.services.chaos.report import Row
+from edgetrace.services.chaos.state import Places, snapshot
+from edgetrace.services.chaos.targets import READ_MODEL, Context, Target, sensor_data, targets
+from edgetrace.services.launcher.restart import RestartPolicy
+from edgetrace.services.launcher.stack import LocalStack, Process
+from edgetrace.services.model import faults
+from edgetrace.services.model.synthetic import EdgeSensor
+from edgetrace.shared import keys
+from edgetrace.shared.bus import Bus
+from edgetrace.shared.messages import Array, encode
+from edgetrace.shared.model_messages import AddLineRequest, ExportReply, LineReply, ModelInfo, SetReferenceRequest
+from edgetrace.shared.rig_messages import (
     ClearRequest,
     Empty,
     LeaseReply,
@@ -43,7 +43,7 @@ from shared.rig_messages import (
     TaxelsRequest,
     Truth,
 )
-from shared.sim_messages import SetStimulus
+from edgetrace.shared.sim_messages import SetStimulus
 
 log = logging.getLogger(__name__)
 RIG = "sim"
@@ -79,7 +79,7 @@ def live_stack(workdir: Path) -> Iterator[LocalStack]:
         env = {**os.environ, "EDGETRACE_ZENOH_CONNECT": stack.endpoint, "EDGETRACE_LOG_LEVEL": "WARNING",
                "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
         env.pop("EDGETRACE_ZENOH_CONFIG", None)
-        stack.processes.append(Process.start("bench-echo", [sys.executable, "-m", "services.bench_bus"], env,
+        stack.processes.append(Process.start("bench-echo", [sys.executable, "-m", "edgetrace.services.bench_bus"], env,
                                              stack.compose_file.parent, workdir / "logs" / "bench-echo.log"))
         with Bus(stack.bus_config) as bus:
             bus.wait_alive(["bench-echo"], timeout_s=120.0)
@@ -209,7 +209,7 @@ def _kill_row(result: kills.KillResult) -> Row:
 
 
 def file_rows(plan: Plan) -> list[Row]:
-    """services.model.faults: every corrupted-file kind (and random bit flips), in process and served."""
+    """edgetrace.services.model.faults: every corrupted-file kind (and random bit flips), in process and served."""
     rows = faults.run(flips=plan.flips, seed=plan.seed)
     if plan.files_in_process:
         rows.append(faults.served_at_once())

@@ -2,7 +2,7 @@
 
 A mutant the harness itself cannot decode as the endpoint's request type is invalid: it must get a clear
 error reply (an ErrorReply with a code other than ``internal`` and a message) within its timeout, and the
-stack's state (``services.chaos.state``) must not change. A mutant that decodes is a valid request: it
+stack's state (``edgetrace.services.chaos.state``) must not change. A mutant that decodes is a valid request: it
 must get a valid answer or a clear error; on a read-only endpoint it must change nothing either, and on a
 side-effecting one its effect is allowed, counted, and taken as the new baseline (at most ``cap`` valid
 side-effecting mutants per target are sent, so a fuzz run does not become a long trace).
@@ -18,12 +18,12 @@ from typing import Any
 
 import zenoh
 
-from services.chaos.mutate import Mutant, Mutator
-from services.chaos.state import changes
-from services.chaos.targets import Target
-from shared.bus import Bus
-from shared.errors import MessageError
-from shared.messages import ErrorReply, Message, decode, encode
+from edgetrace.services.chaos.mutate import Mutant, Mutator
+from edgetrace.services.chaos.state import changes
+from edgetrace.services.chaos.targets import Target
+from edgetrace.shared.bus import Bus
+from edgetrace.shared.errors import MessageError
+from edgetrace.shared.messages import ErrorReply, Message, decode, encode
 
 log = logging.getLogger(__name__)
 Snapshot = Callable[[], dict[str, Any]]
@@ -58,7 +58,7 @@ class FuzzResult:
 
 def is_valid(payload: bytes, kind: type[Message], side_effect: bool) -> bool:
     """Whether the served decoder will accept ``payload`` as ``kind``: an empty payload is the default
-    request on a read-only queryable and refused on a side-effecting one (shared.bus.Bus.serve)."""
+    request on a read-only queryable and refused on a side-effecting one (edgetrace.shared.bus.Bus.serve)."""
     if not payload:
         if side_effect:
             return False

@@ -20,17 +20,17 @@ from pathlib import Path
 
 import numpy as np
 
-from services.chaos.state import Places
-from services.coordinator.record import RunRecord
-from services.launcher.stack import LocalStack, Process
-from services.model.synthetic import EdgeSensor
-from shared import keys
-from shared.bus import Bus
-from shared.coordinator_messages import RunProgress, RunReply, RunRequest, RunStatus
-from shared.errors import EdgetraceError
-from shared.messages import Array
-from shared.model_messages import AddLineRequest, LineReply, ModelInfo, ResetReply, SetReferenceRequest
-from shared.rig_messages import Empty, PoseReply
+from edgetrace.services.chaos.state import Places
+from edgetrace.services.coordinator.record import RunRecord
+from edgetrace.services.launcher.stack import LocalStack, Process
+from edgetrace.services.model.synthetic import EdgeSensor
+from edgetrace.shared import keys
+from edgetrace.shared.bus import Bus
+from edgetrace.shared.coordinator_messages import RunProgress, RunReply, RunRequest, RunStatus
+from edgetrace.shared.errors import EdgetraceError
+from edgetrace.shared.messages import Array
+from edgetrace.shared.model_messages import AddLineRequest, LineReply, ModelInfo, ResetReply, SetReferenceRequest
+from edgetrace.shared.rig_messages import Empty, PoseReply
 
 log = logging.getLogger(__name__)
 BACK_S = 120.0

@@ -3,7 +3,7 @@
 Each mutation works on the msgpack bytes or on the decoded map (bytes kept as bytes) and re-encodes it:
 bit flips, truncations, a field of the wrong type, NaN/inf in a number or an array, absurd array shapes,
 an extra or a missing field, a wrong schema version ``v``, random bytes, and a non-map root. Whether the
-result is still a valid request is for the caller to decide (``shared.messages.decode``).
+result is still a valid request is for the caller to decide (``edgetrace.shared.messages.decode``).
 """
 
 from __future__ import annotations

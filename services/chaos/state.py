@@ -9,12 +9,12 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from shared import keys
-from shared.bus import Bus
-from shared.coordinator_messages import RunStatus
-from shared.messages import encode
-from shared.model_messages import ModelList
-from shared.rig_messages import Empty, PoseReply, Truth
+from edgetrace.shared import keys
+from edgetrace.shared.bus import Bus
+from edgetrace.shared.coordinator_messages import RunStatus
+from edgetrace.shared.messages import encode
+from edgetrace.shared.model_messages import ModelList
+from edgetrace.shared.rig_messages import Empty, PoseReply, Truth
 
 
 @dataclass(frozen=True)

@@ -1,4 +1,4 @@
-"""One fuzz target per request type of the protocol (shared.protocol.ENDPOINTS): the concrete key to send
+"""One fuzz target per request type of the protocol (edgetrace.shared.protocol.ENDPOINTS): the concrete key to send
 to and a valid request to mutate.
 
 Side-effecting targets get requests whose valid forms are safe to act on and whose effects show in the
@@ -14,12 +14,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from services.model.synthetic import EdgeSensor
-from shared import keys, protocol
-from shared.bench_messages import TaxelsEcho
-from shared.coordinator_messages import RunRequest
-from shared.messages import Array, Message
-from shared.model_messages import (
+from edgetrace.services.model.synthetic import EdgeSensor
+from edgetrace.shared import keys, protocol
+from edgetrace.shared.bench_messages import TaxelsEcho
+from edgetrace.shared.coordinator_messages import RunRequest
+from edgetrace.shared.messages import Array, Message
+from edgetrace.shared.model_messages import (
     AddLineRequest,
     ImportRequest,
     LabelLineRequest,
@@ -27,7 +27,7 @@ from shared.model_messages import (
     PredictRequest,
     SetReferenceRequest,
 )
-from shared.rig_messages import (
+from edgetrace.shared.rig_messages import (
     ClearRequest,
     Empty,
     LeaseRequest,
@@ -39,7 +39,7 @@ from shared.rig_messages import (
     TaxelsRequest,
     UnwindRequest,
 )
-from shared.sim_messages import SetStimulus
+from edgetrace.shared.sim_messages import SetStimulus
 
 READ_MODEL = "contour"
 """The trained model the read-only model targets use; no fuzz target writes to it."""

@@ -10,8 +10,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from services.coordinator.trace import Contact, EdgeSource, Frame, TraceState
-from shared.rig_messages import Pose
+from edgetrace.services.coordinator.trace import Contact, EdgeSource, Frame, TraceState
+from edgetrace.shared.rig_messages import Pose
 
 
 @dataclass(frozen=True)

@@ -11,8 +11,8 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
-from services.coordinator.settings import ENV_PREFIX, PolicySettings
-from shared.errors import ConfigError
+from edgetrace.services.coordinator.settings import ENV_PREFIX, PolicySettings
+from edgetrace.shared.errors import ConfigError
 
 
 def prepare_out_dir(out_dir: str | Path) -> Path:

@@ -24,17 +24,17 @@ import tempfile
 from collections.abc import Callable, Iterator
 from pathlib import Path
 
-from services.coordinator.checks import policy_env, prepare_out_dir
-from services.coordinator.presets import DEFAULT_PRESET, PresetName, preset
-from services.coordinator.scoring import Metrics, format_table
-from services.coordinator.settings import ENV_PREFIX, PolicySettings
-from services.observe import cli as observe_cli
-from shared import connect, keys
-from shared.bus import Bus
-from shared.config import rig_name
-from shared.coordinator_messages import RunProgress, RunReply, RunRequest, RunStatus
-from shared.errors import BusError, ConfigError, EdgetraceError, NoResponder, RemoteError
-from shared.rig_messages import Empty
+from edgetrace.services.coordinator.checks import policy_env, prepare_out_dir
+from edgetrace.services.coordinator.presets import DEFAULT_PRESET, PresetName, preset
+from edgetrace.services.coordinator.scoring import Metrics, format_table
+from edgetrace.services.coordinator.settings import ENV_PREFIX, PolicySettings
+from edgetrace.services.observe import cli as observe_cli
+from edgetrace.shared import connect, keys
+from edgetrace.shared.bus import Bus
+from edgetrace.shared.config import rig_name
+from edgetrace.shared.coordinator_messages import RunProgress, RunReply, RunRequest, RunStatus
+from edgetrace.shared.errors import BusError, ConfigError, EdgetraceError, NoResponder, RemoteError
+from edgetrace.shared.rig_messages import Empty
 
 STIMULI = ("circle", "flower", "brick", "banana")
 RUNS_DIR = Path("results/runs")
@@ -149,7 +149,7 @@ def run_remote(bus: Bus, rig: str, request: RunRequest, quiet: bool) -> RunReply
         status = bus.request(keys.coordinator(rig, "status"), Empty(), RunStatus, timeout_s=5.0)
     except NoResponder:
         raise ConfigError(f"no coordinator service serves rig {rig!r} on this stack: is "
-                          f"'python -m services.coordinator' running there with EDGETRACE_RIG={rig}? "
+                          f"'python -m edgetrace.services.coordinator' running there with EDGETRACE_RIG={rig}? "
                           "(or pass the stack's rig with --rig)") from None
     if status.running:
         raise RemoteError("conflict", f"a run is already going on rig {rig} ({status.run_id}); wait for it "
@@ -241,7 +241,7 @@ def _stack(args: argparse.Namespace, rig: str) -> Iterator[Bus]:
     if rig != LOCAL_RIG:
         raise ConfigError(f"no stack answers for rig {rig!r} and a local stack is a simulator ('sim'): "
                           "pass the rig's stack with --connect ENDPOINT (or EDGETRACE_ZENOH_CONNECT)")
-    from services.launcher.stack import LocalStack
+    from edgetrace.services.launcher.stack import LocalStack
 
     print("starting a local sim stack for this run…", file=sys.stderr)
     with LocalStack(profile="sim", data_dir=args.data) as stack, connect.open_bus(stack.bus_config) as bus:

@@ -15,8 +15,8 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from services.coordinator import geometry as geo
-from services.coordinator.actions import (
+from edgetrace.services.coordinator import geometry as geo
+from edgetrace.services.coordinator.actions import (
     AcceptEdge,
     AddLine,
     CollectLine,
@@ -32,11 +32,11 @@ from services.coordinator.actions import (
     Stop,
     Turn,
 )
-from services.coordinator.presets import Policy
-from services.coordinator.rules import TurnRecovery
-from services.coordinator.trace import Calibration, Contact, EdgeSource, Frame, Levels, TraceState
-from shared.limits import turns_to_unwind
-from shared.rig_messages import Pose
+from edgetrace.services.coordinator.presets import Policy
+from edgetrace.services.coordinator.rules import TurnRecovery
+from edgetrace.services.coordinator.trace import Calibration, Contact, EdgeSource, Frame, Levels, TraceState
+from edgetrace.shared.limits import turns_to_unwind
+from edgetrace.shared.rig_messages import Pose
 
 
 def begin(policy: Policy, start: Pose | None = None) -> TraceState:

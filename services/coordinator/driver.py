@@ -11,8 +11,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from services.coordinator import core
-from services.coordinator.actions import (
+from edgetrace.services.coordinator import core
+from edgetrace.services.coordinator.actions import (
     AcceptEdge,
     AddLine,
     CollectLine,
@@ -27,14 +27,14 @@ from services.coordinator.actions import (
     Stop,
     Turn,
 )
-from services.coordinator.presets import Policy
-from services.coordinator.record import RunRecord, TapRecord
-from services.coordinator.recorder import Recorder
-from services.coordinator.rig import Model, Rig, TapSample
-from services.coordinator.trace import Contact, EdgeSource, Frame, Phase
-from services.model.results import Prediction
-from shared.errors import Conflict, EdgetraceError, RemoteError
-from shared.rig_messages import Pose
+from edgetrace.services.coordinator.presets import Policy
+from edgetrace.services.coordinator.record import RunRecord, TapRecord
+from edgetrace.services.coordinator.recorder import Recorder
+from edgetrace.services.coordinator.rig import Model, Rig, TapSample
+from edgetrace.services.coordinator.trace import Contact, EdgeSource, Frame, Phase
+from edgetrace.services.model.results import Prediction
+from edgetrace.shared.errors import Conflict, EdgetraceError, RemoteError
+from edgetrace.shared.rig_messages import Pose
 
 log = logging.getLogger(__name__)
 

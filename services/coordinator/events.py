@@ -9,11 +9,11 @@ from collections.abc import Callable
 
 import numpy as np
 
-from services.coordinator.record import CollectedLine, EdgeRecord, RunRecord, TapRecord
-from services.coordinator.scoring import Metrics
-from shared.messages import Array
-from shared.rig_messages import Pose
-from shared.run_events import (
+from edgetrace.services.coordinator.record import CollectedLine, EdgeRecord, RunRecord, TapRecord
+from edgetrace.services.coordinator.scoring import Metrics
+from edgetrace.shared.messages import Array
+from edgetrace.shared.rig_messages import Pose
+from edgetrace.shared.run_events import (
     EdgeDone,
     LineDone,
     PhaseDone,

@@ -11,8 +11,8 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 
-from services.coordinator.record import RunRecord
-from services.coordinator.scoring import Metrics
+from edgetrace.services.coordinator.record import RunRecord
+from edgetrace.services.coordinator.scoring import Metrics
 
 
 def plot_run(record: RunRecord, path: str | Path, *, outline_mm: np.ndarray | None = None,

@@ -13,9 +13,9 @@ from dataclasses import dataclass
 from enum import StrEnum
 from typing import Any
 
-from services.coordinator import rules as r
-from services.coordinator.settings import PolicySettings
-from shared.errors import ConfigError
+from edgetrace.services.coordinator import rules as r
+from edgetrace.services.coordinator.settings import PolicySettings
+from edgetrace.shared.errors import ConfigError
 
 
 class PresetName(StrEnum):

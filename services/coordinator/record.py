@@ -12,7 +12,7 @@ from typing import Any
 
 import numpy as np
 
-from shared.errors import ConfigError
+from edgetrace.shared.errors import ConfigError
 
 RECORD_JSON = "run.json"
 RECORD_NPZ = "taps.npz"

@@ -12,10 +12,10 @@ from typing import Literal
 
 import numpy as np
 
-from services.coordinator.record import CollectedLine, EdgeRecord, RunRecord, TapRecord, finite_or_none
-from services.coordinator.rig import TapSample
-from services.coordinator.trace import Contact, Frame, Phase
-from shared.rig_messages import Pose
+from edgetrace.services.coordinator.record import CollectedLine, EdgeRecord, RunRecord, TapRecord, finite_or_none
+from edgetrace.services.coordinator.rig import TapSample
+from edgetrace.services.coordinator.trace import Contact, Frame, Phase
+from edgetrace.shared.rig_messages import Pose
 
 log = logging.getLogger(__name__)
 

@@ -1,7 +1,7 @@
 """The two things the policy drives, as small interfaces, and their implementations.
 
 ``Rig.tap(pose)`` presses once and returns the tap's taxels; ``ZenohRig`` does it over the bus (the arm
-keys of the sim service or the ABB bridge, then the pins queryable); ``experiments.local.LocalRig`` does
+keys of the sim service or the ABB bridge, then the pins queryable); ``edgetrace.experiments.local.LocalRig`` does
 it in process. The model is anything with the OnlineModel / ModelClient operations ``set_reference``,
 ``add_line``, ``label_line`` and ``predict``.
 """
@@ -13,12 +13,12 @@ from typing import Protocol
 
 import numpy as np
 
-from services.model.results import LineLabels, LineResult, Prediction
-from shared import keys
-from shared.bus import Bus
-from shared.errors import HardwareError
-from shared.messages import finite_array
-from shared.rig_messages import (
+from edgetrace.services.model.results import LineLabels, LineResult, Prediction
+from edgetrace.shared import keys
+from edgetrace.shared.bus import Bus
+from edgetrace.shared.errors import HardwareError
+from edgetrace.shared.messages import finite_array
+from edgetrace.shared.rig_messages import (
     Pose,
     PoseReply,
     TapReply,

@@ -26,8 +26,8 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from services.coordinator import geometry as geo
-from services.coordinator.actions import (
+from edgetrace.services.coordinator import geometry as geo
+from edgetrace.services.coordinator.actions import (
     AcceptEdge,
     AddLine,
     CollectLine,
@@ -40,8 +40,8 @@ from services.coordinator.actions import (
     Retake,
     Turn,
 )
-from services.coordinator.trace import Calibration, Contact, EdgeSource, TraceState
-from shared.errors import ConfigError
+from edgetrace.services.coordinator.trace import Calibration, Contact, EdgeSource, TraceState
+from edgetrace.shared.errors import ConfigError
 
 
 class Rule:

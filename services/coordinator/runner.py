@@ -21,21 +21,21 @@ from pathlib import Path
 
 import numpy as np
 
-from services.coordinator.checks import prepare_out_dir
-from services.coordinator.driver import ContourFollower, Progress
-from services.coordinator.events import RunEvents
-from services.coordinator.plot import plot_run
-from services.coordinator.presets import Policy
-from services.coordinator.record import RunRecord
-from services.coordinator.rig import ZenohRig
-from services.coordinator.scoring import Metrics, score
-from services.model.client import ModelClient
-from shared import keys
-from shared.bus import Bus
-from shared.coordinator_messages import RECORD_FILES
-from shared.errors import ConfigError, Conflict, NoResponder, NotFound, RemoteError, RequestTimeout
-from shared.lease import rig_lease
-from shared.rig_messages import Empty, NeutralReply, Truth
+from edgetrace.services.coordinator.checks import prepare_out_dir
+from edgetrace.services.coordinator.driver import ContourFollower, Progress
+from edgetrace.services.coordinator.events import RunEvents
+from edgetrace.services.coordinator.plot import plot_run
+from edgetrace.services.coordinator.presets import Policy
+from edgetrace.services.coordinator.record import RunRecord
+from edgetrace.services.coordinator.rig import ZenohRig
+from edgetrace.services.coordinator.scoring import Metrics, score
+from edgetrace.services.model.client import ModelClient
+from edgetrace.shared import keys
+from edgetrace.shared.bus import Bus
+from edgetrace.shared.coordinator_messages import RECORD_FILES
+from edgetrace.shared.errors import ConfigError, Conflict, NoResponder, NotFound, RemoteError, RequestTimeout
+from edgetrace.shared.lease import rig_lease
+from edgetrace.shared.rig_messages import Empty, NeutralReply, Truth
 
 log = logging.getLogger(__name__)
 
@@ -171,14 +171,14 @@ def prepare_rig(bus: Bus, spec: RunSpec) -> Truth | None:
 
 
 def _set_stimulus(bus: Bus, spec: RunSpec) -> Truth:
-    from shared.sim_messages import SetStimulus
+    from edgetrace.shared.sim_messages import SetStimulus
 
     request = SetStimulus(stimulus=spec.stimulus_json or spec.stimulus or "", seed=spec.seed)
     try:
         return bus.request(keys.sim_stimulus(spec.rig), request, Truth, timeout_s=30.0)
     except NoResponder as exc:
         raise ConfigError(f"rig {spec.rig!r} has no simulator to load a stimulus into "
-                          "(is 'python -m sim' running? on a real rig, name no stimulus)") from exc
+                          "(is 'python -m edgetrace.sim' running? on a real rig, name no stimulus)") from exc
 
 
 def _recapture_neutral(bus: Bus, rig: str) -> None:

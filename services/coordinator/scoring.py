@@ -9,8 +9,8 @@ from typing import Any
 
 import numpy as np
 
-from services.coordinator.geometry import distances_to_outline
-from services.coordinator.record import RunRecord
+from edgetrace.services.coordinator.geometry import distances_to_outline
+from edgetrace.services.coordinator.record import RunRecord
 
 TRACKED_MAX_ERROR_MM = 5.0
 

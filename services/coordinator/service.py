@@ -21,19 +21,19 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from services.coordinator.checks import confined, policy_env
-from services.coordinator.driver import Progress
-from services.coordinator.presets import Policy, preset
-from services.coordinator.runner import Holder, RunSpec, execute, record_files, run_id
-from shared import keys
-from shared.bus import Bus
-from shared.config import from_env, rig_name
-from shared.coordinator_messages import RunProgress, RunReply, RunRequest, RunStatus
-from shared.errors import Conflict, EdgetraceError
-from shared.lease import holder_name
-from shared.rig_messages import Empty
-from shared.service import token_key
-from shared.sim_messages import SET_STIMULUS_MAX_BYTES
+from edgetrace.services.coordinator.checks import confined, policy_env
+from edgetrace.services.coordinator.driver import Progress
+from edgetrace.services.coordinator.presets import Policy, preset
+from edgetrace.services.coordinator.runner import Holder, RunSpec, execute, record_files, run_id
+from edgetrace.shared import keys
+from edgetrace.shared.bus import Bus
+from edgetrace.shared.config import from_env, rig_name
+from edgetrace.shared.coordinator_messages import RunProgress, RunReply, RunRequest, RunStatus
+from edgetrace.shared.errors import Conflict, EdgetraceError
+from edgetrace.shared.lease import holder_name
+from edgetrace.shared.rig_messages import Empty
+from edgetrace.shared.service import token_key
+from edgetrace.shared.sim_messages import SET_STIMULUS_MAX_BYTES
 
 log = logging.getLogger(__name__)
 

@@ -10,9 +10,9 @@ import math
 from dataclasses import dataclass
 from typing import Any
 
-from shared.config import from_env
-from shared.errors import ConfigError
-from shared.limits import TAP_DEPTH_TEXT, is_tap_depth
+from edgetrace.shared.config import from_env
+from edgetrace.shared.errors import ConfigError
+from edgetrace.shared.limits import TAP_DEPTH_TEXT, is_tap_depth
 
 ENV_PREFIX = "EDGETRACE_POLICY_"
 

@@ -14,7 +14,7 @@ from enum import StrEnum
 
 import numpy as np
 
-from shared.rig_messages import Pose
+from edgetrace.shared.rig_messages import Pose
 
 
 class Phase(StrEnum):

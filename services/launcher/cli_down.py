@@ -10,10 +10,10 @@ import sys
 import time
 from pathlib import Path
 
-from services.launcher.paths import check_name, state_file
-from services.launcher.stack import STOP_TIMEOUT_S
-from services.launcher.state import Recorded, StackState, pidfd_wait, stacks
-from shared.errors import ConfigError, EdgetraceError
+from edgetrace.services.launcher.paths import check_name, state_file
+from edgetrace.services.launcher.stack import STOP_TIMEOUT_S
+from edgetrace.services.launcher.state import Recorded, StackState, pidfd_wait, stacks
+from edgetrace.shared.errors import ConfigError, EdgetraceError
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

@@ -3,8 +3,8 @@ endpoint, profile, how many of their processes run, data and log folders (part o
 
 from __future__ import annotations
 
-from services.launcher.paths import stacks_dir
-from services.launcher.state import StackState, stacks
+from edgetrace.services.launcher.paths import stacks_dir
+from edgetrace.services.launcher.state import StackState, stacks
 
 
 def running_stacks(include_stale: bool = False) -> list[StackState]:

@@ -13,12 +13,12 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
-from services.launcher.compose import DEFAULT_FILE
-from services.launcher.paths import DEFAULT_PORT, check_name, state_file
-from services.launcher.restart import RestartPolicy
-from services.launcher.stack import LocalStack
-from services.launcher.state import StackState, record
-from shared.errors import ConfigError, EdgetraceError
+from edgetrace.services.launcher.compose import DEFAULT_FILE
+from edgetrace.services.launcher.paths import DEFAULT_PORT, check_name, state_file
+from edgetrace.services.launcher.restart import RestartPolicy
+from edgetrace.services.launcher.stack import LocalStack
+from edgetrace.services.launcher.state import StackState, record
+from edgetrace.shared.errors import ConfigError, EdgetraceError
 
 NO_RIG = ("note: no --profile, so no rig is started (no sim, no arm): runs will find nothing to drive; "
           "use --profile sim (simulated) or --profile rig (ABB arm + camera)")

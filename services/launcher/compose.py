@@ -5,7 +5,7 @@ The compose-spec schema (``check-jsonschema --builtin-schema vendor.compose-spec
 and wrong types; it cannot see a ``depends_on`` naming no service, a named volume never declared, an
 environment path outside every mount, or ``${VAR}`` with no default. ``reference_problems`` checks those.
 
-    python -m services.launcher.compose [compose.yaml]     # both checks; exit 1 with every problem
+    python -m edgetrace.services.launcher.compose [compose.yaml]     # both checks; exit 1 with every problem
 """
 
 from __future__ import annotations
@@ -24,7 +24,7 @@ from typing import Any
 
 import yaml
 
-from shared.errors import ConfigError
+from edgetrace.shared.errors import ConfigError
 
 ROOT = Path(__file__).resolve().parents[2]
 DEFAULT_FILE = ROOT / "compose.yaml"

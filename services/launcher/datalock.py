@@ -9,7 +9,7 @@ import os
 from pathlib import Path
 from typing import IO
 
-from shared.errors import ConfigError
+from edgetrace.shared.errors import ConfigError
 
 LOCK_NAME = ".stack.lock"
 

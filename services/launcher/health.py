@@ -1,8 +1,8 @@
 """Healthcheck of compose.yaml: exit 0 when the named service's liveliness token is on the bus, for this
 container's rig (EDGETRACE_RIG, as the service itself reads it) unless the service is rig-less.
 
-python -m services.launcher.health model
-python -m services.launcher.health pins --rig irb120
+python -m edgetrace.services.launcher.health model
+python -m edgetrace.services.launcher.health pins --rig irb120
 """
 
 from __future__ import annotations
@@ -10,10 +10,10 @@ from __future__ import annotations
 import argparse
 import sys
 
-from shared.bus import Bus, BusConfig
-from shared.config import rig_name
-from shared.errors import EdgetraceError
-from shared.keys import AliveKey, check_name
+from edgetrace.shared.bus import Bus, BusConfig
+from edgetrace.shared.config import rig_name
+from edgetrace.shared.errors import EdgetraceError
+from edgetrace.shared.keys import AliveKey, check_name
 
 
 def main(argv: list[str] | None = None) -> int:

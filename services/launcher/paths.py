@@ -11,8 +11,8 @@ import os
 import re
 from pathlib import Path
 
-from services.launcher.compose import ROOT
-from shared.errors import ConfigError
+from edgetrace.services.launcher.compose import ROOT
+from edgetrace.shared.errors import ConfigError
 
 HOME_ENV = "EDGETRACE_HOME"
 DEFAULT_PORT = 7447

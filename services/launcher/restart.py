@@ -7,7 +7,7 @@ from __future__ import annotations
 import dataclasses
 from collections.abc import Sequence
 
-from shared.errors import ConfigError
+from edgetrace.shared.errors import ConfigError
 
 
 @dataclasses.dataclass(frozen=True)

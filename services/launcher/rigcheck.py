@@ -1,7 +1,7 @@
 """A one-shot check compose runs beside the stack: plain ``docker compose up`` starts no rig (the sim and
 the arm bridge are in profiles), so say so plainly instead of leaving runs to find nothing to drive.
 
-    python -m services.launcher.rigcheck [--wait-s 120]    # exit 0 once a sim or arm joins, 1 if none does
+    python -m edgetrace.services.launcher.rigcheck [--wait-s 120]    # exit 0 once a sim or arm joins, 1 if none does
 """
 
 from __future__ import annotations
@@ -11,10 +11,10 @@ import logging
 import sys
 import threading
 
-from shared.bus import Bus, BusConfig
-from shared.config import rig_name
-from shared.errors import EdgetraceError
-from shared.keys import AliveKey
+from edgetrace.shared.bus import Bus, BusConfig
+from edgetrace.shared.config import rig_name
+from edgetrace.shared.errors import EdgetraceError
+from edgetrace.shared.keys import AliveKey
 
 RIG_SERVICES = ("sim", "arm")
 NO_RIG = ("no rig joined the bus within {wait:g} s: plain 'docker compose up' starts none. Start the stack "

@@ -26,7 +26,7 @@ from collections.abc import Iterable, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from shared.errors import ConfigError, EdgetraceError
+from edgetrace.shared.errors import ConfigError, EdgetraceError
 
 if TYPE_CHECKING:  # cryptography is needed only to make a setup, not to use one
     from cryptography import x509

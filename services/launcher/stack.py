@@ -4,7 +4,7 @@
         with Bus(stack.bus_config) as bus:
             ...
 
-The ``router`` service is replaced by ``python -m shared.router`` on a free loopback port; every other
+The ``router`` service is replaced by ``python -m edgetrace.shared.router`` on a free loopback port; every other
 service of the profile runs with its compose command and environment (``EDGETRACE_ZENOH_CONNECT`` pointed
 at that router, container paths under its volumes mapped to local folders), started in ``depends_on``
 order once its dependencies' liveliness tokens are up. Each process gets its own session and process
@@ -29,17 +29,17 @@ import time
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from pathlib import Path
 
-from services.launcher.compose import DEFAULT_FILE, ROUTER, Compose, Service, load
-from services.launcher.datalock import DataLock
-from services.launcher.paths import runs_dir, volumes_dir
-from services.launcher.ports import busy
-from services.launcher.restart import RestartPolicy
-from services.launcher.secure import config_for, identity_config, router_config
-from services.launcher.state import holder_of
-from shared.bus import Bus, BusConfig
-from shared.errors import EdgetraceError
-from shared.keys import AliveKey
-from shared.router import free_port
+from edgetrace.services.launcher.compose import DEFAULT_FILE, ROUTER, Compose, Service, load
+from edgetrace.services.launcher.datalock import DataLock
+from edgetrace.services.launcher.paths import runs_dir, volumes_dir
+from edgetrace.services.launcher.ports import busy
+from edgetrace.services.launcher.restart import RestartPolicy
+from edgetrace.services.launcher.secure import config_for, identity_config, router_config
+from edgetrace.services.launcher.state import holder_of
+from edgetrace.shared.bus import Bus, BusConfig
+from edgetrace.shared.errors import EdgetraceError
+from edgetrace.shared.keys import AliveKey
+from edgetrace.shared.router import free_port
 
 STOP_TIMEOUT_S = 5.0
 TAIL_LINES = 20
@@ -326,7 +326,7 @@ class LocalStack:
     def _start_router(self) -> None:
         scheme = "tls" if self.secure_dir is not None else "tcp"
         self.endpoint = f"{scheme}/127.0.0.1:{self.port or free_port()}"
-        cmd = [self.python, "-m", "shared.router", "--listen", self.endpoint]
+        cmd = [self.python, "-m", "edgetrace.shared.router", "--listen", self.endpoint]
         if self.secure_dir is not None:
             cmd += ["--config", str(router_config(self.secure_dir))]
         env = {**self.base_env, **_ONE_THREAD, "PYTHONUNBUFFERED": "1"}

@@ -11,9 +11,9 @@ import json
 import os
 from pathlib import Path
 
-from services.launcher.paths import stacks_dir
-from services.launcher.ports import describe_holder
-from shared.errors import ConfigError
+from edgetrace.services.launcher.paths import stacks_dir
+from edgetrace.services.launcher.ports import describe_holder
+from edgetrace.shared.errors import ConfigError
 
 
 @dataclasses.dataclass(frozen=True)

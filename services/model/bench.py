@@ -1,7 +1,7 @@
 """Benchmark section "model": predict and add_line against model size, through zenoh vs in process,
 and side by side with GPy's infer_newX on the same trained model. One BLAS thread, as in the service.
 
-Models are grown from the synthetic edge sensor (services.model.synthetic): up to 200 taps line by line
+Models are grown from the synthetic edge sensor (edgetrace.services.model.synthetic): up to 200 taps line by line
 through OnlineModel.add_line exactly as online; for 500 and 1000 taps the lines are labelled with their
 true r and a φ from their angle and θ fitted once (growing a 1000-tap model line by line takes minutes).
 """
@@ -19,13 +19,13 @@ from contextlib import contextmanager
 import numpy as np
 from threadpoolctl import threadpool_limits
 
-from services.model import gplvm
-from services.model.dataset import REFERENCE_LINE, Dataset
-from services.model.online import OnlineModel
-from services.model.settings import ModelSettings
-from services.model.state import ModelState
-from services.model.synthetic import EdgeSensor
-from shared.bench import Measurement, summarise, time_calls
+from edgetrace.services.model import gplvm
+from edgetrace.services.model.dataset import REFERENCE_LINE, Dataset
+from edgetrace.services.model.online import OnlineModel
+from edgetrace.services.model.settings import ModelSettings
+from edgetrace.services.model.state import ModelState
+from edgetrace.services.model.synthetic import EdgeSensor
+from edgetrace.shared.bench import Measurement, summarise, time_calls
 
 SECTION = "model"
 SIZES = (22, 106, 200, 500, 1000)
@@ -69,7 +69,7 @@ def grown_model(n: int, sensor: EdgeSensor) -> OnlineModel:
     phis = np.array([_angle(j) / 0.3 for j in range(len(_line_plan(n)))])
     start = gplvm.initial_hyper(data.x[1:22, 0], data.y[1:22], settings.sigma_n)
     fit = gplvm.fit(data, settings.sigma_n, start, phis, max_iter=25)
-    from shared.model_messages import LineRecord
+    from edgetrace.shared.model_messages import LineRecord
 
     lines = tuple(LineRecord(phi=float(p), edge_mm=0.0, bracketed=True, taps=k, added_s=0.0)
                   for p, k in zip(fit.line_phi, _line_plan(n), strict=True))
@@ -151,7 +151,7 @@ def _gpy_rows(n: int, repeat: int) -> list[Measurement]:
 @contextmanager
 def _served(document: bytes) -> Iterator[tuple[str, str]]:
     """A router and a model server in child processes, serving ``document`` as model "bench"."""
-    from shared.router import free_port
+    from edgetrace.shared.router import free_port
 
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     folder = tempfile.mkdtemp(prefix="edgetrace-bench-")
@@ -159,9 +159,9 @@ def _served(document: bytes) -> Iterator[tuple[str, str]]:
         f.write(document)
     env = {**os.environ, "EDGETRACE_ZENOH_CONNECT": endpoint, "EDGETRACE_MODEL_STORE_DIR": folder,
            "OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "EDGETRACE_LOG_LEVEL": "WARNING"}
-    procs = [subprocess.Popen([sys.executable, "-m", "shared.router", "--listen", endpoint], env=env)]
+    procs = [subprocess.Popen([sys.executable, "-m", "edgetrace.shared.router", "--listen", endpoint], env=env)]
     try:
-        procs.append(subprocess.Popen([sys.executable, "-m", "services.model"], env=env))
+        procs.append(subprocess.Popen([sys.executable, "-m", "edgetrace.services.model"], env=env))
         yield endpoint, folder
     finally:
         for p in reversed(procs):
@@ -170,8 +170,8 @@ def _served(document: bytes) -> Iterator[tuple[str, str]]:
 
 
 def _zenoh_rows(n: int, repeat: int) -> list[Measurement]:
-    from services.model.client import ModelClient
-    from shared.bus import Bus, BusConfig
+    from edgetrace.services.model.client import ModelClient
+    from edgetrace.shared.bus import Bus, BusConfig
 
     sensor = EdgeSensor(seed=n)
     model = grown_model(n, sensor)
@@ -195,7 +195,7 @@ def _zenoh_rows(n: int, repeat: int) -> list[Measurement]:
 
 
 if __name__ == "__main__":
-    from shared.bench import table
+    from edgetrace.shared.bench import table
 
     rows = run(quick="--quick" in sys.argv)
     print(table(rows))

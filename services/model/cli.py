@@ -17,10 +17,10 @@ from pathlib import Path
 import msgspec
 import numpy as np
 
-from services.model.client import ModelClient
-from shared import connect
-from shared.bus import Bus
-from shared.errors import EdgetraceError, MessageError
+from edgetrace.services.model.client import ModelClient
+from edgetrace.shared import connect
+from edgetrace.shared.bus import Bus
+from edgetrace.shared.errors import EdgetraceError, MessageError
 
 ACTIONS = ("list", "info", "predict", "export", "import", "reset")
 

@@ -8,7 +8,7 @@
         p = model.predict(taxels)           # Prediction(r_mm, phi, r_sd_mm, revision, log_density)
 
 It returns the types OnlineModel returns (services/model/results.py), so a caller takes either.
-Errors come back as shared.errors.RemoteError carrying the server's code (not_found, conflict, bad_message…).
+Errors come back as edgetrace.shared.errors.RemoteError carrying the server's code (not_found, conflict, bad_message…).
 """
 
 from __future__ import annotations
@@ -18,13 +18,13 @@ from typing import Any, TypeVar
 
 import numpy as np
 
-from services.model.results import LineLabels, LineResult, Prediction
-from shared import keys
-from shared.bus import Bus
-from shared.errors import MessageError
-from shared.keys import ModelOp
-from shared.messages import Array, Message
-from shared.model_messages import (
+from edgetrace.services.model.results import LineLabels, LineResult, Prediction
+from edgetrace.shared import keys
+from edgetrace.shared.bus import Bus
+from edgetrace.shared.errors import MessageError
+from edgetrace.shared.keys import ModelOp
+from edgetrace.shared.messages import Array, Message
+from edgetrace.shared.model_messages import (
     AddLineRequest,
     ExportReply,
     ImportRequest,
@@ -40,7 +40,7 @@ from shared.model_messages import (
     ResetReply,
     SetReferenceRequest,
 )
-from shared.rig_messages import Empty
+from edgetrace.shared.rig_messages import Empty
 
 M = TypeVar("M", bound=Message)
 QUICK_S = 10.0

@@ -16,7 +16,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from shared.errors import MessageError
+from edgetrace.shared.errors import MessageError
 
 REFERENCE_LINE = -1
 MIN_LINE_TAPS = 3

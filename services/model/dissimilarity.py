@@ -14,10 +14,10 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import optimize
 
-from services.model.dataset import REFERENCE_LINE, Dataset
-from services.model.kernel import Hyper
-from services.model.objective import log_marginal_likelihood
-from services.model.posterior import Posterior
+from edgetrace.services.model.dataset import REFERENCE_LINE, Dataset
+from edgetrace.services.model.kernel import Hyper
+from edgetrace.services.model.objective import log_marginal_likelihood
+from edgetrace.services.model.posterior import Posterior
 
 _GRID = 64
 

@@ -5,7 +5,7 @@ refuses every request on its name, leaves the folder exactly as it was (bytes, f
 and every other model answers exactly (to the bit) as before. ``lost`` counts the models that did not
 (a good model missing or answering differently, or the damaged one loading with changed predictions).
 
-    python -m services.model.faults [--flips N] [--seed S] [--process]    # the full campaign (make chaos)
+    python -m edgetrace.services.model.faults [--flips N] [--seed S] [--process]    # the full campaign (make chaos)
 
 ``run()`` is the fast suite (every kind, in process; tests/model/test_store_faults.py runs it);
 ``run(flips=N)`` adds N random single-bit flips anywhere in a file, and ``served_at_once()`` puts every
@@ -34,17 +34,17 @@ from typing import Any
 import msgspec
 import numpy as np
 
-from services.model.server import ModelServer
-from services.model.settings import ModelSettings
-from services.model.state import ModelState
-from services.model.store import MAX_FILE_BYTES, SUFFIX, wrap
-from services.model.synthetic import EdgeSensor
-from shared.errors import Conflict, EdgetraceError
-from shared.messages import Array, encode
-from shared.model_messages import AddLineRequest, ImportRequest, PredictBatchRequest, SetReferenceRequest
-from shared.process import stop_all
-from shared.rig_messages import Empty
-from shared.service import one_blas_thread
+from edgetrace.services.model.server import ModelServer
+from edgetrace.services.model.settings import ModelSettings
+from edgetrace.services.model.state import ModelState
+from edgetrace.services.model.store import MAX_FILE_BYTES, SUFFIX, wrap
+from edgetrace.services.model.synthetic import EdgeSensor
+from edgetrace.shared.errors import Conflict, EdgetraceError
+from edgetrace.shared.messages import Array, encode
+from edgetrace.shared.model_messages import AddLineRequest, ImportRequest, PredictBatchRequest, SetReferenceRequest
+from edgetrace.shared.process import stop_all
+from edgetrace.shared.rig_messages import Empty
+from edgetrace.shared.service import one_blas_thread
 
 GOOD = ("good-a", "good-b")
 VICTIM = "victim"
@@ -373,8 +373,8 @@ def _random_flips(base: Path, baseline: dict[str, bytes], flips: int, seed: int)
 def served_at_once(timeout_s: float = 60.0) -> FaultRow:
     """Every kind in one store, each under its own name, served by a real model-server process behind a
     real router: it must come up, list each damaged entry, and answer the good models as in process."""
-    from services.model.client import ModelClient
-    from shared.bus import Bus, BusConfig
+    from edgetrace.services.model.client import ModelClient
+    from edgetrace.shared.bus import Bus, BusConfig
 
     with good_store() as (base, baseline), tempfile.TemporaryDirectory(prefix="edgetrace-faults-") as tmp:
         folder = Path(tmp) / "models"
@@ -401,9 +401,9 @@ def served_at_once(timeout_s: float = 60.0) -> FaultRow:
 
 
 def _served_answers(bus: Any, name: str) -> bytes:
-    from shared import keys
-    from shared.keys import ModelOp
-    from shared.model_messages import ModelInfo, PredictionBatchReply
+    from edgetrace.shared import keys
+    from edgetrace.shared.keys import ModelOp
+    from edgetrace.shared.model_messages import ModelInfo, PredictionBatchReply
 
     s = EdgeSensor(noise_px=1.0, seed=99)
     taxels = np.array([s.tap(float(r)) for r in np.linspace(-7.0, 7.0, 6)])
@@ -416,15 +416,15 @@ def _served_answers(bus: Any, name: str) -> bytes:
 @contextmanager
 def _served(folder: Path) -> Iterator[str]:
     """A router and a model server (child processes, one BLAS thread) on a free loopback port."""
-    from shared.router import free_port
+    from edgetrace.shared.router import free_port
 
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     env = {**os.environ, "EDGETRACE_ZENOH_CONNECT": endpoint, "EDGETRACE_MODEL_STORE_DIR": str(folder),
            "OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1",
            "EDGETRACE_LOG_LEVEL": "WARNING"}
-    procs = [subprocess.Popen([sys.executable, "-m", "shared.router", "--listen", endpoint], env=env)]
+    procs = [subprocess.Popen([sys.executable, "-m", "edgetrace.shared.router", "--listen", endpoint], env=env)]
     try:
-        procs.append(subprocess.Popen([sys.executable, "-m", "services.model"], env=env,
+        procs.append(subprocess.Popen([sys.executable, "-m", "edgetrace.services.model"], env=env,
                                       stderr=subprocess.DEVNULL))
         yield endpoint
     finally:

@@ -15,9 +15,9 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import linalg, optimize
 
-from services.model.dataset import REFERENCE_LINE, Dataset
-from services.model.kernel import Hyper
-from services.model.objective import NumericalError, fisher_information, log_marginal_likelihood
+from edgetrace.services.model.dataset import REFERENCE_LINE, Dataset
+from edgetrace.services.model.kernel import Hyper
+from edgetrace.services.model.objective import NumericalError, fisher_information, log_marginal_likelihood
 
 FIXED_LOG_L_PHI = 0.0
 PHI_BOUND = 10.0

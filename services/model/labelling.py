@@ -19,13 +19,13 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import linalg, optimize
 
-from services.model import gplvm
-from services.model.dataset import Dataset
-from services.model.dissimilarity import EdgeEstimate
-from services.model.kernel import Hyper, cross
-from services.model.objective import NumericalError, cholesky, covariance
-from services.model.posterior import Posterior
-from services.model.predict import Predictor
+from edgetrace.services.model import gplvm
+from edgetrace.services.model.dataset import Dataset
+from edgetrace.services.model.dissimilarity import EdgeEstimate
+from edgetrace.services.model.kernel import Hyper, cross
+from edgetrace.services.model.objective import NumericalError, cholesky, covariance
+from edgetrace.services.model.posterior import Posterior
+from edgetrace.services.model.predict import Predictor
 
 PHI_GRID = 25
 PHI_REACH = 3.0

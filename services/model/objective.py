@@ -15,9 +15,9 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import linalg
 
-from services.model.dataset import Dataset
-from services.model.kernel import Hyper, cross, scaled_sq_dists
-from shared.errors import EdgetraceError
+from edgetrace.services.model.dataset import Dataset
+from edgetrace.services.model.kernel import Hyper, cross, scaled_sq_dists
+from edgetrace.shared.errors import EdgetraceError
 
 _JITTER_TRIES = 6
 

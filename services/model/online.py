@@ -16,15 +16,15 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from services.model import labelling
-from services.model.dataset import check_distance, check_line, check_taxels, check_width
-from services.model.dissimilarity import EdgeEstimate, known_edge, locate_edge
-from services.model.predict import Estimate, Predictor
-from services.model.results import LineLabels, LineResult, Prediction
-from services.model.settings import ModelSettings
-from services.model.state import ModelState
-from shared.errors import Conflict, MessageError
-from shared.model_messages import LineRecord, ModelInfo
+from edgetrace.services.model import labelling
+from edgetrace.services.model.dataset import check_distance, check_line, check_taxels, check_width
+from edgetrace.services.model.dissimilarity import EdgeEstimate, known_edge, locate_edge
+from edgetrace.services.model.predict import Estimate, Predictor
+from edgetrace.services.model.results import LineLabels, LineResult, Prediction
+from edgetrace.services.model.settings import ModelSettings
+from edgetrace.services.model.state import ModelState
+from edgetrace.shared.errors import Conflict, MessageError
+from edgetrace.shared.model_messages import LineRecord, ModelInfo
 
 Persist = Callable[[str, bytes], None]
 Labeller = Callable[[np.ndarray, np.ndarray, np.ndarray], EdgeEstimate]

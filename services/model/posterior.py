@@ -13,8 +13,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import linalg
 
-from services.model.kernel import Hyper, cross
-from services.model.objective import NumericalError, cholesky, covariance, inverse_from_cholesky
+from edgetrace.services.model.kernel import Hyper, cross
+from edgetrace.services.model.objective import NumericalError, cholesky, covariance, inverse_from_cholesky
 
 
 @dataclass(frozen=True)

@@ -15,9 +15,9 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import optimize
 
-from services.model.dataset import Dataset
-from services.model.kernel import Hyper, cross, cross_vector
-from services.model.posterior import Posterior
+from edgetrace.services.model.dataset import Dataset
+from edgetrace.services.model.kernel import Hyper, cross, cross_vector
+from edgetrace.services.model.posterior import Posterior
 
 GRID_R_STEP_MM = 1.0
 GRID_PHI = 9

@@ -18,15 +18,15 @@ from typing import Any
 
 import numpy as np
 
-from services.model.online import OnlineModel
-from services.model.settings import ModelSettings
-from services.model.store import ModelStore, Unreadable, unwrap
-from shared import keys
-from shared.bus import DEFAULT_MAX_BYTES, Bus
-from shared.errors import Conflict, EdgetraceError, MessageError, NotFound
-from shared.keys import ModelOp
-from shared.messages import Array, Message
-from shared.model_messages import (
+from edgetrace.services.model.online import OnlineModel
+from edgetrace.services.model.settings import ModelSettings
+from edgetrace.services.model.store import ModelStore, Unreadable, unwrap
+from edgetrace.shared import keys
+from edgetrace.shared.bus import DEFAULT_MAX_BYTES, Bus
+from edgetrace.shared.errors import Conflict, EdgetraceError, MessageError, NotFound
+from edgetrace.shared.keys import ModelOp
+from edgetrace.shared.messages import Array, Message
+from edgetrace.shared.model_messages import (
     ADD_LINE_MAX_BYTES,
     IMPORT_MAX_BYTES,
     MAX_MODEL_TAPS,
@@ -47,7 +47,7 @@ from shared.model_messages import (
     SetReferenceRequest,
     StoreProblem,
 )
-from shared.rig_messages import Empty
+from edgetrace.shared.rig_messages import Empty
 
 log = logging.getLogger(__name__)
 

@@ -6,12 +6,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from services.model import gplvm
-from services.model.dataset import REFERENCE_LINE, Dataset
-from services.model.kernel import Hyper
-from shared.errors import MessageError
-from shared.messages import Array, check_finite, decode, encode
-from shared.model_messages import DOCUMENT_FORMAT, DOCUMENT_VERSION, LineRecord, ModelDocument, ModelInfo
+from edgetrace.services.model import gplvm
+from edgetrace.services.model.dataset import REFERENCE_LINE, Dataset
+from edgetrace.services.model.kernel import Hyper
+from edgetrace.shared.errors import MessageError
+from edgetrace.shared.messages import Array, check_finite, decode, encode
+from edgetrace.shared.model_messages import DOCUMENT_FORMAT, DOCUMENT_VERSION, LineRecord, ModelDocument, ModelInfo
 
 # a taxel noise of 1000 px is beyond any camera image; the fit bounds get a rounding margin
 MAX_SIGMA_N = 1e3

@@ -32,9 +32,9 @@ from pathlib import Path
 
 import msgspec
 
-from shared.errors import ConfigError, EdgetraceError, MessageError
-from shared.keys import check_name
-from shared.model_messages import DOCUMENT_FORMAT
+from edgetrace.shared.errors import ConfigError, EdgetraceError, MessageError
+from edgetrace.shared.keys import check_name
+from edgetrace.shared.model_messages import DOCUMENT_FORMAT
 
 log = logging.getLogger(__name__)
 SUFFIX = ".gplvm"

@@ -1,4 +1,4 @@
-"""``python -m services.observe``: the view service (liveliness "view"), ``edgetrace view`` as a service:
+"""``python -m edgetrace.services.observe``: the view service (liveliness "view"), ``edgetrace view`` as a service:
 serves the rig's runs over the Foxglove WebSocket protocol and, with a record folder, records each."""
 
 from __future__ import annotations
@@ -7,9 +7,9 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
-from shared.bus import Bus
-from shared.config import from_env, rig_name
-from shared.service import run_service
+from edgetrace.shared.bus import Bus
+from edgetrace.shared.config import from_env, rig_name
+from edgetrace.shared.service import run_service
 
 
 @dataclass(frozen=True)
@@ -25,7 +25,7 @@ class ViewSettings:
 
 
 def setup(bus: Bus) -> Callable[[], None]:
-    from services.observe.observer import FrameChoice, Observer
+    from edgetrace.services.observe.observer import FrameChoice, Observer
 
     s = from_env(ViewSettings, "EDGETRACE_VIEW_")
     observer = Observer(bus, rig_name(), port=s.port or None, host=s.host,

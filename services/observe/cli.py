@@ -13,10 +13,10 @@ import threading
 from collections.abc import Iterator
 from pathlib import Path
 
-from services.observe.observer import FrameChoice, Observer
-from shared.bus import Bus, BusConfig
-from shared.config import rig_name
-from shared.errors import EdgetraceError
+from edgetrace.services.observe.observer import FrameChoice, Observer
+from edgetrace.shared.bus import Bus, BusConfig
+from edgetrace.shared.config import rig_name
+from edgetrace.shared.errors import EdgetraceError
 
 DEFAULT_PORT = 8765
 RECORDING = "run.mcap"

@@ -9,7 +9,7 @@ import os
 import sys
 from pathlib import Path
 
-from shared.errors import EdgetraceError
+from edgetrace.shared.errors import EdgetraceError
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -19,9 +19,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     logging.basicConfig(level=os.environ.get("EDGETRACE_LOG_LEVEL", "WARNING").upper())
-    from services.observe.recording import read
-    from services.observe.redraw import plot_recording
-    from services.observe.replay import replay
+    from edgetrace.services.observe.recording import read
+    from edgetrace.services.observe.redraw import plot_recording
+    from edgetrace.services.observe.replay import replay
 
     try:
         rec = read(args.file)

@@ -1,6 +1,6 @@
 """The Foxglove layout of a run (docs/foxglove/edgetrace.json), built with foxglove-sdk's layout types so
 its topic names are the observer's own: the work scene, the camera, the taxel field, the predictions, the
-phase and the latest tap. ``python -m services.observe.layout`` rewrites the file."""
+phase and the latest tap. ``python -m edgetrace.services.observe.layout`` rewrites the file."""
 
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ from pathlib import Path
 
 import foxglove.layouts as fl
 
-from services.observe.topics import IMAGE, SCENE, TACTIP_FRAME, TAXELS, WORK_FRAME, event_topic
+from edgetrace.services.observe.topics import IMAGE, SCENE, TACTIP_FRAME, TAXELS, WORK_FRAME, event_topic
 
 LAYOUT = Path("docs/foxglove/edgetrace.json")
 

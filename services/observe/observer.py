@@ -16,8 +16,8 @@ import numpy as np
 from foxglove.channels import CompressedImageChannel, RawImageChannel, SceneUpdateChannel
 from foxglove.messages import CompressedImage, RawImage, SceneUpdate, Timestamp
 
-from services.observe import scene
-from services.observe.topics import (
+from edgetrace.services.observe import scene
+from edgetrace.services.observe.topics import (
     FRAME_INFO,
     IMAGE,
     METADATA,
@@ -29,12 +29,12 @@ from services.observe.topics import (
     plain,
     schema_bytes,
 )
-from services.pins.extract import TapExtractor
-from shared import keys
-from shared.bus import Bus
-from shared.errors import ConfigError, EdgetraceError
-from shared.rig_messages import Frame
-from shared.run_events import EdgeDone, RunEvent, RunStart, TapDone
+from edgetrace.services.pins.extract import TapExtractor
+from edgetrace.shared import keys
+from edgetrace.shared.bus import Bus
+from edgetrace.shared.errors import ConfigError, EdgetraceError
+from edgetrace.shared.rig_messages import Frame
+from edgetrace.shared.run_events import EdgeDone, RunEvent, RunStart, TapDone
 
 log = logging.getLogger(__name__)
 FRAME_MAX_BYTES = 16 * 1024 * 1024

@@ -15,11 +15,11 @@ import numpy as np
 from mcap.exceptions import McapError
 from mcap.reader import make_reader
 
-from services.coordinator.record import CollectedLine, EdgeRecord, RunRecord, TapRecord
-from services.observe import protowire
-from services.observe.topics import FRAME_INFO, IMAGE, METADATA, PARTS, FrameInfo, event_topic
-from shared.errors import ConfigError
-from shared.run_events import EdgeDone, LineDone, PhaseDone, PredictionDone, RunEnd, RunStart, TapDone
+from edgetrace.services.coordinator.record import CollectedLine, EdgeRecord, RunRecord, TapRecord
+from edgetrace.services.observe import protowire
+from edgetrace.services.observe.topics import FRAME_INFO, IMAGE, METADATA, PARTS, FrameInfo, event_topic
+from edgetrace.shared.errors import ConfigError
+from edgetrace.shared.run_events import EdgeDone, LineDone, PhaseDone, PredictionDone, RunEnd, RunStart, TapDone
 
 _TOPICS = {event_topic(kind): kind for kind in PARTS}
 
@@ -128,7 +128,7 @@ _ARRAY_FIELDS = {"taxels", "outline_mm"}
 
 def _arrays(doc: dict[str, Any]) -> dict[str, Any]:
     """The nested lists of array fields back in the shared Array form msgspec converts."""
-    from shared.messages import Array
+    from edgetrace.shared.messages import Array
 
     out = dict(doc)
     for name in _ARRAY_FIELDS & set(out):

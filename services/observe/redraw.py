@@ -4,8 +4,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from services.coordinator.plot import plot_run
-from services.observe.recording import read
+from edgetrace.services.coordinator.plot import plot_run
+from edgetrace.services.observe.recording import read
 
 
 def plot_recording(recording: str | Path, path: str | Path) -> Path:

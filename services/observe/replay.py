@@ -12,15 +12,15 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from services.coordinator import core
-from services.coordinator.presets import Policy, preset
-from services.coordinator.trace import Calibration
-from services.model.online import OnlineModel
-from services.model.settings import ModelSettings
-from services.observe.recording import Recording
-from services.pins.extract import TapExtractor
-from services.pins.settings import DetectorSettings, TrackSettings
-from shared.errors import ConfigError, EdgetraceError
+from edgetrace.services.coordinator import core
+from edgetrace.services.coordinator.presets import Policy, preset
+from edgetrace.services.coordinator.trace import Calibration
+from edgetrace.services.model.online import OnlineModel
+from edgetrace.services.model.settings import ModelSettings
+from edgetrace.services.observe.recording import Recording
+from edgetrace.services.pins.extract import TapExtractor
+from edgetrace.services.pins.settings import DetectorSettings, TrackSettings
+from edgetrace.shared.errors import ConfigError, EdgetraceError
 
 log = logging.getLogger(__name__)
 

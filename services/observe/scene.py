@@ -23,8 +23,8 @@ from foxglove.messages import (
     Vector3,
 )
 
-from services.observe.topics import TACTIP_FRAME, WORK_FRAME
-from shared.run_events import EdgeDone, LineDone, RunStart, TapDone
+from edgetrace.services.observe.topics import TACTIP_FRAME, WORK_FRAME
+from edgetrace.shared.run_events import EdgeDone, LineDone, RunStart, TapDone
 
 MM = 0.001
 PX = 0.001

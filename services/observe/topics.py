@@ -16,8 +16,8 @@ from typing import Any
 import msgspec
 import numpy as np
 
-from shared.messages import Array
-from shared.run_events import (
+from edgetrace.shared.messages import Array
+from edgetrace.shared.run_events import (
     EdgeDone,
     LineDone,
     PhaseDone,

@@ -1,7 +1,7 @@
 """Pin detectors: image (uint8 H×W, bright pins on a dark background) → N×2 pin centres (x, y) in px.
 
 Two backends behind one call: ``ComponentsDetector`` (threshold + connected components, intensity-weighted
-sub-pixel centroids; the default, faster and more accurate in ``experiments.bench_pins``) and
+sub-pixel centroids; the default, faster and more accurate in ``edgetrace.experiments.bench_pins``) and
 ``BlobDetector`` (cv2.SimpleBlobDetector with ``blobColor=255``, the lab's original choice).
 """
 
@@ -12,7 +12,7 @@ from typing import Protocol
 import cv2
 import numpy as np
 
-from services.pins.settings import DetectorSettings
+from edgetrace.services.pins.settings import DetectorSettings
 
 SPLIT_STEPS = 12
 MIN_PIECE_PX = 2

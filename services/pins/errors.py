@@ -1,4 +1,4 @@
-"""Errors of the pins service, in the shared tree (shared.errors):
+"""Errors of the pins service, in the shared tree (edgetrace.shared.errors):
 
     MessageError
     └── BadFrame        code "bad_frame"       wrong size or dtype, blank or saturated frame
@@ -10,7 +10,7 @@
 
 from __future__ import annotations
 
-from shared.errors import Conflict, EdgetraceError, MessageError
+from edgetrace.shared.errors import Conflict, EdgetraceError, MessageError
 
 
 class BadFrame(MessageError):

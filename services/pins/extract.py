@@ -16,11 +16,11 @@ import dataclasses
 
 import numpy as np
 
-from services.pins.detect import Detector, make_detector
-from services.pins.errors import BadFrame, NoFrames, TooFewPins
-from services.pins.register import RimRegistration
-from services.pins.settings import DetectorSettings, TrackSettings
-from services.pins.tracker import PinSequence, PinTracker
+from edgetrace.services.pins.detect import Detector, make_detector
+from edgetrace.services.pins.errors import BadFrame, NoFrames, TooFewPins
+from edgetrace.services.pins.register import RimRegistration
+from edgetrace.services.pins.settings import DetectorSettings, TrackSettings
+from edgetrace.services.pins.tracker import PinSequence, PinTracker
 
 
 @dataclasses.dataclass(frozen=True)

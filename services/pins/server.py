@@ -22,19 +22,19 @@ from collections.abc import Callable
 
 import numpy as np
 
-from services.pins.extract import TapExtractor
-from services.pins.settings import TAXELS_POOL, PinsSettings
-from services.pins.source import FrameSource
-from services.pins.source_replay import ReplaySource
-from services.pins.source_usb import UsbSource
-from services.pins.source_zenoh import ZenohSource
-from services.pins.taps import TapCollector
-from shared import keys
-from shared.bus import Bus
-from shared.config import rig_name
-from shared.errors import EdgetraceError, HardwareError, RequestTimeout
-from shared.messages import Array
-from shared.rig_messages import Empty, Frame, NeutralReply, TapEvent, TapTaxels, TaxelsRequest
+from edgetrace.services.pins.extract import TapExtractor
+from edgetrace.services.pins.settings import TAXELS_POOL, PinsSettings
+from edgetrace.services.pins.source import FrameSource
+from edgetrace.services.pins.source_replay import ReplaySource
+from edgetrace.services.pins.source_usb import UsbSource
+from edgetrace.services.pins.source_zenoh import ZenohSource
+from edgetrace.services.pins.taps import TapCollector
+from edgetrace.shared import keys
+from edgetrace.shared.bus import Bus
+from edgetrace.shared.config import rig_name
+from edgetrace.shared.errors import EdgetraceError, HardwareError, RequestTimeout
+from edgetrace.shared.messages import Array
+from edgetrace.shared.rig_messages import Empty, Frame, NeutralReply, TapEvent, TapTaxels, TaxelsRequest
 
 log = logging.getLogger(__name__)
 

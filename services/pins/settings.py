@@ -6,7 +6,7 @@ import dataclasses
 import math
 from collections.abc import Mapping
 
-from shared.config import from_env
+from edgetrace.shared.config import from_env
 
 ENV_PREFIX = "EDGETRACE_PINS_"
 SOURCES = ("zenoh", "usb", "replay")

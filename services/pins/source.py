@@ -9,7 +9,7 @@ import dataclasses
 
 import numpy as np
 
-from shared.errors import Conflict
+from edgetrace.shared.errors import Conflict
 
 
 @dataclasses.dataclass(frozen=True)

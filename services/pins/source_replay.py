@@ -8,8 +8,8 @@ from pathlib import Path
 
 import cv2
 
-from services.pins.source import Captured, FrameSource, to_gray
-from shared.errors import HardwareError, NotFound
+from edgetrace.services.pins.source import Captured, FrameSource, to_gray
+from edgetrace.shared.errors import HardwareError, NotFound
 
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".pgm")
 

@@ -7,9 +7,9 @@ import time
 
 import cv2
 
-from services.pins.settings import SourceSettings
-from services.pins.source import Captured, FrameSource, to_gray
-from shared.errors import HardwareError
+from edgetrace.services.pins.settings import SourceSettings
+from edgetrace.services.pins.source import Captured, FrameSource, to_gray
+from edgetrace.shared.errors import HardwareError
 
 
 class UsbSource(FrameSource):

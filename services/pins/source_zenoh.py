@@ -14,10 +14,10 @@ import threading
 import time
 from collections.abc import Callable
 
-from services.pins.source import Captured, FrameSource
-from shared import keys
-from shared.bus import Bus
-from shared.rig_messages import Frame
+from edgetrace.services.pins.source import Captured, FrameSource
+from edgetrace.shared import keys
+from edgetrace.shared.bus import Bus
+from edgetrace.shared.rig_messages import Frame
 
 log = logging.getLogger(__name__)
 

@@ -18,10 +18,10 @@ from collections.abc import Callable
 
 import numpy as np
 
-from services.pins.errors import NoFrames
-from services.pins.extract import TapExtractor, TapResult, TapTrack
-from shared.errors import Conflict, EdgetraceError, HardwareError, NotFound, RequestTimeout
-from shared.rig_messages import TapEvent
+from edgetrace.services.pins.errors import NoFrames
+from edgetrace.services.pins.extract import TapExtractor, TapResult, TapTrack
+from edgetrace.shared.errors import Conflict, EdgetraceError, HardwareError, NotFound, RequestTimeout
+from edgetrace.shared.rig_messages import TapEvent
 
 log = logging.getLogger(__name__)
 

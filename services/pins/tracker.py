@@ -22,7 +22,7 @@ import numpy as np
 from scipy.optimize import linear_sum_assignment
 from scipy.spatial import Delaunay, cKDTree
 
-from services.pins.errors import TooFewPins
+from edgetrace.services.pins.errors import TooFewPins
 
 _FAR = 1e9
 PREDICTION_ROUNDS = 3

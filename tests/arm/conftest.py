@@ -7,7 +7,7 @@ from typing import Any
 
 import pytest
 
-from services.arm.settings import ArmSettings
+from edgetrace.services.arm.settings import ArmSettings
 
 from .fake_controller import FakeController
 

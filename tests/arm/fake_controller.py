@@ -18,9 +18,9 @@ import threading
 import time
 from dataclasses import dataclass, field
 
-from services.arm import abb_protocol as proto
-from services.arm import frames
-from services.arm.abb_protocol import CartesianPose, Command
+from edgetrace.services.arm import abb_protocol as proto
+from edgetrace.services.arm import frames
+from edgetrace.services.arm.abb_protocol import CartesianPose, Command
 
 MOVES = (Command.MOVE_JOINTS, Command.MOVE_LINEAR, Command.MOVE_CIRCULAR)
 INFO_TEXT = "FAKE-120-0001, 6.08.0134, IRB 120-3/0.6, 127.0.0.1"

@@ -8,8 +8,8 @@ from __future__ import annotations
 
 import sys
 
-from shared.bus import Bus, BusConfig
-from shared.lease import holder_name, rig_lease
+from edgetrace.shared.bus import Bus, BusConfig
+from edgetrace.shared.lease import holder_name, rig_lease
 
 
 def main(rig: str) -> None:

@@ -9,12 +9,12 @@ import math
 
 import pytest
 
-from services.arm import frames
-from services.arm.abb_arm import AbbArm
-from services.arm.abb_protocol import CartesianPose, Command
-from services.arm.errors import ConnectionLost
-from shared.errors import SafetyError
-from shared.rig_messages import Pose
+from edgetrace.services.arm import frames
+from edgetrace.services.arm.abb_arm import AbbArm
+from edgetrace.services.arm.abb_protocol import CartesianPose, Command
+from edgetrace.services.arm.errors import ConnectionLost
+from edgetrace.shared.errors import SafetyError
+from edgetrace.shared.rig_messages import Pose
 
 from .conftest import fast_settings
 from .fake_controller import FakeController

@@ -1,6 +1,6 @@
 """The bridge as a process through a real zenoh router, with the fake controller behind it: the rig keys,
 tap events, refusals with nothing sent, recovery after a dropped socket, and (when the sim service
-exists) the same events and reply shapes as ``python -m sim``."""
+exists) the same events and reply shapes as ``python -m edgetrace.sim``."""
 
 from __future__ import annotations
 
@@ -13,10 +13,10 @@ from typing import Any
 import msgspec
 import pytest
 
-from shared import keys
-from shared.errors import RemoteError
-from shared.messages import ErrorReply, decode
-from shared.rig_messages import (
+from edgetrace.shared import keys
+from edgetrace.shared.errors import RemoteError
+from edgetrace.shared.messages import ErrorReply, decode
+from edgetrace.shared.rig_messages import (
     Empty,
     MoveRequest,
     Pose,
@@ -70,7 +70,7 @@ def fake():
 
 @pytest.fixture
 def bridge(router, fake):
-    router.spawn("services.arm", wait_for="arm", EDGETRACE_RIG=RIG, **fast_env(fake.port))
+    router.spawn("edgetrace.services.arm", wait_for="arm", EDGETRACE_RIG=RIG, **fast_env(fake.port))
     return fake
 
 
@@ -189,7 +189,7 @@ def _refusal(bus, key: str, request, reply_type) -> tuple[str, str | None]:
 @pytest.mark.skipif(not (ROOT / "sim" / "__main__.py").exists(), reason="the sim service does not exist yet")
 def test_the_bridge_and_the_sim_service_answer_alike(router, bus, bridge):
     """Same keys, reply and event shapes, tap ids and refusals: the sim and the ABB bridge side by side."""
-    router.spawn("sim", wait_for="sim", EDGETRACE_RIG=SIM_RIG)
+    router.spawn("edgetrace.sim", wait_for="sim", EDGETRACE_RIG=SIM_RIG)
     replies, events, refusals = {}, {}, {}
     for rig in (RIG, SIM_RIG):
         collected = Events(bus, rig)

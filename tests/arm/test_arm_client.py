@@ -10,11 +10,11 @@ import time
 
 import pytest
 
-from services.arm.abb_client import AbbClient, _recv_exact
-from services.arm.abb_protocol import CartesianPose, Command, Zone
-from services.arm.errors import ConnectionLost, ControllerRefused, ControllerUnreachable, ReplyTimeout
-from shared.errors import HardwareError
-from shared.router import free_port
+from edgetrace.services.arm.abb_client import AbbClient, _recv_exact
+from edgetrace.services.arm.abb_protocol import CartesianPose, Command, Zone
+from edgetrace.services.arm.errors import ConnectionLost, ControllerRefused, ControllerUnreachable, ReplyTimeout
+from edgetrace.shared.errors import HardwareError
+from edgetrace.shared.router import free_port
 
 from .fake_controller import INFO_TEXT, FakeController
 

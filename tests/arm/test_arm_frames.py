@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from services.arm import frames
-from services.arm.abb_protocol import CartesianPose
-from shared.rig_messages import Pose
+from edgetrace.services.arm import frames
+from edgetrace.services.arm.abb_protocol import CartesianPose
+from edgetrace.shared.rig_messages import Pose
 
 
 @pytest.mark.parametrize("angles", [(180, 0, 180), (0, 0, 0), (30, -20, 75), (-90, 45, 10), (170, 80, -120)])

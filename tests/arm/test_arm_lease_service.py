@@ -16,11 +16,11 @@ from pathlib import Path
 
 import pytest
 
-from shared import keys
-from shared.errors import RemoteError
-from shared.lease import rig_lease
-from shared.messages import Message
-from shared.rig_messages import (
+from edgetrace.shared import keys
+from edgetrace.shared.errors import RemoteError
+from edgetrace.shared.lease import rig_lease
+from edgetrace.shared.messages import Message
+from edgetrace.shared.rig_messages import (
     ClearRequest,
     Empty,
     MoveRequest,
@@ -77,7 +77,7 @@ def fake():
 
 
 def test_one_run_per_rig_and_the_lease_goes_with_a_killed_holder(router, bus, fake):
-    router.spawn("services.arm", wait_for="arm", EDGETRACE_RIG=RIG, **fast_env(fake.port))
+    router.spawn("edgetrace.services.arm", wait_for="arm", EDGETRACE_RIG=RIG, **fast_env(fake.port))
     proc, lease_id = holder(router, RIG)
     name = f"lease-holder@{socket.gethostname()} pid {proc.pid}"
     assert bus.request(keys.arm(RIG, "pose"), Empty(), PoseReply).holder == name
@@ -118,7 +118,7 @@ def test_one_run_per_rig_and_the_lease_goes_with_a_killed_holder(router, bus, fa
 
 
 def test_the_sim_leases_and_unwinds_a_trace_past_the_cumulative_limit(router, bus):
-    router.spawn("sim", wait_for="sim", EDGETRACE_RIG=SIM_RIG, EDGETRACE_SIM_STIMULUS="none",
+    router.spawn("edgetrace.sim", wait_for="sim", EDGETRACE_RIG=SIM_RIG, EDGETRACE_SIM_STIMULUS="none",
                  EDGETRACE_SIM_WIDTH="128", EDGETRACE_SIM_HEIGHT="128", EDGETRACE_SIM_FRAMES_PER_TAP="5")
     token = bus.announce("lease-sim-test")
     tap = keys.arm(SIM_RIG, "tap")

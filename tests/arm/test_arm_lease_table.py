@@ -7,9 +7,9 @@ import threading
 
 import pytest
 
-from shared import keys
-from shared.errors import Conflict, NotFound
-from shared.lease import LeaseTable, holder_name
+from edgetrace.shared import keys
+from edgetrace.shared.errors import Conflict, NotFound
+from edgetrace.shared.lease import LeaseTable, holder_name
 
 RUN = keys.AliveKey("sim", "run", "host-101")
 COORD = keys.AliveKey("sim", "coordinator", "host-202")

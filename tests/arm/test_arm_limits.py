@@ -9,8 +9,8 @@ import re
 import msgspec
 import pytest
 
-from shared.errors import MessageError, SafetyError
-from shared.limits import (
+from edgetrace.shared.errors import MessageError, SafetyError
+from edgetrace.shared.limits import (
     TAP_DEPTH_MM,
     check_rotation,
     check_tap_depth,
@@ -19,8 +19,8 @@ from shared.limits import (
     turns_to_unwind,
     unwind_angles,
 )
-from shared.messages import decode, encode
-from shared.rig_messages import LeaseRequest, TapRequest, UnwindRequest
+from edgetrace.shared.messages import decode, encode
+from edgetrace.shared.rig_messages import LeaseRequest, TapRequest, UnwindRequest
 
 LIMITS = {"max_rotation_deg": 90.0, "max_total_rotation_deg": 270.0}
 

@@ -7,9 +7,9 @@ import struct
 
 import pytest
 
-from services.arm import abb_protocol as proto
-from services.arm.abb_protocol import CartesianPose, Command, Zone
-from services.arm.errors import ProtocolError
+from edgetrace.services.arm import abb_protocol as proto
+from edgetrace.services.arm.abb_protocol import CartesianPose, Command, Zone
+from edgetrace.services.arm.errors import ProtocolError
 
 POSE = CartesianPose(12.5, -3.25, 89.0, 0.5, 0.5, -0.5, 0.5)
 VIA = CartesianPose(1.0, 2.0, 3.0, 1.0, 0.0, 0.0, 0.0)

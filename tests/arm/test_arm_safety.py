@@ -6,13 +6,13 @@ import math
 
 import pytest
 
-from services.arm import frames
-from services.arm.abb_protocol import CartesianPose
-from services.arm.safety import Limits
-from services.arm.settings import ArmSettings
-from shared.arm import StopLatch
-from shared.errors import ConfigError, SafetyError
-from shared.rig_messages import Pose
+from edgetrace.services.arm import frames
+from edgetrace.services.arm.abb_protocol import CartesianPose
+from edgetrace.services.arm.safety import Limits
+from edgetrace.services.arm.settings import ArmSettings
+from edgetrace.shared.arm import StopLatch
+from edgetrace.shared.errors import ConfigError, SafetyError
+from edgetrace.shared.rig_messages import Pose
 
 LIMITS = Limits()
 HOME = frames.to_controller(Pose(x_mm=0, y_mm=0, theta_rad=0), 0.0)

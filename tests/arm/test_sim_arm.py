@@ -8,11 +8,11 @@ from collections.abc import Iterator
 
 import pytest
 
-from shared.errors import HardwareError, SafetyError
-from shared.messages import Message
-from shared.rig_messages import Pose
-from sim.rig import SimRig, SimSettings
-from sim.sim_arm import SimArm
+from edgetrace.shared.errors import HardwareError, SafetyError
+from edgetrace.shared.messages import Message
+from edgetrace.shared.rig_messages import Pose
+from edgetrace.sim.rig import SimRig, SimSettings
+from edgetrace.sim.sim_arm import SimArm
 
 SMALL = SimSettings(width=128, height=128, frames_per_tap=5, noise_scale=0.0)
 

@@ -10,11 +10,11 @@ import numpy as np
 import pytest
 from foundation.stack_services import EchoReply, EchoRequest
 
-from shared.bus import TRANSPORT_MAX_BYTES, Bus, BusConfig
-from shared.errors import BusError, NoResponder, RequestTimeout
-from shared.messages import Array
-from shared.router import free_port
-from shared.sim_messages import SetStimulus
+from edgetrace.shared.bus import TRANSPORT_MAX_BYTES, Bus, BusConfig
+from edgetrace.shared.errors import BusError, NoResponder, RequestTimeout
+from edgetrace.shared.messages import Array
+from edgetrace.shared.router import free_port
+from edgetrace.shared.sim_messages import SetStimulus
 
 KEY = "edgetrace/@v1/test/chaos/echo"
 

@@ -10,8 +10,8 @@ from pathlib import Path
 
 import pytest
 
-from services.chaos import campaign, report
-from shared import protocol
+from edgetrace.services.chaos import campaign, report
+from edgetrace.shared import protocol
 
 pytestmark = pytest.mark.integration
 QUERYABLES = [e for e in protocol.ENDPOINTS if e.kind == "queryable" and e.request is not None]

@@ -1,6 +1,6 @@
 """The fuzz judge fails what it must: through a real router, a queryable that accepts anything, one that
 changes state on a refused request, and one that never answers are each counted as lost; a guarded
-queryable (shared.bus) passes the same fuzz."""
+queryable (edgetrace.shared.bus) passes the same fuzz."""
 
 from __future__ import annotations
 
@@ -9,12 +9,12 @@ import threading
 import pytest
 import zenoh
 
-from services.chaos.fuzz import fuzz
-from services.chaos.targets import Target
-from shared import keys, protocol
-from shared.bus import Bus
-from shared.messages import ErrorReply, encode
-from shared.rig_messages import Pose, PoseReply, StopRequest
+from edgetrace.services.chaos.fuzz import fuzz
+from edgetrace.services.chaos.targets import Target
+from edgetrace.shared import keys, protocol
+from edgetrace.shared.bus import Bus
+from edgetrace.shared.messages import ErrorReply, encode
+from edgetrace.shared.rig_messages import Pose, PoseReply, StopRequest
 
 pytestmark = pytest.mark.integration
 STOP = next(e for e in protocol.ENDPOINTS if e.fixed.get("op") == "stop")

@@ -7,11 +7,11 @@ import msgspec
 import numpy as np
 import pytest
 
-from services.chaos.fuzz import is_valid
-from services.chaos.mutate import Mutator
-from shared.messages import Array, encode
-from shared.model_messages import PredictRequest
-from shared.rig_messages import Empty, MoveRequest, Pose, TapRequest
+from edgetrace.services.chaos.fuzz import is_valid
+from edgetrace.services.chaos.mutate import Mutator
+from edgetrace.shared.messages import Array, encode
+from edgetrace.shared.model_messages import PredictRequest
+from edgetrace.shared.rig_messages import Empty, MoveRequest, Pose, TapRequest
 
 TAP = TapRequest(pose=Pose(x_mm=1.0, y_mm=2.0, theta_rad=0.1), depth_mm=2.0, lease_id="abc")
 PREDICT = PredictRequest(taxels=Array.of(np.linspace(-1.0, 1.0, 254)))

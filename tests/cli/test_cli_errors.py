@@ -9,8 +9,8 @@ from pathlib import Path
 
 import pytest
 
-from services import cli
-from shared.router import free_port
+from edgetrace.services import cli
+from edgetrace.shared.router import free_port
 
 
 def _fails(argv: list[str], capsys: pytest.CaptureFixture[str]) -> str:
@@ -69,7 +69,7 @@ def test_an_unreadable_stimulus_file_names_the_flag(tmp_path: Path,
 
 def test_policy_variables_are_honoured_checked_and_flags_win(monkeypatch: pytest.MonkeyPatch,
                                                             capsys: pytest.CaptureFixture[str]) -> None:
-    from services.coordinator.cli_run import request_from_args
+    from edgetrace.services.coordinator.cli_run import request_from_args
 
     monkeypatch.setenv("EDGETRACE_POLICY_STEP_MM", "abc")
     line = _fails(["run"], capsys)
@@ -84,7 +84,7 @@ def test_policy_variables_are_honoured_checked_and_flags_win(monkeypatch: pytest
 
 
 def _run_parser() -> cli.OneLineParser:
-    from services.coordinator import cli_run
+    from edgetrace.services.coordinator import cli_run
 
     parser = cli.OneLineParser(prog="edgetrace run")
     cli_run.add_arguments(parser)

@@ -8,9 +8,9 @@ import math
 import numpy as np
 import pytest
 
-from services.coordinator import core
-from services.coordinator import rules as r
-from services.coordinator.actions import (
+from edgetrace.services.coordinator import core
+from edgetrace.services.coordinator import rules as r
+from edgetrace.services.coordinator.actions import (
     AcceptEdge,
     AddLine,
     CollectLine,
@@ -24,10 +24,10 @@ from services.coordinator.actions import (
     Stop,
     Turn,
 )
-from services.coordinator.presets import Policy, preset
-from services.coordinator.settings import PolicySettings
-from services.coordinator.trace import Contact, EdgeSource, Frame, Levels, TraceState
-from shared.rig_messages import Pose
+from edgetrace.services.coordinator.presets import Policy, preset
+from edgetrace.services.coordinator.settings import PolicySettings
+from edgetrace.services.coordinator.trace import Contact, EdgeSource, Frame, Levels, TraceState
+from edgetrace.shared.rig_messages import Pose
 
 PAPER = preset("paper")
 IMPROVED = preset("improved")
@@ -247,7 +247,7 @@ def test_the_paper_preset_is_the_default_settings_with_no_rules() -> None:
 
 
 def test_a_policy_survives_its_record_and_names_what_is_wrong() -> None:
-    from shared.errors import ConfigError
+    from edgetrace.shared.errors import ConfigError
 
     changed = IMPROVED.replace(step_mm=10.0)
     assert Policy.from_dict(changed.as_dict()) == changed

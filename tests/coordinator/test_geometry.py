@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from services.coordinator import geometry as geo
+from edgetrace.services.coordinator import geometry as geo
 
 
 def test_normals_turn_a_quarter_each_way() -> None:

@@ -8,11 +8,11 @@ import math
 import numpy as np
 import pytest
 
-from services.coordinator.presets import preset
-from services.coordinator.record import CollectedLine, EdgeRecord, RunRecord, TapRecord
-from services.coordinator.scoring import format_table, score
-from services.coordinator.settings import PolicySettings
-from shared.errors import ConfigError
+from edgetrace.services.coordinator.presets import preset
+from edgetrace.services.coordinator.record import CollectedLine, EdgeRecord, RunRecord, TapRecord
+from edgetrace.services.coordinator.scoring import format_table, score
+from edgetrace.services.coordinator.settings import PolicySettings
+from edgetrace.shared.errors import ConfigError
 
 
 def test_defaults_are_the_papers() -> None:

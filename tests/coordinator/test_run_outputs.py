@@ -10,15 +10,15 @@ import msgspec
 import numpy as np
 import pytest
 
-from services.coordinator.checks import confined, policy_env, prepare_out_dir
-from services.coordinator.plot import display_name, run_title
-from services.coordinator.record import EdgeRecord, RunRecord
-from services.coordinator.runner import default_model_name, run_id
-from services.coordinator.scoring import score
-from services.coordinator.service import CoordinatorSettings
-from shared.coordinator_messages import RunReply, RunRequest
-from shared.errors import ConfigError, InvalidName, MessageError
-from shared.messages import decode, encode
+from edgetrace.services.coordinator.checks import confined, policy_env, prepare_out_dir
+from edgetrace.services.coordinator.plot import display_name, run_title
+from edgetrace.services.coordinator.record import EdgeRecord, RunRecord
+from edgetrace.services.coordinator.runner import default_model_name, run_id
+from edgetrace.services.coordinator.scoring import score
+from edgetrace.services.coordinator.service import CoordinatorSettings
+from edgetrace.shared.coordinator_messages import RunReply, RunRequest
+from edgetrace.shared.errors import ConfigError, InvalidName, MessageError
+from edgetrace.shared.messages import decode, encode
 
 
 @pytest.mark.parametrize(("rig", "stimulus", "stimulus_json", "name"), [

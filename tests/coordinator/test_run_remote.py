@@ -10,14 +10,14 @@ import threading
 
 import pytest
 
-from services import cli
-from services.coordinator.record import RunRecord
-from services.model.client import ModelClient
-from shared import connect as shared_connect
-from shared import keys
-from shared.coordinator_messages import RunProgress, RunReply, RunRequest, RunStatus
-from shared.errors import RemoteError
-from shared.rig_messages import Empty
+from edgetrace.services import cli
+from edgetrace.services.coordinator.record import RunRecord
+from edgetrace.services.model.client import ModelClient
+from edgetrace.shared import connect as shared_connect
+from edgetrace.shared import keys
+from edgetrace.shared.coordinator_messages import RunProgress, RunReply, RunRequest, RunStatus
+from edgetrace.shared.errors import RemoteError
+from edgetrace.shared.rig_messages import Empty
 
 pytestmark = pytest.mark.integration
 
@@ -28,10 +28,10 @@ RUN = ["run", "--stimulus", "circle", "--step", "20", "--taps-per-line", "6", "-
 def stack(router, tmp_path):
     """The services of a sim stack on the test's router; the coordinator's results root and its policy
     variable (at most 2 steps) are the test's."""
-    router.spawn("services.model", wait_for="model", EDGETRACE_MODEL_STORE_DIR=str(tmp_path / "models"))
-    router.spawn("sim", wait_for="sim")
-    router.spawn("services.pins", wait_for="pins")
-    router.spawn("services.coordinator", wait_for="coordinator",
+    router.spawn("edgetrace.services.model", wait_for="model", EDGETRACE_MODEL_STORE_DIR=str(tmp_path / "models"))
+    router.spawn("edgetrace.sim", wait_for="sim")
+    router.spawn("edgetrace.services.pins", wait_for="pins")
+    router.spawn("edgetrace.services.coordinator", wait_for="coordinator",
                  EDGETRACE_COORDINATOR_OUT_ROOT=str(tmp_path / "runs"), EDGETRACE_POLICY_MAX_STEPS="2")
     return router
 
@@ -111,10 +111,10 @@ def test_a_run_naming_no_stimulus_runs_on_the_rig_as_it_is(router, bus, tmp_path
     """``--rig NAME`` without a stimulus: nothing is loaded (a real rig's object; here the sim's own),
     and the model is ``{rig}-run``."""
     rig = {"EDGETRACE_RIG": "bench"}
-    router.spawn("services.model", wait_for="model", EDGETRACE_MODEL_STORE_DIR=str(tmp_path / "models"))
-    router.spawn("sim", wait_for="sim", EDGETRACE_SIM_STIMULUS="flower", **rig)
-    router.spawn("services.pins", wait_for="pins", **rig)
-    router.spawn("services.coordinator", wait_for="coordinator",
+    router.spawn("edgetrace.services.model", wait_for="model", EDGETRACE_MODEL_STORE_DIR=str(tmp_path / "models"))
+    router.spawn("edgetrace.sim", wait_for="sim", EDGETRACE_SIM_STIMULUS="flower", **rig)
+    router.spawn("edgetrace.services.pins", wait_for="pins", **rig)
+    router.spawn("edgetrace.services.coordinator", wait_for="coordinator",
                  EDGETRACE_COORDINATOR_OUT_ROOT=str(tmp_path / "runs"), **rig)
     argv = ["run", "--rig", "bench", "--step", "20", "--taps-per-line", "6", "--max-steps", "1",
             "--connect", router.endpoint, "--out", str(tmp_path / "out")]

@@ -9,13 +9,13 @@ from pathlib import Path
 
 import pytest
 
-from services import cli
-from services.coordinator.record import RunRecord
-from shared import keys
-from shared.coordinator_messages import RunProgress, RunReply, RunRequest, RunStatus
-from shared.errors import RemoteError
-from shared.rig_messages import Empty, Truth
-from shared.sim_messages import SetStimulus
+from edgetrace.services import cli
+from edgetrace.services.coordinator.record import RunRecord
+from edgetrace.shared import keys
+from edgetrace.shared.coordinator_messages import RunProgress, RunReply, RunRequest, RunStatus
+from edgetrace.shared.errors import RemoteError
+from edgetrace.shared.rig_messages import Empty, Truth
+from edgetrace.shared.sim_messages import SetStimulus
 
 pytestmark = pytest.mark.integration
 
@@ -43,10 +43,10 @@ def test_edgetrace_run_starts_the_local_stack_and_traces_the_circle(tmp_path, mo
 
 def test_the_service_runs_a_request_and_a_lost_stimulus_ends_at_the_step_limit(router, bus, tmp_path) -> None:
     env = {"EDGETRACE_MODEL_STORE_DIR": str(tmp_path / "models")}
-    router.spawn("services.model", wait_for="model", **env)
-    router.spawn("sim", wait_for="sim")
-    router.spawn("services.pins", wait_for="pins")
-    router.spawn("services.coordinator", wait_for="coordinator",
+    router.spawn("edgetrace.services.model", wait_for="model", **env)
+    router.spawn("edgetrace.sim", wait_for="sim")
+    router.spawn("edgetrace.services.pins", wait_for="pins")
+    router.spawn("edgetrace.services.coordinator", wait_for="coordinator",
                  EDGETRACE_COORDINATOR_OUT_ROOT=str(tmp_path / "runs"))
     progress: list[RunProgress] = []
     removed = threading.Event()
@@ -76,7 +76,7 @@ def test_the_service_runs_a_request_and_a_lost_stimulus_ends_at_the_step_limit(r
 
 
 def _remove_stimulus(config: object) -> None:
-    from shared.bus import Bus
+    from edgetrace.shared.bus import Bus
 
     with Bus(config) as b:  # type: ignore[arg-type]
         b.request(keys.sim_stimulus("sim"), SetStimulus(stimulus="none"), Truth, timeout_s=30.0)
@@ -85,10 +85,10 @@ def _remove_stimulus(config: object) -> None:
 def test_a_second_run_on_a_leased_rig_is_refused_at_once_naming_the_holder(
         router, bus, tmp_path, monkeypatch, capsys) -> None:
     env = {"EDGETRACE_MODEL_STORE_DIR": str(tmp_path / "models")}
-    router.spawn("services.model", wait_for="model", **env)
-    router.spawn("sim", wait_for="sim")
-    router.spawn("services.pins", wait_for="pins")
-    router.spawn("services.coordinator", wait_for="coordinator",
+    router.spawn("edgetrace.services.model", wait_for="model", **env)
+    router.spawn("edgetrace.sim", wait_for="sim")
+    router.spawn("edgetrace.services.pins", wait_for="pins")
+    router.spawn("edgetrace.services.coordinator", wait_for="coordinator",
                  EDGETRACE_COORDINATOR_OUT_ROOT=str(tmp_path / "runs"))
     tracing = threading.Event()
     bus.subscribe(keys.coordinator("sim", "progress"), RunProgress,

@@ -6,17 +6,17 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from experiments.local import LocalRig
-from services.coordinator.driver import ContourFollower, Progress
-from services.coordinator.presets import preset
-from services.coordinator.record import RunRecord
-from services.coordinator.rig import TapSample
-from services.coordinator.runner import write_outputs
-from shared.rig_messages import Pose
+from edgetrace.experiments.local import LocalRig
+from edgetrace.services.coordinator.driver import ContourFollower, Progress
+from edgetrace.services.coordinator.presets import preset
+from edgetrace.services.coordinator.record import RunRecord
+from edgetrace.services.coordinator.rig import TapSample
+from edgetrace.services.coordinator.runner import write_outputs
+from edgetrace.shared.rig_messages import Pose
 
-sim_rig = pytest.importorskip("sim.rig")
-stimuli = pytest.importorskip("sim.stimuli")
-online = pytest.importorskip("services.model.online")
+sim_rig = pytest.importorskip("edgetrace.sim.rig")
+stimuli = pytest.importorskip("edgetrace.sim.stimuli")
+online = pytest.importorskip("edgetrace.services.model.online")
 
 
 class RemovingRig:

@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from experiments.offline import TestSet, fit_phi_map, score_predictions
+from edgetrace.experiments.offline import TestSet, fit_phi_map, score_predictions
 
 
 @dataclass
@@ -48,8 +48,8 @@ def test_anomalies_are_counted_and_left_out_of_the_errors() -> None:
 
 
 def test_known_labels_keep_the_given_r_and_still_search_phi() -> None:
-    from services.model.online import OnlineModel
-    from services.model.synthetic import EdgeSensor
+    from edgetrace.services.model.online import OnlineModel
+    from edgetrace.services.model.synthetic import EdgeSensor
 
     sensor = EdgeSensor(seed=3)
     model = OnlineModel()
@@ -66,16 +66,16 @@ def test_known_labels_keep_the_given_r_and_still_search_phi() -> None:
 
 
 def test_unknown_labelling_is_refused() -> None:
-    from experiments.offline import OfflineSettings
-    from shared.errors import ConfigError
+    from edgetrace.experiments.offline import OfflineSettings
+    from edgetrace.shared.errors import ConfigError
 
     with pytest.raises(ConfigError, match="labels"):
         OfflineSettings(labels="guess")
 
 
 def test_report_says_how_lines_were_labelled_and_reloads_table_i(tmp_path: Path) -> None:
-    from experiments.offline import OfflineRow
-    from experiments.paper import load_offline, write_report
+    from edgetrace.experiments.offline import OfflineRow
+    from edgetrace.experiments.paper import load_offline, write_report
 
     def row(seed: int) -> OfflineRow:
         return OfflineRow(lines=3, train_taps=64, test_taps=147, r_error_mean_mm=0.2 + seed,

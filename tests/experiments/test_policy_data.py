@@ -7,16 +7,16 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from experiments.local import LocalRig
-from services.coordinator import core
-from services.coordinator.actions import AddLine, Explained, LocalisationView, Turn
-from services.coordinator.presets import preset
-from services.coordinator.rules import TurnRecovery
-from services.coordinator.trace import TraceState
-from shared.rig_messages import Pose
+from edgetrace.experiments.local import LocalRig
+from edgetrace.services.coordinator import core
+from edgetrace.services.coordinator.actions import AddLine, Explained, LocalisationView, Turn
+from edgetrace.services.coordinator.presets import preset
+from edgetrace.services.coordinator.rules import TurnRecovery
+from edgetrace.services.coordinator.trace import TraceState
+from edgetrace.shared.rig_messages import Pose
 
-sim_rig = pytest.importorskip("sim.rig")
-online = pytest.importorskip("services.model.online")
+sim_rig = pytest.importorskip("edgetrace.sim.rig")
+online = pytest.importorskip("edgetrace.services.model.online")
 IMPROVED = preset("improved", taps_per_line=11)
 
 

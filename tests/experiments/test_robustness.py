@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from experiments import robustness as rb
+from edgetrace.experiments import robustness as rb
 
 
 def _result(index: int, preset: str, *, ok: bool, error: float | None, model_taps: int) -> rb.Result:

@@ -14,11 +14,11 @@ import sys
 import threading
 import time
 
-from shared import keys
-from shared.bus import Bus, BusConfig
-from shared.errors import Conflict
-from shared.messages import Array, Message, finite_array
-from shared.service import run_service
+from edgetrace.shared import keys
+from edgetrace.shared.bus import Bus, BusConfig
+from edgetrace.shared.errors import Conflict
+from edgetrace.shared.messages import Array, Message, finite_array
+from edgetrace.shared.service import run_service
 
 log = logging.getLogger("stack_services")
 

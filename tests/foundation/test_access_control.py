@@ -17,17 +17,17 @@ import numpy as np
 import pytest
 from cryptography import x509
 
-from services.launcher.secure import IDENTITIES, identity_config, init
-from services.model.client import ModelClient
-from services.model.synthetic import EdgeSensor
-from shared import keys
-from shared.bus import Bus, BusConfig
-from shared.errors import BusError, NoResponder, RequestTimeout
-from shared.messages import Array, encode
-from shared.model_messages import PredictRequest
-from shared.process import stop
-from shared.rig_messages import Empty, Pose, PoseReply, StopRequest, TapReply, TapRequest
-from shared.router import free_port
+from edgetrace.services.launcher.secure import IDENTITIES, identity_config, init
+from edgetrace.services.model.client import ModelClient
+from edgetrace.services.model.synthetic import EdgeSensor
+from edgetrace.shared import keys
+from edgetrace.shared.bus import Bus, BusConfig
+from edgetrace.shared.errors import BusError, NoResponder, RequestTimeout
+from edgetrace.shared.messages import Array, encode
+from edgetrace.shared.model_messages import PredictRequest
+from edgetrace.shared.process import stop
+from edgetrace.shared.rig_messages import Empty, Pose, PoseReply, StopRequest, TapReply, TapRequest
+from edgetrace.shared.router import free_port
 
 pytestmark = pytest.mark.integration
 ROOT = Path(__file__).resolve().parents[2]
@@ -76,12 +76,12 @@ def secure(tmp_path_factory: pytest.TempPathFactory) -> Iterator[SecureBus]:
     folder = tmp_path_factory.mktemp("secure")
     init(folder)
     stack = SecureBus(folder, f"tls/127.0.0.1:{free_port()}")
-    router = [sys.executable, "-m", "shared.router", "--config", str(folder / "router" / "router.json5"),
+    router = [sys.executable, "-m", "edgetrace.shared.router", "--config", str(folder / "router" / "router.json5"),
               "--listen", stack.endpoint]
     stack.processes.append(subprocess.Popen(router, cwd=ROOT))
     try:
-        stack.spawn("model", "services.model", EDGETRACE_MODEL_STORE_DIR=str(folder / "models"))
-        stack.spawn("rig", "sim", EDGETRACE_RIG=RIG, EDGETRACE_SIM_STIMULUS="circle",
+        stack.spawn("model", "edgetrace.services.model", EDGETRACE_MODEL_STORE_DIR=str(folder / "models"))
+        stack.spawn("rig", "edgetrace.sim", EDGETRACE_RIG=RIG, EDGETRACE_SIM_STIMULUS="circle",
                     EDGETRACE_SIM_FRAMES_PER_TAP="5")
         with Bus(stack.config("tool", timeout_s=30.0)) as bus:
             _wait_alive(bus, stack, ["router", "model", "sim"])
@@ -216,7 +216,7 @@ def test_init_gives_the_folder_to_the_containers_user(tmp_path: Path) -> None:
 
 
 def test_the_secure_init_command_prints_what_it_wrote_and_refuses_to_overwrite(tmp_path: Path) -> None:
-    cmd = [sys.executable, "-m", "services.cli", "secure", "init", str(tmp_path / "s"), "--host", "rig.local"]
+    cmd = [sys.executable, "-m", "edgetrace.services.cli", "secure", "init", str(tmp_path / "s"), "--host", "rig.local"]
     first = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=60)
     assert first.returncode == 0, first.stderr
     assert all(str(tmp_path / "s" / i) in first.stdout for i in IDENTITIES)

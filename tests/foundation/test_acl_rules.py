@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 
-from shared import protocol
+from edgetrace.shared import protocol
 
 ROUTER = Path(__file__).resolve().parents[2] / "deploy" / "zenoh" / "router.json5"
 

@@ -5,10 +5,10 @@ from __future__ import annotations
 
 import pytest
 
-from services.cli_status import format_status
-from shared import keys
-from shared.bus import Bus
-from shared.errors import RequestTimeout
+from edgetrace.services.cli_status import format_status
+from edgetrace.shared import keys
+from edgetrace.shared.bus import Bus
+from edgetrace.shared.errors import RequestTimeout
 
 pytestmark = pytest.mark.integration
 

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from services import bench
+from edgetrace.services import bench
 
 pytestmark = pytest.mark.integration
 

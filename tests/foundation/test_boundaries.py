@@ -20,22 +20,22 @@ import pytest
 ROOT = Path(__file__).resolve().parents[2]
 PACKAGES = ("shared", "sim", "services", "experiments")
 CLIENT_MODULES = {
-    "services.model.client": "the model server's client",
-    "services.model.results": "what the model's client returns",
-    "services.launcher.stack": "starting a local stack for a CLI run",
-    "services.observe.cli": "the observing options of edgetrace run (--view, --record)",
-    "services.launcher.restart": "the restart policy a local stack's supervisor takes",
-    "services.model.faults": "the corrupted-model-file suite (make chaos runs it)",
-    "services.model.synthetic": "synthetic taps of a known edge, for tests and campaigns",
-    "services.coordinator.record": "reading a saved run record",
+    "edgetrace.services.model.client": "the model server's client",
+    "edgetrace.services.model.results": "what the model's client returns",
+    "edgetrace.services.launcher.stack": "starting a local stack for a CLI run",
+    "edgetrace.services.observe.cli": "the observing options of edgetrace run (--view, --record)",
+    "edgetrace.services.launcher.restart": "the restart policy a local stack's supervisor takes",
+    "edgetrace.services.model.faults": "the corrupted-model-file suite (make chaos runs it)",
+    "edgetrace.services.model.synthetic": "synthetic taps of a known edge, for tests and campaigns",
+    "edgetrace.services.coordinator.record": "reading a saved run record",
 }
 # The observer is an offline tool over recordings as well as a live view: it rebuilds the run record and
 # its figure, re-runs the pin extractor on recorded frames and the model in process (edgetrace replay).
-OFFLINE_TOOLS = {"services.observe": ("services.coordinator.record", "services.coordinator.plot",
-                                      "services.coordinator.core", "services.coordinator.presets",
-                                      "services.coordinator.trace",
-                                      "services.pins.extract", "services.pins.settings",
-                                      "services.model.online", "services.model.settings")}
+OFFLINE_TOOLS = {"edgetrace.services.observe": ("edgetrace.services.coordinator.record", "edgetrace.services.coordinator.plot",
+                                      "edgetrace.services.coordinator.core", "edgetrace.services.coordinator.presets",
+                                      "edgetrace.services.coordinator.trace",
+                                      "edgetrace.services.pins.extract", "edgetrace.services.pins.settings",
+                                      "edgetrace.services.model.online", "edgetrace.services.model.settings")}
 
 
 def _modules() -> Iterator[tuple[str, Path]]:
@@ -67,7 +67,7 @@ def imports_in(source: str, package: str, filename: str = "<source>") -> set[str
 
 
 def _owner(module: str) -> str:
-    """The layer, or for services the service package (``services.model``); top-level tool modules of
+    """The layer, or for services the service package (``edgetrace.services.model``); top-level tool modules of
     ``services`` (the CLI, the bench harness) count as their own owners."""
     parts = module.split(".")
     if parts[0] == "services" and len(parts) > 2:
@@ -102,7 +102,7 @@ def violation(module: str, imported: str) -> str | None:
     if any(imported == m or imported.startswith(m + ".") for m in OFFLINE_TOOLS.get(mine, ())):
         return None
     if any(c.startswith(imported + ".") for c in CLIENT_MODULES):
-        return None  # "from services.model import client"-style parents of a client module
+        return None  # "from edgetrace.services.model import client"-style parents of a client module
     return f"{theirs} internals are not a documented client module ({sorted(CLIENT_MODULES)})"
 
 
@@ -114,31 +114,31 @@ def test_every_module_keeps_to_its_layer() -> None:
 
 
 def test_the_coordinator_service_reaches_the_model_only_through_its_client() -> None:
-    seen = {imported for module, path in _modules() if module.startswith("services.coordinator")
-            for imported in imports_of(path) if imported.startswith("services.model")}
-    assert all(_is_client(i) or i == "services.model" for i in seen), sorted(seen)
+    seen = {imported for module, path in _modules() if module.startswith("edgetrace.services.coordinator")
+            for imported in imports_of(path) if imported.startswith("edgetrace.services.model")}
+    assert all(_is_client(i) or i == "edgetrace.services.model" for i in seen), sorted(seen)
 
 
 @pytest.mark.parametrize(("module", "imported", "allowed"), [
-    ("shared.bus", "services.model.online", False),
-    ("shared.bus", "sim.rig", False),
-    ("sim.rig", "services.pins.extract", False),
-    ("sim.rig", "shared.rig_messages", True),
-    ("services.pins.server", "sim.rig", False),
-    ("services.arm.bridge", "sim.sim_arm", False),
-    ("services.coordinator.runner", "services.model.online", False),
-    ("services.coordinator.runner", "services.pins.extract", False),
-    ("services.coordinator.runner", "services.model.client", True),
-    ("services.coordinator.runner", "experiments.local", False),
-    ("experiments.local", "sim.rig", True),
-    ("services.cli", "services.model.cli", True),
-    ("services.observe.replay", "services.model.online", True),
-    ("services.observe.observer", "services.model.server", False),
+    ("edgetrace.shared.bus", "edgetrace.services.model.online", False),
+    ("edgetrace.shared.bus", "edgetrace.sim.rig", False),
+    ("edgetrace.sim.rig", "edgetrace.services.pins.extract", False),
+    ("edgetrace.sim.rig", "edgetrace.shared.rig_messages", True),
+    ("edgetrace.services.pins.server", "edgetrace.sim.rig", False),
+    ("edgetrace.services.arm.bridge", "edgetrace.sim.sim_arm", False),
+    ("edgetrace.services.coordinator.runner", "edgetrace.services.model.online", False),
+    ("edgetrace.services.coordinator.runner", "edgetrace.services.pins.extract", False),
+    ("edgetrace.services.coordinator.runner", "edgetrace.services.model.client", True),
+    ("edgetrace.services.coordinator.runner", "edgetrace.experiments.local", False),
+    ("edgetrace.experiments.local", "edgetrace.sim.rig", True),
+    ("edgetrace.services.cli", "edgetrace.services.model.cli", True),
+    ("edgetrace.services.observe.replay", "edgetrace.services.model.online", True),
+    ("edgetrace.services.observe.observer", "edgetrace.services.model.server", False),
 ])
 def test_the_rules_themselves(module: str, imported: str, allowed: bool) -> None:
     assert (violation(module, imported) is None) is allowed
 
 
 def test_relative_and_nested_imports_are_seen() -> None:
-    source = "def f():\n    from ..model import online\n    import sim.rig\n"
-    assert {"services.model.online", "sim.rig"} <= imports_in(source, "services.coordinator")
+    source = "def f():\n    from ..model import online\n    import edgetrace.sim.rig\n"
+    assert {"edgetrace.services.model.online", "edgetrace.sim.rig"} <= imports_in(source, "edgetrace.services.coordinator")

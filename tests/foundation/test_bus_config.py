@@ -10,8 +10,8 @@ from pathlib import Path
 
 import pytest
 
-from shared.bus import Bus, BusConfig
-from shared.errors import ConfigError
+from edgetrace.shared.bus import Bus, BusConfig
+from edgetrace.shared.errors import ConfigError
 
 
 def _get(config: BusConfig, key: str) -> object:
@@ -92,7 +92,7 @@ def test_a_bad_mode_in_the_environment_names_the_variable() -> None:
 def test_the_router_refuses_a_bad_config_file_naming_it(tmp_path: Path) -> None:
     path = _file(tmp_path, '{ mode: "router", listen: { endpoints: ["tcp/127.0.0.1:1"] }, bogus: 1 }')
     root = Path(__file__).resolve().parents[2]
-    proc = subprocess.run([sys.executable, "-m", "shared.router", "--config", str(path)], cwd=root,
+    proc = subprocess.run([sys.executable, "-m", "edgetrace.shared.router", "--config", str(path)], cwd=root,
                           capture_output=True, text=True, timeout=60)
     assert proc.returncode == 2
     assert "router cannot start" in proc.stderr and str(path) in proc.stderr and "bogus" in proc.stderr

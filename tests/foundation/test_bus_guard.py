@@ -10,11 +10,11 @@ import msgspec
 import numpy as np
 import pytest
 
-from shared import keys
-from shared.bus import DEFAULT_MAX_BYTES, TRANSPORT_MAX_BYTES, Bus
-from shared.errors import MessageError, RemoteError
-from shared.messages import Array, ErrorReply, decode, encode
-from shared.model_messages import (
+from edgetrace.shared import keys
+from edgetrace.shared.bus import DEFAULT_MAX_BYTES, TRANSPORT_MAX_BYTES, Bus
+from edgetrace.shared.errors import MessageError, RemoteError
+from edgetrace.shared.messages import Array, ErrorReply, decode, encode
+from edgetrace.shared.model_messages import (
     ADD_LINE_MAX_BYTES,
     MAX_BATCH_TAPS,
     MAX_LINE_TAPS,
@@ -22,7 +22,7 @@ from shared.model_messages import (
     AddLineRequest,
     PredictBatchRequest,
 )
-from shared.rig_messages import N_TAXELS, Empty, StopRequest
+from edgetrace.shared.rig_messages import N_TAXELS, Empty, StopRequest
 
 pytestmark = pytest.mark.integration
 

@@ -13,10 +13,10 @@ import numpy as np
 import pytest
 from stack_services import EchoReply, EchoRequest, key
 
-from shared.bus import Bus
-from shared.errors import NoResponder, RemoteError, RequestTimeout
-from shared.messages import Array, ErrorReply, decode, encode
-from shared.rig_messages import N_TAXELS, Pose
+from edgetrace.shared.bus import Bus
+from edgetrace.shared.errors import NoResponder, RemoteError, RequestTimeout
+from edgetrace.shared.messages import Array, ErrorReply, decode, encode
+from edgetrace.shared.rig_messages import N_TAXELS, Pose
 
 pytestmark = pytest.mark.integration
 SERVICE_MODULE = "tests.foundation.stack_services"

@@ -12,18 +12,18 @@ from typing import Any
 import pytest
 import yaml
 
-from services.launcher import compose
-from services.launcher.compose import DEFAULT_FILE, load, reference_problems, validate
+from edgetrace.services.launcher import compose
+from edgetrace.services.launcher.compose import DEFAULT_FILE, load, reference_problems, validate
 
 CONTRACT = {
-    "model": "services.model",
-    "pins": "services.pins",
+    "model": "edgetrace.services.model",
+    "pins": "edgetrace.services.pins",
     "sim": "sim",
-    "arm": "services.arm",
-    "view": "services.observe",
-    "coordinator": "services.coordinator",
+    "arm": "edgetrace.services.arm",
+    "view": "edgetrace.services.observe",
+    "coordinator": "edgetrace.services.coordinator",
 }
-ONESHOTS = {"rig-check": "services.launcher.rigcheck"}
+ONESHOTS = {"rig-check": "edgetrace.services.launcher.rigcheck"}
 
 
 @pytest.fixture(scope="module")
@@ -112,7 +112,7 @@ def _broken(doc: dict[str, Any], change: str) -> dict[str, Any]:
     bad = copy.deepcopy(doc)
     services = bad["services"]
     if change == "unknown key":
-        services["model"]["commandd"] = ["python", "-m", "services.model"]
+        services["model"]["commandd"] = ["python", "-m", "edgetrace.services.model"]
     elif change == "undefined depends_on":
         services["pins"]["depends_on"]["camera"] = {"condition": "service_started"}
     elif change == "undeclared volume":
@@ -164,7 +164,7 @@ def test_the_checker_cli_exits_nonzero_on_a_broken_file(tmp_path: Path, doc: dic
     bad = _broken(_broken(doc, "unknown key"), "undefined depends_on")
     path = _write(tmp_path, bad)
     proc = subprocess.run(
-        [sys.executable, "-m", "services.launcher.compose", str(path)],
+        [sys.executable, "-m", "edgetrace.services.launcher.compose", str(path)],
         capture_output=True,
         text=True,
         timeout=60,
@@ -172,7 +172,7 @@ def test_the_checker_cli_exits_nonzero_on_a_broken_file(tmp_path: Path, doc: dic
     assert proc.returncode == 1
     assert "commandd" in proc.stderr and "camera" in proc.stderr
     good = subprocess.run(
-        [sys.executable, "-m", "services.launcher.compose"], capture_output=True, text=True, timeout=60
+        [sys.executable, "-m", "edgetrace.services.launcher.compose"], capture_output=True, text=True, timeout=60
     )
     assert good.returncode == 0, good.stderr
 
@@ -186,7 +186,7 @@ def test_a_variable_without_default_must_be_set(tmp_path: Path) -> None:
 
 
 def test_services_start_after_what_they_depend_on_in_the_files_order_otherwise() -> None:
-    from services.launcher.compose import start_order
+    from edgetrace.services.launcher.compose import start_order
 
     graph = {"coordinator": ["model", "pins"], "router": [], "pins": ["router"], "model": ["router"]}
     assert start_order(graph) == ["router", "pins", "model", "coordinator"]

@@ -10,9 +10,9 @@ from typing import Any
 import pytest
 import zenoh
 
-from services.launcher import compose
-from services.launcher.compose import DEFAULT_FILE, ROOT, ROUTER
-from services.launcher.secure import IDENTITIES, ROUTER_CONFIG, SERVICE_IDENTITY
+from edgetrace.services.launcher import compose
+from edgetrace.services.launcher.compose import DEFAULT_FILE, ROOT, ROUTER
+from edgetrace.services.launcher.secure import IDENTITIES, ROUTER_CONFIG, SERVICE_IDENTITY
 
 SECURE_FILE = ROOT / "compose.secure.yaml"
 MOUNT = "/etc/edgetrace/zenoh"

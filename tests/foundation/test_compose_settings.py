@@ -7,17 +7,17 @@ from pathlib import Path
 
 import pytest
 
-from services.arm.settings import ArmSettings
-from services.coordinator.service import CoordinatorSettings
-from services.coordinator.settings import PolicySettings
-from services.launcher import compose
-from services.launcher.compose import DEFAULT_FILE
-from services.model.settings import ModelSettings
-from services.observe.__main__ import ViewSettings
-from services.pins.settings import PinsSettings
-from shared.bus import BusConfig
-from shared.config import setting_names
-from sim.rig import SimSettings
+from edgetrace.services.arm.settings import ArmSettings
+from edgetrace.services.coordinator.service import CoordinatorSettings
+from edgetrace.services.coordinator.settings import PolicySettings
+from edgetrace.services.launcher import compose
+from edgetrace.services.launcher.compose import DEFAULT_FILE
+from edgetrace.services.model.settings import ModelSettings
+from edgetrace.services.observe.__main__ import ViewSettings
+from edgetrace.services.pins.settings import PinsSettings
+from edgetrace.shared.bus import BusConfig
+from edgetrace.shared.config import setting_names
+from edgetrace.sim.rig import SimSettings
 
 PREFIXES: dict[str, set[str]] = {
     "EDGETRACE_ZENOH_": setting_names(BusConfig),

@@ -22,8 +22,8 @@ from pathlib import Path
 
 import pytest
 
-from services.launcher import compose
-from services.launcher.stack import LocalStack
+from edgetrace.services.launcher import compose
+from edgetrace.services.launcher.stack import LocalStack
 
 pytestmark = pytest.mark.integration
 ROOT = Path(__file__).resolve().parents[2]
@@ -136,7 +136,7 @@ def _exec(c: Container, stack: LocalStack, service: str, args: list[str]) -> sub
     """``docker compose exec SERVICE ARGS``: the service's environment, user and working folder; paths
     inside its volumes mapped to their local folders."""
     env, cwd = stack.exec_settings(service)
-    program = {"edgetrace": [sys.executable, "-m", "services.cli"], "python": [sys.executable]}
+    program = {"edgetrace": [sys.executable, "-m", "edgetrace.services.cli"], "python": [sys.executable]}
     cmd = [*program.get(args[0], [args[0]]),
            *(stack.local_path(service, a) if a.startswith("/data/") else a for a in args[1:])]
     return subprocess.run([*c.prefix, *cmd], env=env, cwd=cwd, capture_output=True, text=True, timeout=600)

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import pytest
 
-from shared import keys
-from shared.errors import InvalidName
+from edgetrace.shared import keys
+from edgetrace.shared.errors import InvalidName
 
 
 @pytest.mark.parametrize("op", list(keys.ModelOp))

@@ -18,13 +18,13 @@ import pytest
 import yaml
 from stack_services import EchoReply, EchoRequest, key
 
-from services.launcher.restart import RestartPolicy
-from services.launcher.stack import LocalStack, Process, StackError
-from services.launcher.state import Recorded, StackState
-from shared.bus import Bus
-from shared.keys import parse_alive
-from shared.messages import Array
-from shared.router import free_port
+from edgetrace.services.launcher.restart import RestartPolicy
+from edgetrace.services.launcher.stack import LocalStack, Process, StackError
+from edgetrace.services.launcher.state import Recorded, StackState
+from edgetrace.shared.bus import Bus
+from edgetrace.shared.keys import parse_alive
+from edgetrace.shared.messages import Array
+from edgetrace.shared.router import free_port
 
 pytestmark = pytest.mark.integration
 HELPER = str(Path(__file__).resolve().parent / "stack_services.py")
@@ -217,7 +217,7 @@ def test_a_service_ignoring_sigterm_is_killed_within_the_stop_budget(tmp_path: P
 
 def _up_command(tmp_path: Path, compose: Path, state: Path) -> list[str]:
     """``edgetrace up`` on ``compose`` with its state, logs and data under ``tmp_path``."""
-    return [sys.executable, "-m", "services.cli", "up", "--file", str(compose), "--state", str(state),
+    return [sys.executable, "-m", "edgetrace.services.cli", "up", "--file", str(compose), "--state", str(state),
             "--logs", str(tmp_path / "logs"), "--data", str(tmp_path / "data"), "--port", str(free_port())]
 
 
@@ -240,7 +240,7 @@ def _up(tmp_path: Path, compose: Path) -> tuple[subprocess.Popen[str], StackStat
 
 
 def _down(state: Path) -> subprocess.CompletedProcess[str]:
-    cmd = [sys.executable, "-m", "services.cli", "down", "--state", str(state)]
+    cmd = [sys.executable, "-m", "edgetrace.services.cli", "down", "--state", str(state)]
     return subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=30)
 
 

@@ -8,15 +8,15 @@ from pathlib import Path
 
 import pytest
 
-from services.launcher.compose import DEFAULT_FILE
-from services.launcher.secure import identity_config, init
-from services.launcher.stack import LocalStack
-from services.model.client import ModelClient
-from shared import keys
-from shared.bus import Bus, BusConfig
-from shared.coordinator_messages import RunProgress, RunReply, RunRequest, RunStatus
-from shared.errors import NoResponder
-from shared.rig_messages import Empty
+from edgetrace.services.launcher.compose import DEFAULT_FILE
+from edgetrace.services.launcher.secure import identity_config, init
+from edgetrace.services.launcher.stack import LocalStack
+from edgetrace.services.model.client import ModelClient
+from edgetrace.shared import keys
+from edgetrace.shared.bus import Bus, BusConfig
+from edgetrace.shared.coordinator_messages import RunProgress, RunReply, RunRequest, RunStatus
+from edgetrace.shared.errors import NoResponder
+from edgetrace.shared.rig_messages import Empty
 
 pytestmark = pytest.mark.integration
 

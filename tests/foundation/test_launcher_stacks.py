@@ -12,8 +12,8 @@ from pathlib import Path
 import pytest
 import yaml
 
-from services.launcher.state import StackState
-from shared.router import free_port
+from edgetrace.services.launcher.state import StackState
+from edgetrace.shared.router import free_port
 
 pytestmark = pytest.mark.integration
 HELPER = str(Path(__file__).resolve().parent / "stack_services.py")
@@ -31,7 +31,7 @@ def _compose(tmp_path: Path) -> Path:
 
 
 def _cli(*args: str) -> subprocess.CompletedProcess[str]:
-    return subprocess.run([sys.executable, "-m", "services.cli", *args], cwd=ROOT, capture_output=True,
+    return subprocess.run([sys.executable, "-m", "edgetrace.services.cli", *args], cwd=ROOT, capture_output=True,
                           text=True, timeout=60)
 
 
@@ -39,7 +39,7 @@ class Up:
     """An ``edgetrace up`` in the background, read until it is ready (or has failed)."""
 
     def __init__(self, tmp_path: Path, *args: str) -> None:
-        cmd = [sys.executable, "-m", "services.cli", "up", "--file", str(_compose(tmp_path)),
+        cmd = [sys.executable, "-m", "edgetrace.services.cli", "up", "--file", str(_compose(tmp_path)),
                "--logs", str(tmp_path / f"logs-{len(list(tmp_path.glob('logs-*')))}"), *args]
         self.proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         assert self.proc.stdout is not None

@@ -7,10 +7,10 @@ import msgpack
 import numpy as np
 import pytest
 
-from shared.errors import MessageError
-from shared.messages import SCHEMA_VERSION, Array, decode, encode
-from shared.model_messages import LineRecord, ModelInfo, PredictRequest
-from shared.rig_messages import N_TAXELS, Empty, Pose, TapRequest
+from edgetrace.shared.errors import MessageError
+from edgetrace.shared.messages import SCHEMA_VERSION, Array, decode, encode
+from edgetrace.shared.model_messages import LineRecord, ModelInfo, PredictRequest
+from edgetrace.shared.rig_messages import N_TAXELS, Empty, Pose, TapRequest
 
 
 def _newer(msg: object, **extra: object) -> bytes:

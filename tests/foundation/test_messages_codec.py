@@ -9,9 +9,9 @@ import msgspec
 import numpy as np
 import pytest
 
-from shared.errors import MessageError
-from shared.messages import SCHEMA_VERSION, Array, ErrorReply, decode, encode, finite_array
-from shared.rig_messages import N_TAXELS, Pose, TapReply, TapRequest
+from edgetrace.shared.errors import MessageError
+from edgetrace.shared.messages import SCHEMA_VERSION, Array, ErrorReply, decode, encode, finite_array
+from edgetrace.shared.rig_messages import N_TAXELS, Pose, TapReply, TapRequest
 
 
 @pytest.mark.parametrize("dtype", ["float64", "float32", "uint8", "uint16", "int32", "int64", "bool"])

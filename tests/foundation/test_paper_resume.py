@@ -13,13 +13,13 @@ from pathlib import Path
 
 import pytest
 
-from experiments.paper import CONFIGS, saved_result, saved_results
+from edgetrace.experiments.paper import CONFIGS, saved_result, saved_results
 
 pytestmark = pytest.mark.integration
 ROOT = Path(__file__).resolve().parents[2]
 assert Path(sys.modules[saved_result.__module__].__file__ or "").is_relative_to(ROOT), "tests this checkout"
 CONFIG = next(c for c in CONFIGS if c.label == "circle_step20_taps21")
-PAPER = [sys.executable, "-m", "services.cli", "paper", "--seeds", "2", "--only", "circle_step20",
+PAPER = [sys.executable, "-m", "edgetrace.services.cli", "paper", "--seeds", "2", "--only", "circle_step20",
          "--skip-offline", "--jobs", "1", "--preset", "improved"]
 
 

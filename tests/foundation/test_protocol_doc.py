@@ -17,15 +17,15 @@ import msgspec.inspect as mi
 import numpy as np
 import pytest
 
-from services.cli import main as edgetrace
-from services.model.online import OnlineModel
-from services.model.synthetic import EdgeSensor
-from shared import keys, protocol, schema
-from shared.bench_messages import TaxelsEcho
-from shared.coordinator_messages import RunProgress, RunReply, RunRequest, RunStatus
-from shared.errors import EdgetraceError
-from shared.messages import Array, ErrorReply, Message, decode, encode
-from shared.model_messages import (
+from edgetrace.services.cli import main as edgetrace
+from edgetrace.services.model.online import OnlineModel
+from edgetrace.services.model.synthetic import EdgeSensor
+from edgetrace.shared import keys, protocol, schema
+from edgetrace.shared.bench_messages import TaxelsEcho
+from edgetrace.shared.coordinator_messages import RunProgress, RunReply, RunRequest, RunStatus
+from edgetrace.shared.errors import EdgetraceError
+from edgetrace.shared.messages import Array, ErrorReply, Message, decode, encode
+from edgetrace.shared.model_messages import (
     AddLineRequest,
     ExportReply,
     ImportRequest,
@@ -42,7 +42,7 @@ from shared.model_messages import (
     SetReferenceRequest,
     StoreProblem,
 )
-from shared.rig_messages import (
+from edgetrace.shared.rig_messages import (
     N_TAXELS,
     ClearRequest,
     Empty,
@@ -63,16 +63,16 @@ from shared.rig_messages import (
     Truth,
     UnwindRequest,
 )
-from shared.run_events import RunEvent, TapDone
-from shared.sim_messages import SetStimulus
+from edgetrace.shared.run_events import RunEvent, TapDone
+from edgetrace.shared.sim_messages import SetStimulus
 
 ROOT = Path(__file__).resolve().parents[2]
 DOC = ROOT / "docs" / "protocol.md"
 SCHEMAS = ROOT / "docs" / "schema"
-MESSAGE_MODULES = ("shared.messages", "shared.rig_messages", "shared.model_messages", "shared.sim_messages",
-                   "shared.coordinator_messages", "shared.bench_messages", "shared.run_events")
-ERROR_MODULES = ("shared.errors", "services.pins.errors", "services.arm.errors", "services.model.store",
-                 "services.model.objective")
+MESSAGE_MODULES = ("edgetrace.shared.messages", "edgetrace.shared.rig_messages", "edgetrace.shared.model_messages", "edgetrace.shared.sim_messages",
+                   "edgetrace.shared.coordinator_messages", "edgetrace.shared.bench_messages", "edgetrace.shared.run_events")
+ERROR_MODULES = ("edgetrace.shared.errors", "edgetrace.services.pins.errors", "edgetrace.services.arm.errors", "edgetrace.services.model.store",
+                 "edgetrace.services.model.objective")
 SIDE_EFFECTS = {f"edgetrace/@v1/rig/{{rig}}/{k}" for k in (
     "arm/move", "arm/tap", "arm/unwind", "arm/stop", "arm/clear", "arm/lease", "arm/release",
     "tactip/neutral", "coordinator/run", "sim/stimulus")} | {
@@ -82,7 +82,7 @@ SIDE_EFFECTS = {f"edgetrace/@v1/rig/{{rig}}/{k}" for k in (
 def _builders() -> set[Any]:
     """Every public function of shared/keys.py that builds a key expression."""
     return {f for name, f in inspect.getmembers(keys, inspect.isfunction)
-            if f.__module__ == "shared.keys" and not name.startswith(("_", "parse_", "check_"))}
+            if f.__module__ == "edgetrace.shared.keys" and not name.startswith(("_", "parse_", "check_"))}
 
 
 def test_every_key_builder_is_described() -> None:

@@ -14,7 +14,7 @@ HELPER = str(Path(__file__).resolve().parent / "stack_services.py")
 
 
 def _check(router, wait_s: str) -> subprocess.CompletedProcess[str]:
-    return subprocess.run([sys.executable, "-m", "services.launcher.rigcheck", "--wait-s", wait_s],
+    return subprocess.run([sys.executable, "-m", "edgetrace.services.launcher.rigcheck", "--wait-s", wait_s],
                           env=router.env(), capture_output=True, text=True, timeout=120)
 
 

@@ -1,5 +1,5 @@
 """docs/examples/third_party_client.py, which uses only zenoh, msgpack and numpy, lists, inspects, predicts
-and exports against a live model server (real router, `python -m services.model`), importing no edgetrace
+and exports against a live model server (real router, `python -m edgetrace.services.model`), importing no edgetrace
 module; and the document's claims about wildcards and replies hold on the live bus."""
 
 from __future__ import annotations
@@ -17,10 +17,10 @@ import msgpack
 import numpy as np
 import pytest
 
-from services.model.client import ModelClient
-from services.model.synthetic import EdgeSensor
-from shared import schema
-from shared.bus import Bus
+from edgetrace.services.model.client import ModelClient
+from edgetrace.services.model.synthetic import EdgeSensor
+from edgetrace.shared import schema
+from edgetrace.shared.bus import Bus
 
 pytestmark = pytest.mark.integration
 
@@ -59,7 +59,7 @@ def _run_client(tmp_path: Path, endpoint: str, taps: np.ndarray) -> tuple[dict[s
 
 
 def test_a_client_with_only_zenoh_and_msgpack_follows_the_document(router: Any, tmp_path: Path) -> None:
-    router.spawn("services.model", wait_for="model", EDGETRACE_MODEL_STORE_DIR=str(tmp_path / "store"))
+    router.spawn("edgetrace.services.model", wait_for="model", EDGETRACE_MODEL_STORE_DIR=str(tmp_path / "store"))
     with Bus(router.config) as bus:
         client, taps = _train(bus, "contour")
         ModelClient(bus, "other").set_reference(taps[0])
@@ -90,7 +90,7 @@ def _validate(kind: str, payload: bytes) -> dict[str, Any]:
 
 
 def test_live_replies_match_the_schemas_and_wildcards_act_as_documented(router: Any, tmp_path: Path) -> None:
-    router.spawn("services.model", wait_for="model", EDGETRACE_MODEL_STORE_DIR=str(tmp_path / "store"))
+    router.spawn("edgetrace.services.model", wait_for="model", EDGETRACE_MODEL_STORE_DIR=str(tmp_path / "store"))
     with Bus(router.config) as bus:
         _client, taps = _train(bus, "contour")
         session = bus.session

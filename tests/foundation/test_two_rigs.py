@@ -21,13 +21,13 @@ from typing import Any
 import numpy as np
 import pytest
 
-from services.coordinator.record import RunRecord
-from services.model.client import ModelClient
-from shared import keys
-from shared.bus import Bus
-from shared.coordinator_messages import RunProgress, RunReply, RunRequest
-from shared.errors import RemoteError
-from shared.rig_messages import Frame, TapEvent, TapTaxels, TaxelsRequest
+from edgetrace.services.coordinator.record import RunRecord
+from edgetrace.services.model.client import ModelClient
+from edgetrace.shared import keys
+from edgetrace.shared.bus import Bus
+from edgetrace.shared.coordinator_messages import RunProgress, RunReply, RunRequest
+from edgetrace.shared.errors import RemoteError
+from edgetrace.shared.rig_messages import Frame, TapEvent, TapTaxels, TaxelsRequest
 
 pytestmark = [pytest.mark.integration, pytest.mark.timeout(600)]
 ROOT = Path(__file__).resolve().parents[2]
@@ -78,12 +78,12 @@ def _rig_of(key: str) -> str:
 
 def _start_rigs(router: Any, tmp_path: Path) -> None:
     """One model server; per rig a sim, a pins service and a coordinator, started together."""
-    router.spawn("services.model", EDGETRACE_MODEL_STORE_DIR=str(tmp_path / "models"))
+    router.spawn("edgetrace.services.model", EDGETRACE_MODEL_STORE_DIR=str(tmp_path / "models"))
     for rig in RIGS:
         env = {"EDGETRACE_RIG": rig.name}
-        router.spawn("sim", EDGETRACE_SIM_FRAMES_PER_TAP=str(rig.frames_per_tap), **env)
-        router.spawn("services.pins", EDGETRACE_PINS_KEEP_TAPS="1000", **env)
-        router.spawn("services.coordinator", EDGETRACE_COORDINATOR_OUT_ROOT=str(tmp_path / rig.name / "runs"),
+        router.spawn("edgetrace.sim", EDGETRACE_SIM_FRAMES_PER_TAP=str(rig.frames_per_tap), **env)
+        router.spawn("edgetrace.services.pins", EDGETRACE_PINS_KEEP_TAPS="1000", **env)
+        router.spawn("edgetrace.services.coordinator", EDGETRACE_COORDINATOR_OUT_ROOT=str(tmp_path / rig.name / "runs"),
                      **env)
 
 
@@ -190,7 +190,7 @@ def _check_models(bus: Bus, replies: dict[str, RunReply]) -> None:
 
 def _check_status(endpoint: str) -> None:
     """``edgetrace status`` lists each rig's services under that rig, and the model server rig-less."""
-    done = _edgetrace("services.cli", "status", "--connect", endpoint)
+    done = _edgetrace("edgetrace.services.cli", "status", "--connect", endpoint)
     assert done.returncode == 0, done.stderr
     rows = {tuple(line.split()[:2]) for line in done.stdout.splitlines()[1:-1]}
     expected = {("-", "model"), ("-", "router")} | {(rig.name, s) for rig in RIGS for s in RIG_SERVICES}
@@ -202,7 +202,7 @@ def _check_health(router: Any) -> None:
     """The compose healthcheck finds a rig's service on that rig only; the rig-less model on any rig."""
     for args, healthy in ((["pins", "--rig", "a"], True), (["coordinator", "--rig", "b"], True),
                           (["pins", "--rig", "c"], False), (["model", "--rig", "c"], True)):
-        done = subprocess.run([sys.executable, "-m", "services.launcher.health", *args], cwd=ROOT,
+        done = subprocess.run([sys.executable, "-m", "edgetrace.services.launcher.health", *args], cwd=ROOT,
                               env=router.env(), capture_output=True, text=True, timeout=120)
         assert (done.returncode == 0) == healthy, (args, done.stderr)
         if not healthy:

@@ -11,12 +11,12 @@ from pathlib import Path
 import pytest
 import zenoh
 
-from shared import keys, protocol
-from shared.bus import Bus
-from shared.coordinator_messages import RunProgress, RunStatus
-from shared.messages import ErrorReply, decode, encode
-from shared.model_messages import ModelInfo, ModelList, SetReferenceRequest
-from shared.rig_messages import (
+from edgetrace.shared import keys, protocol
+from edgetrace.shared.bus import Bus
+from edgetrace.shared.coordinator_messages import RunProgress, RunStatus
+from edgetrace.shared.messages import ErrorReply, decode, encode
+from edgetrace.shared.model_messages import ModelInfo, ModelList, SetReferenceRequest
+from edgetrace.shared.rig_messages import (
     Empty,
     MoveRequest,
     Pose,
@@ -28,7 +28,7 @@ from shared.rig_messages import (
     TaxelsRequest,
     Truth,
 )
-from shared.sim_messages import SetStimulus
+from edgetrace.shared.sim_messages import SetStimulus
 
 pytestmark = pytest.mark.integration
 RIG = "sim"
@@ -76,10 +76,10 @@ def _state(bus: Bus, store: Path, runs: Path) -> dict[str, object]:
 
 def test_a_wildcard_get_on_a_live_stack_changes_nothing(router, bus: Bus, tmp_path: Path) -> None:
     store, runs, pins_log = tmp_path / "models", tmp_path / "runs", tmp_path / "pins.log"
-    router.spawn("services.model", wait_for="model", EDGETRACE_MODEL_STORE_DIR=str(store))
-    router.spawn("sim", wait_for="sim")
-    spawn_logged(router, "services.pins", pins_log, "pins")
-    router.spawn("services.coordinator", wait_for="coordinator", EDGETRACE_COORDINATOR_OUT_ROOT=str(runs))
+    router.spawn("edgetrace.services.model", wait_for="model", EDGETRACE_MODEL_STORE_DIR=str(store))
+    router.spawn("edgetrace.sim", wait_for="sim")
+    spawn_logged(router, "edgetrace.services.pins", pins_log, "pins")
+    router.spawn("edgetrace.services.coordinator", wait_for="coordinator", EDGETRACE_COORDINATOR_OUT_ROOT=str(runs))
 
     bus.request(keys.sim_stimulus(RIG), SetStimulus(stimulus="circle", seed=2), Truth, timeout_s=30.0)
     tap = bus.request(keys.arm(RIG, "tap"), TapRequest(pose=Pose(x_mm=-3.0, y_mm=0.0)), TapReply,

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from services.model.synthetic import EdgeSensor
+from edgetrace.services.model.synthetic import EdgeSensor
 
 POSITIONS = np.linspace(-10.0, 10.0, 21)
 LINES = ((1.3, 0.0), (-2.1, 0.35), (0.8, -0.35))

@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from services.model.dissimilarity import dissimilarity, locate_edge
-from services.model.synthetic import EdgeSensor
+from edgetrace.services.model.dissimilarity import dissimilarity, locate_edge
+from edgetrace.services.model.synthetic import EdgeSensor
 
 POSITIONS = np.linspace(-10, 10, 11)
 SPACING = 2.0

@@ -4,10 +4,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from services.model import gplvm, labelling
-from services.model.dataset import REFERENCE_LINE, Dataset
-from services.model.kernel import Hyper, cross
-from services.model.predict import Predictor
+from edgetrace.services.model import gplvm, labelling
+from edgetrace.services.model.dataset import REFERENCE_LINE, Dataset
+from edgetrace.services.model.kernel import Hyper, cross
+from edgetrace.services.model.predict import Predictor
 
 TRUE = Hyper.of(4.0, 3.0, 1.0)
 SIGMA_N = 1.0

@@ -5,10 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from services.model import gplvm, labelling
-from services.model.dataset import REFERENCE_LINE, Dataset
-from services.model.kernel import Hyper, cross
-from services.model.objective import covariance, fisher_information, log_marginal_likelihood
+from edgetrace.services.model import gplvm, labelling
+from edgetrace.services.model.dataset import REFERENCE_LINE, Dataset
+from edgetrace.services.model.kernel import Hyper, cross
+from edgetrace.services.model.objective import covariance, fisher_information, log_marginal_likelihood
 
 HYPER = Hyper.of(2.5, 3.0)
 SIGMA_N = 1.03

@@ -9,12 +9,12 @@ import msgspec
 import numpy as np
 import pytest
 
-from services.model import server as server_module
-from services.model.server import ModelServer
-from services.model.settings import ModelSettings
-from shared.errors import Conflict, MessageError
-from shared.messages import Array
-from shared.model_messages import (
+from edgetrace.services.model import server as server_module
+from edgetrace.services.model.server import ModelServer
+from edgetrace.services.model.settings import ModelSettings
+from edgetrace.shared.errors import Conflict, MessageError
+from edgetrace.shared.messages import Array
+from edgetrace.shared.model_messages import (
     DOCUMENT_FORMAT,
     DOCUMENT_VERSION,
     MAX_MODEL_TAPS,
@@ -22,7 +22,7 @@ from shared.model_messages import (
     ImportRequest,
     SetReferenceRequest,
 )
-from shared.rig_messages import N_TAXELS, Empty
+from edgetrace.shared.rig_messages import N_TAXELS, Empty
 
 from .helpers import POSITIONS, lines, sensor
 

@@ -14,13 +14,13 @@ import msgspec
 import numpy as np
 import pytest
 
-from services.model.client import ModelClient
-from services.model.results import LineLabels
-from shared import keys
-from shared.bus import Bus
-from shared.errors import MessageError, RemoteError
-from shared.keys import ModelOp
-from shared.messages import Array, ErrorReply, decode
+from edgetrace.services.model.client import ModelClient
+from edgetrace.services.model.results import LineLabels
+from edgetrace.shared import keys
+from edgetrace.shared.bus import Bus
+from edgetrace.shared.errors import MessageError, RemoteError
+from edgetrace.shared.keys import ModelOp
+from edgetrace.shared.messages import Array, ErrorReply, decode
 
 from .helpers import POSITIONS, lines, probes, sensor
 
@@ -41,7 +41,7 @@ def _answers(bus: Bus, taxels: np.ndarray) -> tuple[object, ...]:
 
 def test_a_model_served_across_a_restart_answers_identically(router: Any, tmp_path: Path) -> None:
     env = {"EDGETRACE_MODEL_STORE_DIR": str(tmp_path)}
-    proc = router.spawn("services.model", wait_for="model", **env)
+    proc = router.spawn("edgetrace.services.model", wait_for="model", **env)
     s = sensor()
     taxels, r = probes(s)
     with Bus(router.config) as bus:
@@ -83,16 +83,16 @@ def test_a_model_served_across_a_restart_answers_identically(router: Any, tmp_pa
     file_bytes = (tmp_path / "proc.gplvm").read_bytes()
     proc.terminate()
     assert proc.wait(timeout=10) == 0
-    router.spawn("services.model", wait_for="model", **env)
+    router.spawn("edgetrace.services.model", wait_for="model", **env)
     with Bus(router.config) as bus:
         assert _answers(bus, taxels) == before
         assert [m.name for m in ModelClient.list(bus).models] == ["proc"]
     assert (tmp_path / "proc.gplvm").read_bytes() == file_bytes
-    out = subprocess.run([sys.executable, "-m", "services.cli", "model", "info", "proc", "--connect",
+    out = subprocess.run([sys.executable, "-m", "edgetrace.services.cli", "model", "info", "proc", "--connect",
                           router.endpoint], capture_output=True, text=True, timeout=60, check=True)
     assert json.loads(out.stdout)["revision"] == 3
     np.save(tmp_path / "tap.npy", taxels[0])
-    out = subprocess.run([sys.executable, "-m", "services.cli", "model", "predict", "proc",
+    out = subprocess.run([sys.executable, "-m", "edgetrace.services.cli", "model", "predict", "proc",
                           str(tmp_path / "tap.npy"), "--connect", router.endpoint],
                          capture_output=True, text=True, timeout=60, check=True)
     assert json.loads(out.stdout)["r_mm"] == before[2].r_mm  # type: ignore[attr-defined]

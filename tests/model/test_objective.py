@@ -7,9 +7,9 @@ import math
 import numpy as np
 import pytest
 
-from services.model.dataset import Dataset
-from services.model.kernel import Hyper
-from services.model.objective import cholesky, log_marginal_likelihood
+from edgetrace.services.model.dataset import Dataset
+from edgetrace.services.model.kernel import Hyper
+from edgetrace.services.model.objective import cholesky, log_marginal_likelihood
 
 SIGMA_N = 1.1
 HYPER = Hyper.of(3.0, 4.0, 1.3)

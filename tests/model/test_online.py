@@ -7,9 +7,9 @@ import threading
 import numpy as np
 import pytest
 
-from services.model.online import OnlineModel
-from services.model.settings import ModelSettings
-from shared.errors import Conflict, EdgetraceError, MessageError
+from edgetrace.services.model.online import OnlineModel
+from edgetrace.services.model.settings import ModelSettings
+from edgetrace.shared.errors import Conflict, EdgetraceError, MessageError
 
 from .helpers import POSITIONS, lines, probes, sensor
 
@@ -204,7 +204,7 @@ def test_labelled_lines_with_bad_labels_are_refused_naming_r_mm(trained: Trained
 def _explained_as_the_policy_did(model: OnlineModel, taxels: np.ndarray, positions: np.ndarray,
                                  within_mm: float, tolerance_mm: float) -> float | None:
     """The coordinator's skip-explained rule before label_line: locate_edge, then predict per near tap."""
-    from services.model.dissimilarity import locate_edge
+    from edgetrace.services.model.dissimilarity import locate_edge
 
     edge = locate_edge(taxels, positions, _reference(model))
     if not edge.bracketed:
@@ -219,7 +219,7 @@ def _explained_as_the_policy_did(model: OnlineModel, taxels: np.ndarray, positio
 
 def _reference(model: OnlineModel) -> np.ndarray:
     """The reference tap as the model holds it (bit for bit the tap given to set_reference)."""
-    from services.model.state import ModelState
+    from edgetrace.services.model.state import ModelState
 
     return ModelState.from_document(model.to_document()).reference
 

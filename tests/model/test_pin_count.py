@@ -8,13 +8,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from services.model.online import OnlineModel
-from services.model.server import ModelServer
-from services.model.settings import ModelSettings
-from services.model.synthetic import EdgeSensor, hex_pins
-from shared.errors import MessageError
-from shared.messages import Array, decode, encode
-from shared.model_messages import (
+from edgetrace.services.model.online import OnlineModel
+from edgetrace.services.model.server import ModelServer
+from edgetrace.services.model.settings import ModelSettings
+from edgetrace.services.model.synthetic import EdgeSensor, hex_pins
+from edgetrace.shared.errors import MessageError
+from edgetrace.shared.messages import Array, decode, encode
+from edgetrace.shared.model_messages import (
     AddLineRequest,
     LabelLineRequest,
     PredictBatchRequest,

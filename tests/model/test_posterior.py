@@ -6,10 +6,10 @@ import numpy as np
 import pytest
 from scipy import linalg
 
-from services.model import objective
-from services.model.kernel import Hyper, cross
-from services.model.objective import NumericalError, covariance
-from services.model.posterior import Posterior
+from edgetrace.services.model import objective
+from edgetrace.services.model.kernel import Hyper, cross
+from edgetrace.services.model.objective import NumericalError, covariance
+from edgetrace.services.model.posterior import Posterior
 
 HYPER = Hyper.of(2.5, 3.0, 0.8)
 SIGMA_N = 1.03

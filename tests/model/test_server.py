@@ -9,12 +9,12 @@ import msgspec
 import numpy as np
 import pytest
 
-from services.model.online import OnlineModel
-from services.model.server import ModelServer
-from services.model.settings import ModelSettings
-from shared.errors import Conflict, EdgetraceError, MessageError, NotFound
-from shared.messages import Array, decode, encode
-from shared.model_messages import (
+from edgetrace.services.model.online import OnlineModel
+from edgetrace.services.model.server import ModelServer
+from edgetrace.services.model.settings import ModelSettings
+from edgetrace.shared.errors import Conflict, EdgetraceError, MessageError, NotFound
+from edgetrace.shared.messages import Array, decode, encode
+from edgetrace.shared.model_messages import (
     AddLineRequest,
     ImportRequest,
     LabelLineRequest,
@@ -22,7 +22,7 @@ from shared.model_messages import (
     PredictRequest,
     SetReferenceRequest,
 )
-from shared.rig_messages import Empty
+from edgetrace.shared.rig_messages import Empty
 
 from .helpers import POSITIONS, lines, probes, sensor
 

@@ -1,5 +1,5 @@
 """The store under damage: every kind of corrupted file reported and left in place while the rest serve
-(services.model.faults, the fast suite of make chaos), old files without a checksum, backups on import and
+(edgetrace.services.model.faults, the fast suite of make chaos), old files without a checksum, backups on import and
 reset, and writes that fail leaving the old file."""
 
 from __future__ import annotations
@@ -12,14 +12,14 @@ from pathlib import Path
 import msgspec
 import pytest
 
-from services.model import faults, store
-from services.model.server import ModelServer
-from services.model.settings import ModelSettings
-from services.model.store import ModelStore, StoreError, unwrap, wrap
-from shared.errors import Conflict, MessageError
-from shared.messages import Array
-from shared.model_messages import AddLineRequest, ImportRequest, SetReferenceRequest
-from shared.rig_messages import Empty
+from edgetrace.services.model import faults, store
+from edgetrace.services.model.server import ModelServer
+from edgetrace.services.model.settings import ModelSettings
+from edgetrace.services.model.store import ModelStore, StoreError, unwrap, wrap
+from edgetrace.shared.errors import Conflict, MessageError
+from edgetrace.shared.messages import Array
+from edgetrace.shared.model_messages import AddLineRequest, ImportRequest, SetReferenceRequest
+from edgetrace.shared.rig_messages import Empty
 
 from .helpers import POSITIONS, lines, sensor
 
@@ -105,7 +105,7 @@ def test_a_file_from_before_checksums_loads_with_a_warning_and_its_next_change_a
     base, baseline = good
     path = base / "good-a.gplvm"
     path.write_bytes(unwrap(path.read_bytes())[0])
-    with caplog.at_level(logging.WARNING, logger="services.model.store"):
+    with caplog.at_level(logging.WARNING, logger="edgetrace.services.model.store"):
         server = _server(base)
     assert "has no checksum" in caplog.text
     assert faults.answers(server, "good-a") == baseline["good-a"]

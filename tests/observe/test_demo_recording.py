@@ -8,10 +8,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from services.coordinator.scoring import score
-from services.observe.recording import read
-from services.observe.redraw import plot_recording
-from services.observe.replay import replay
+from edgetrace.services.coordinator.scoring import score
+from edgetrace.services.observe.recording import read
+from edgetrace.services.observe.redraw import plot_recording
+from edgetrace.services.observe.replay import replay
 
 DEMO = Path(__file__).resolve().parents[2] / "docs" / "recordings" / "demo.mcap"
 

@@ -10,18 +10,18 @@ import numpy as np
 import pytest
 from foxglove.messages import CompressedImage, RawImage, Timestamp
 
-from services.coordinator.events import RunEvents
-from services.coordinator.record import RunRecord
-from services.coordinator.recorder import Recorder
-from services.coordinator.rig import TapSample
-from services.coordinator.trace import Phase
-from services.observe import protowire
-from services.observe.observer import FrameChoice
-from services.observe.recording import _image, read
-from shared.errors import ConfigError
-from shared.messages import decode, encode
-from shared.rig_messages import Pose
-from shared.run_events import EdgeDone, PhaseDone, RunEvent
+from edgetrace.services.coordinator.events import RunEvents
+from edgetrace.services.coordinator.record import RunRecord
+from edgetrace.services.coordinator.recorder import Recorder
+from edgetrace.services.coordinator.rig import TapSample
+from edgetrace.services.coordinator.trace import Phase
+from edgetrace.services.observe import protowire
+from edgetrace.services.observe.observer import FrameChoice
+from edgetrace.services.observe.recording import _image, read
+from edgetrace.shared.errors import ConfigError
+from edgetrace.shared.messages import decode, encode
+from edgetrace.shared.rig_messages import Pose
+from edgetrace.shared.run_events import EdgeDone, PhaseDone, RunEvent
 
 
 def _sample(tap_id: int) -> TapSample:
@@ -97,10 +97,10 @@ def test_a_file_that_is_not_a_recording_is_refused_naming_it(tmp_path: Path) -> 
 
 
 def test_the_shipped_foxglove_layout_is_the_generated_one_and_names_the_observers_topics() -> None:
-    from services.observe import layout, topics
+    from edgetrace.services.observe import layout, topics
 
     shipped = Path(__file__).resolve().parents[2] / layout.LAYOUT
-    assert shipped.read_text() == layout.layout_text(), "run: python -m services.observe.layout"
+    assert shipped.read_text() == layout.layout_text(), "run: python -m edgetrace.services.observe.layout"
     text = shipped.read_text()
     for topic in (topics.IMAGE, topics.SCENE, topics.TAXELS, "/run/prediction.r_mm", "/run/phase"):
         assert f'"{topic}' in text

@@ -15,18 +15,18 @@ import numpy as np
 import pytest
 from mcap.reader import make_reader
 
-from services.coordinator.presets import preset
-from services.coordinator.record import RunRecord
-from services.coordinator.runner import Holder, RunOutcome, RunSpec, execute
-from services.observe import protowire, topics
-from services.observe.observer import Observer
-from services.observe.recording import Recording, read
-from services.observe.redraw import plot_recording
-from services.observe.replay import replay
-from shared.bus import Bus, BusConfig
-from shared.process import stop_all
-from shared.router import free_port
-from sim.rig import SimSettings
+from edgetrace.services.coordinator.presets import preset
+from edgetrace.services.coordinator.record import RunRecord
+from edgetrace.services.coordinator.runner import Holder, RunOutcome, RunSpec, execute
+from edgetrace.services.observe import protowire, topics
+from edgetrace.services.observe.observer import Observer
+from edgetrace.services.observe.recording import Recording, read
+from edgetrace.services.observe.redraw import plot_recording
+from edgetrace.services.observe.replay import replay
+from edgetrace.shared.bus import Bus, BusConfig
+from edgetrace.shared.process import stop_all
+from edgetrace.shared.router import free_port
+from edgetrace.sim.rig import SimSettings
 
 from .foxglove_client import FoxgloveClient
 
@@ -52,13 +52,13 @@ def observed(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Observed]:
     """One short run of the circle, served live and recorded losslessly, with a client connected."""
     tmp = tmp_path_factory.mktemp("observe")
     endpoint = f"tcp/127.0.0.1:{free_port()}"
-    procs = [_spawn(endpoint, "shared.router", "--listen", endpoint)]
+    procs = [_spawn(endpoint, "edgetrace.shared.router", "--listen", endpoint)]
     config = BusConfig(connect=(endpoint,), connect_timeout_s=10.0)
     try:
         with Bus(config) as bus:
             bus.wait_alive(["router"], timeout_s=30.0)
-            procs += [_spawn(endpoint, "services.model", EDGETRACE_MODEL_STORE_DIR=str(tmp / "models")),
-                      _spawn(endpoint, "sim"), _spawn(endpoint, "services.pins")]
+            procs += [_spawn(endpoint, "edgetrace.services.model", EDGETRACE_MODEL_STORE_DIR=str(tmp / "models")),
+                      _spawn(endpoint, "edgetrace.sim"), _spawn(endpoint, "edgetrace.services.pins")]
             bus.wait_alive(["model", "sim", "pins"], timeout_s=120.0)
             with Observer(bus, "sim", port=free_port(), record=tmp / "run.mcap") as observer:
                 client = FoxgloveClient(f"ws://127.0.0.1:{observer.port}")

@@ -10,13 +10,13 @@ import threading
 import numpy as np
 import pytest
 
-from services.pins.server import PinsService
-from services.pins.settings import PinsSettings, SourceSettings
-from services.pins.source import Captured, FrameSource
-from shared import keys
-from shared.rig_messages import Frame, Pose, TapEvent, TapTaxels, TaxelsRequest
+from edgetrace.services.pins.server import PinsService
+from edgetrace.services.pins.settings import PinsSettings, SourceSettings
+from edgetrace.services.pins.source import Captured, FrameSource
+from edgetrace.shared import keys
+from edgetrace.shared.rig_messages import Frame, Pose, TapEvent, TapTaxels, TaxelsRequest
 
-sim_rig = pytest.importorskip("sim.rig")
+sim_rig = pytest.importorskip("edgetrace.sim.rig")
 pytestmark = pytest.mark.integration
 
 

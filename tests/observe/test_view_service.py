@@ -1,4 +1,4 @@
-"""The view service (``python -m services.observe``, compose's ``view``) as a real process: it announces
+"""The view service (``python -m edgetrace.services.observe``, compose's ``view``) as a real process: it announces
 itself, serves the Foxglove WebSocket protocol, relays a run's events to a client and records the run;
 ``edgetrace view`` refuses options that would do nothing."""
 
@@ -10,13 +10,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from services.cli import main as edgetrace
-from services.observe.recording import read
-from shared import keys
-from shared.messages import Array
-from shared.rig_messages import Pose
-from shared.router import free_port
-from shared.run_events import EdgeDone, RunEnd, RunEvent, RunStart
+from edgetrace.services.cli import main as edgetrace
+from edgetrace.services.observe.recording import read
+from edgetrace.shared import keys
+from edgetrace.shared.messages import Array
+from edgetrace.shared.rig_messages import Pose
+from edgetrace.shared.router import free_port
+from edgetrace.shared.run_events import EdgeDone, RunEnd, RunEvent, RunStart
 
 from .foxglove_client import FoxgloveClient
 
@@ -25,7 +25,7 @@ pytestmark = pytest.mark.integration
 
 def test_the_view_service_relays_events_to_a_client_and_records_the_run(router, bus, tmp_path: Path) -> None:
     port = free_port()
-    proc = router.spawn("services.observe", wait_for="view", EDGETRACE_VIEW_PORT=str(port),
+    proc = router.spawn("edgetrace.services.observe", wait_for="view", EDGETRACE_VIEW_PORT=str(port),
                         EDGETRACE_VIEW_RECORD_DIR=str(tmp_path), EDGETRACE_RIG="rig-b")
     client = FoxgloveClient(f"ws://127.0.0.1:{port}")
     try:

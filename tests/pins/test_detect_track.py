@@ -6,10 +6,10 @@ import numpy as np
 import pytest
 from scipy.spatial import cKDTree
 
-from services.pins.detect import BlobDetector, ComponentsDetector
-from services.pins.errors import TooFewPins
-from services.pins.settings import DetectorSettings
-from services.pins.tracker import PinTracker, assign, canonical_order
+from edgetrace.services.pins.detect import BlobDetector, ComponentsDetector
+from edgetrace.services.pins.errors import TooFewPins
+from edgetrace.services.pins.settings import DetectorSettings
+from edgetrace.services.pins.tracker import PinTracker, assign, canonical_order
 
 from .synth import hex_pins, render
 

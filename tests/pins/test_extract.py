@@ -5,10 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from services.pins.errors import BadFrame, NoFrames, TooFewPins
-from services.pins.extract import TapExtractor
-from services.pins.settings import TrackSettings
-from services.pins.tracker import assign
+from edgetrace.services.pins.errors import BadFrame, NoFrames, TooFewPins
+from edgetrace.services.pins.extract import TapExtractor
+from edgetrace.services.pins.settings import TrackSettings
+from edgetrace.services.pins.tracker import assign
 
 from .synth import hex_pins, render, tap_frames
 

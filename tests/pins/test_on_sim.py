@@ -8,12 +8,12 @@ import dataclasses
 import numpy as np
 import pytest
 
-from services.pins.extract import TapExtractor
-from services.pins.settings import TrackSettings
-from services.pins.tracker import assign
-from shared.rig_messages import Pose
+from edgetrace.services.pins.extract import TapExtractor
+from edgetrace.services.pins.settings import TrackSettings
+from edgetrace.services.pins.tracker import assign
+from edgetrace.shared.rig_messages import Pose
 
-sim_rig = pytest.importorskip("sim.rig")
+sim_rig = pytest.importorskip("edgetrace.sim.rig")
 
 TAPS_PER_STIMULUS = 25
 SIM = sim_rig.SimSettings()  # the sim's defaults, as the issue asks

@@ -6,12 +6,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from services.pins.extract import TapExtractor
-from services.pins.tracker import assign
-from shared.rig_messages import Pose
+from edgetrace.services.pins.extract import TapExtractor
+from edgetrace.services.pins.tracker import assign
+from edgetrace.shared.rig_messages import Pose
 
-sim_rig = pytest.importorskip("sim.rig")
-sensor = pytest.importorskip("sim.sensor")
+sim_rig = pytest.importorskip("edgetrace.sim.rig")
+sensor = pytest.importorskip("edgetrace.sim.sensor")
 
 TAPS = 12
 DISTORTED_AND_SHAKEN = "random:13"  # 217 pins, 462×346, k1 −0.10, shake 0.46 px, jitter 0.58 px, 13 frames

@@ -5,10 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from shared import keys
-from shared.errors import RemoteError
-from shared.messages import Array
-from shared.rig_messages import (
+from edgetrace.shared import keys
+from edgetrace.shared.errors import RemoteError
+from edgetrace.shared.messages import Array
+from edgetrace.shared.rig_messages import (
     Empty,
     Frame,
     NeutralReply,
@@ -19,7 +19,7 @@ from shared.rig_messages import (
     TaxelsRequest,
     Truth,
 )
-from shared.sim_messages import SetStimulus
+from edgetrace.shared.sim_messages import SetStimulus
 
 pytestmark = pytest.mark.integration
 RIG = "sim"
@@ -34,8 +34,8 @@ def tap_taxels(bus, pose: Pose) -> tuple[TapReply, TapTaxels]:
 
 
 def test_taxels_arrive_and_repeat_for_the_same_seed(router, bus):
-    router.spawn("sim", wait_for="sim")
-    router.spawn("services.pins", wait_for="pins", **PINS_ENV)
+    router.spawn("edgetrace.sim", wait_for="sim")
+    router.spawn("edgetrace.services.pins", wait_for="pins", **PINS_ENV)
     runs = []
     for _ in range(2):
         bus.request(keys.sim_stimulus(RIG), SetStimulus(stimulus="circle", seed=5), Truth, timeout_s=20.0)
@@ -53,8 +53,8 @@ def test_taxels_arrive_and_repeat_for_the_same_seed(router, bus):
 
 
 def test_bad_input_is_refused_and_the_service_keeps_serving(router, bus):
-    router.spawn("sim", wait_for="sim")
-    router.spawn("services.pins", wait_for="pins", **PINS_ENV)
+    router.spawn("edgetrace.sim", wait_for="sim")
+    router.spawn("edgetrace.services.pins", wait_for="pins", **PINS_ENV)
     reply, _ = tap_taxels(bus, Pose(x_mm=-3.0, y_mm=0.0))
     with pytest.raises(RemoteError, match="tap 999 not complete") as info:
         bus.request(keys.tap_taxels(RIG, 999), TaxelsRequest(timeout_s=0.3), TapTaxels, timeout_s=5.0)
@@ -69,12 +69,12 @@ def test_bad_input_is_refused_and_the_service_keeps_serving(router, bus):
 
 def test_a_restarted_sim_service_begins_tap_ids_afresh(router, bus):
     """Tap ids restart at 1 with the rig service: the pins service takes the new tap 1 as a fresh tap."""
-    sim = router.spawn("sim", wait_for="sim")
-    router.spawn("services.pins", wait_for="pins", **PINS_ENV)
+    sim = router.spawn("edgetrace.sim", wait_for="sim")
+    router.spawn("edgetrace.services.pins", wait_for="pins", **PINS_ENV)
     first, before = tap_taxels(bus, Pose(x_mm=-6.0, y_mm=0.0))
     sim.terminate()
     sim.wait(timeout=10)
-    router.spawn("sim", wait_for="sim")
+    router.spawn("edgetrace.sim", wait_for="sim")
     again, after = tap_taxels(bus, Pose(x_mm=-1.0, y_mm=0.0))
     assert again.tap_id == first.tap_id == after.tap_id
     assert after.frames_used == again.frames
@@ -84,8 +84,8 @@ def test_a_restarted_sim_service_begins_tap_ids_afresh(router, bus):
 def test_the_pin_count_is_whatever_the_sensor_has(router, bus):
     """On a 331-pin sim the taxels are 662 numbers; after the sim changes to a 91-pin sensor and the
     neutral is recaptured, 182."""
-    router.spawn("sim", wait_for="sim", EDGETRACE_SIM_SENSOR="tactip-331", EDGETRACE_SIM_STIMULUS="circle")
-    router.spawn("services.pins", wait_for="pins", **PINS_ENV)
+    router.spawn("edgetrace.sim", wait_for="sim", EDGETRACE_SIM_SENSOR="tactip-331", EDGETRACE_SIM_STIMULUS="circle")
+    router.spawn("edgetrace.services.pins", wait_for="pins", **PINS_ENV)
     truth = bus.request(keys.sim_truth(RIG), Empty(), Truth, timeout_s=10.0)
     assert truth.sensor["pins"] == 331
     _, dense = tap_taxels(bus, Pose(x_mm=-2.0, y_mm=0.0))

@@ -9,11 +9,11 @@ import cv2
 import numpy as np
 import pytest
 
-from services.pins.extract import TapExtractor
-from services.pins.settings import PinsSettings, SourceSettings
-from services.pins.source_replay import ReplaySource
-from services.pins.source_usb import UsbSource
-from shared.errors import ConfigError, Conflict, HardwareError, NotFound
+from edgetrace.services.pins.extract import TapExtractor
+from edgetrace.services.pins.settings import PinsSettings, SourceSettings
+from edgetrace.services.pins.source_replay import ReplaySource
+from edgetrace.services.pins.source_usb import UsbSource
+from edgetrace.shared.errors import ConfigError, Conflict, HardwareError, NotFound
 
 from .synth import tap_frames
 

@@ -8,14 +8,14 @@ import logging
 import numpy as np
 import pytest
 
-from services.pins import source_zenoh
-from services.pins.settings import TAXELS_POOL
-from services.pins.source_zenoh import MAX_QUEUED, ZenohSource
-from shared import keys
-from shared.bus import Bus
-from shared.errors import RemoteError
-from shared.messages import Array, decode, encode
-from shared.rig_messages import Frame, Pose, TapReply, TapRequest, TapTaxels, TaxelsRequest
+from edgetrace.services.pins import source_zenoh
+from edgetrace.services.pins.settings import TAXELS_POOL
+from edgetrace.services.pins.source_zenoh import MAX_QUEUED, ZenohSource
+from edgetrace.shared import keys
+from edgetrace.shared.bus import Bus
+from edgetrace.shared.errors import RemoteError
+from edgetrace.shared.messages import Array, decode, encode
+from edgetrace.shared.rig_messages import Frame, Pose, TapReply, TapRequest, TapTaxels, TaxelsRequest
 
 pytestmark = pytest.mark.integration
 RIG = "sim"
@@ -37,8 +37,8 @@ def _frame(tap_id: int, image: np.ndarray) -> Frame:
 
 def test_long_stray_taxels_waits_do_not_starve_a_real_tap(router, bus: Bus) -> None:
     assert STRAYS < TAXELS_POOL
-    router.spawn("sim", wait_for="sim")
-    router.spawn("services.pins", wait_for="pins", EDGETRACE_PINS_MAX_WAIT_S="60")
+    router.spawn("edgetrace.sim", wait_for="sim")
+    router.spawn("edgetrace.services.pins", wait_for="pins", EDGETRACE_PINS_MAX_WAIT_S="60")
     with Bus(router.config) as stray:
         # sent before the real tap, each waits up to 60 s for tap 2, which only comes after tap 1
         wait = encode(TaxelsRequest(timeout_s=60.0))
@@ -56,7 +56,7 @@ def test_long_stray_taxels_waits_do_not_starve_a_real_tap(router, bus: Bus) -> N
 
 
 def test_the_server_caps_how_long_a_taxels_request_waits(router, bus: Bus) -> None:
-    router.spawn("services.pins", wait_for="pins", EDGETRACE_PINS_MAX_WAIT_S="0.5")
+    router.spawn("edgetrace.services.pins", wait_for="pins", EDGETRACE_PINS_MAX_WAIT_S="0.5")
     with pytest.raises(RemoteError) as capped:
         bus.request(keys.tap_taxels(RIG, 999), TaxelsRequest(timeout_s=60.0), TapTaxels, timeout_s=30.0)
     assert capped.value.code == "timeout"
@@ -65,8 +65,8 @@ def test_the_server_caps_how_long_a_taxels_request_waits(router, bus: Bus) -> No
 
 
 def test_forged_frames_do_not_stall_the_frame_pump(router, bus: Bus) -> None:
-    router.spawn("sim", wait_for="sim")
-    router.spawn("services.pins", wait_for="pins")
+    router.spawn("edgetrace.sim", wait_for="sim")
+    router.spawn("edgetrace.services.pins", wait_for="pins")
     first, _ = _tap(bus, -6.0)
     publish = bus.publisher(keys.frames(RIG))
     noise = np.random.default_rng(0).integers(0, 255, size=(320, 320), dtype=np.uint8)
@@ -86,7 +86,7 @@ def test_the_zenoh_source_drops_frames_of_the_wrong_kind_as_they_arrive(bus: Bus
     good = np.random.default_rng(1).integers(0, 255, size=(320, 320), dtype=np.uint8)
     forged = [np.zeros((8, 8), np.uint8), np.zeros((320, 320), np.float32), np.zeros((320, 320, 3), np.uint8),
               np.zeros((240, 320), np.uint8), np.zeros((4096, 2), np.uint8)]
-    with caplog.at_level(logging.WARNING, logger="services.pins.source_zenoh"):
+    with caplog.at_level(logging.WARNING, logger="edgetrace.services.pins.source_zenoh"):
         for i in range(100):
             publish(_frame(i, forged[i % len(forged)]))
         publish(_frame(7, good))

@@ -7,11 +7,11 @@ import threading
 import numpy as np
 import pytest
 
-from services.pins.errors import BadFrame, NoFrames
-from services.pins.extract import TapExtractor
-from services.pins.taps import TapCollector
-from shared.errors import Conflict, HardwareError, NotFound, RequestTimeout
-from shared.rig_messages import Pose, TapEvent
+from edgetrace.services.pins.errors import BadFrame, NoFrames
+from edgetrace.services.pins.extract import TapExtractor
+from edgetrace.services.pins.taps import TapCollector
+from edgetrace.shared.errors import Conflict, HardwareError, NotFound, RequestTimeout
+from edgetrace.shared.rig_messages import Pose, TapEvent
 
 from .synth import tap_frames
 
@@ -115,7 +115,7 @@ def test_a_restarted_rig_begins_its_ids_afresh(tap, caplog):
     for tap_id in range(1, 6):
         run_tap(c, tap_id, tap[:2])
     assert c.wait(5, 1.0).frames_used == 2
-    with caplog.at_level("WARNING", logger="services.pins.taps"):
+    with caplog.at_level("WARNING", logger="edgetrace.services.pins.taps"):
         run_tap(c, 1, tap[:4])
     assert "tap 1 started again" in caplog.text
     assert c.wait(1, 1.0).frames_used == 4

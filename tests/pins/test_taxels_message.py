@@ -6,9 +6,9 @@ import msgspec
 import numpy as np
 import pytest
 
-from shared.errors import MessageError
-from shared.messages import Array, decode, encode
-from shared.rig_messages import TapTaxels
+from edgetrace.shared.errors import MessageError
+from edgetrace.shared.messages import Array, decode, encode
+from edgetrace.shared.rig_messages import TapTaxels
 
 
 @pytest.mark.parametrize("pins", [91, 127, 331])

@@ -7,7 +7,7 @@ from collections.abc import Iterator
 import pytest
 from sim_helpers import square
 
-from sim.rig import SimRig, SimSettings
+from edgetrace.sim.rig import SimRig, SimSettings
 
 
 @pytest.fixture(scope="module")

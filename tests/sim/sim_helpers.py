@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from sim import stimuli
-from sim.rig import SimTap
+from edgetrace.sim import stimuli
+from edgetrace.sim.rig import SimTap
 
 SQUARE = {"name": "square", "outline_mm": [[0, -60], [0, 60], [-120, 60], [-120, -60]], "start_mm": [0, 0]}
 

@@ -12,8 +12,8 @@ import numpy as np
 import pytest
 from sim_helpers import taxels
 
-from shared.rig_messages import Pose
-from sim.rig import SimRig, SimSettings
+from edgetrace.shared.rig_messages import Pose
+from edgetrace.sim.rig import SimRig, SimSettings
 
 RECORDED = json.loads((Path(__file__).parent / "data" / "default_sensor_main.json").read_text())
 

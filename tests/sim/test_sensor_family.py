@@ -8,12 +8,12 @@ import math
 import numpy as np
 import pytest
 
-from shared.errors import ConfigError
-from shared.messages import decode, encode
-from shared.rig_messages import Pose, Truth
-from sim import sensor
-from sim.rig import SimRig, SimSettings
-from sim.sensor import Imaging, Layout, Memory, Noise, SensorProfile
+from edgetrace.shared.errors import ConfigError
+from edgetrace.shared.messages import decode, encode
+from edgetrace.shared.rig_messages import Pose, Truth
+from edgetrace.sim import sensor
+from edgetrace.sim.rig import SimRig, SimSettings
+from edgetrace.sim.sensor import Imaging, Layout, Memory, Noise, SensorProfile
 
 
 def test_default_is_built_from_the_settings() -> None:

@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 from matplotlib.path import Path as PolyPath
 
-from shared.errors import ConfigError
-from sim import shapes, stimuli
-from sim.service import parse_stimulus
+from edgetrace.shared.errors import ConfigError
+from edgetrace.sim import shapes, stimuli
+from edgetrace.sim.service import parse_stimulus
 
 SEEDS = range(40)
 

@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 from sim_helpers import square, taxels
 
-from shared.rig_messages import Pose
-from sim.rig import SimRig, SimSettings
+from edgetrace.shared.rig_messages import Pose
+from edgetrace.sim.rig import SimRig, SimSettings
 
 ANGLES_DEG = (-45, -30, -15, 0, 15, 30, 45)
 # offsets from the edge along the perpendicular line (+x = free space, -x = on the object)

@@ -12,10 +12,10 @@ from typing import Any
 import numpy as np
 import pytest
 
-from shared import keys
-from shared.bus import Bus
-from shared.errors import RemoteError
-from shared.rig_messages import (
+from edgetrace.shared import keys
+from edgetrace.shared.bus import Bus
+from edgetrace.shared.errors import RemoteError
+from edgetrace.shared.rig_messages import (
     Empty,
     Frame,
     MoveRequest,
@@ -27,7 +27,7 @@ from shared.rig_messages import (
     TapRequest,
     Truth,
 )
-from shared.sim_messages import SetStimulus
+from edgetrace.shared.sim_messages import SetStimulus
 
 RIG = "simtest"
 
@@ -44,7 +44,7 @@ def _wait(cond: Callable[[], bool], timeout_s: float) -> bool:
 @pytest.mark.integration
 def test_sim_service_over_a_router(router: Any, bus: Bus) -> None:
     router.spawn(
-        "sim",
+        "edgetrace.sim",
         wait_for="sim",
         EDGETRACE_RIG=RIG,
         EDGETRACE_SIM_STIMULUS="circle",

@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 from matplotlib.path import Path as PolyPath
 
-from shared.errors import ConfigError
-from sim import stimuli
+from edgetrace.shared.errors import ConfigError
+from edgetrace.sim import stimuli
 
 GOOD = {"name": "tri", "outline_mm": [[0, 0], [40, 0], [0, 30]]}
 
