@@ -26,12 +26,18 @@ RUN python -c "import tomllib; print('\\n'.join(tomllib.load(open('pyproject.tom
     > /tmp/requirements.txt
 RUN pip install -c constraints.txt -r /tmp/requirements.txt
 
+# the code installs as one package, edgetrace (edgetrace/ maps the four folders; compose.yaml and
+# deploy/zenoh/router.json5 ship inside it); the check runs from / so it sees the installed copy
+COPY edgetrace ./edgetrace
 COPY shared ./shared
 COPY services ./services
 COPY sim ./sim
 COPY experiments ./experiments
-RUN pip install --no-deps -c constraints.txt . && python -c "import shared, services, sim, experiments" \
- && rm -rf build *.egg-info
+COPY compose.yaml ./
+COPY deploy/zenoh/router.json5 ./deploy/zenoh/
+RUN pip install --no-deps -c constraints.txt . \
+ && cd / && python -c "import edgetrace.shared, edgetrace.services, edgetrace.sim, edgetrace.experiments" \
+ && cd /app && rm -rf build *.egg-info
 
 USER edgetrace
 VOLUME ["/data/models", "/data/results"]

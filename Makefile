@@ -38,7 +38,7 @@ test: $(STAMP)
 	$(BIN)/pytest tests
 
 lint: $(STAMP)
-	$(BIN)/ruff check shared services sim experiments tests
+	$(BIN)/ruff check edgetrace/__init__.py shared services sim experiments tests
 	$(BIN)/mypy
 
 # demo: the circle on the stack at 127.0.0.1:7447 (make up) if one answers, else on a local stack of its own;

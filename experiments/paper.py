@@ -297,7 +297,7 @@ def _report_text(seeds: int, preset: str, table_i: list[dict[str, Any]], s: dict
                  results: list[RunResult], command: str) -> str:
     out = [f"# edgetrace against the paper ({seeds} seeds per configuration, policy preset '{preset}')", "",
            f"Produced by `{command}`. Figures in brackets are **the paper's** (Stone, Lepora, Barton), "
-           "copied from experiments/paper_targets.py; everything else was measured by this run on the "
+           "copied from `experiments/paper_targets.py`; everything else was measured by this run on the "
            "simulated rig.", ""]
     if table_i:
         out += ["## Table I — offline: model from N lines, tested over r −10…10 mm, angle −45…45°", "",

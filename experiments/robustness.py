@@ -2,9 +2,9 @@
 shapes nobody tuned the policy on — traced by each preset side by side, scored, and summarised.
 
 A draw fixes the pin jitter (paper-level ≈ 1 px, or twice that) and draws everything else: the TacTip
-(edgetrace.sim.sensor.draw: pin count, camera, distortion, frames, magnitudes, creep, robot error) and the shape
-(edgetrace.sim.shapes: smooth stars and polygons with 60°–160° corners, concave stretches, rounded and soft
-edges, starts at a vertex, mid-edge or in a concave stretch).
+(edgetrace.sim.sensor.draw: pin count, camera, distortion, frames, magnitudes, creep, robot error) and the
+shape (edgetrace.sim.shapes: smooth stars and polygons with 60°–160° corners, concave stretches, rounded and
+soft edges, starts at a vertex, mid-edge or in a concave stretch).
 """
 
 from __future__ import annotations

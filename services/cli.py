@@ -9,23 +9,32 @@ from __future__ import annotations
 import argparse
 import importlib
 import sys
-from importlib import metadata
 from typing import NoReturn
 
+import edgetrace
+
 COMMANDS: dict[str, tuple[str, str]] = {
-    "up": ("edgetrace.services.launcher.cli_up", "start the local stack from compose.yaml (no Docker needed)"),
+    "up": ("edgetrace.services.launcher.cli_up",
+           "start the local stack from compose.yaml (no Docker needed)"),
     "down": ("edgetrace.services.launcher.cli_down", "stop a local stack started by 'edgetrace up'"),
-    "secure": ("edgetrace.services.launcher.secure", "make the certificates, passwords and configs of a secure bus"),
+    "secure": ("edgetrace.services.launcher.secure",
+               "make the certificates, passwords and configs of a secure bus"),
     "bench": ("edgetrace.services.bench", "run the benchmarks; write DIR/bench.json"),
-    "model": ("edgetrace.services.model.cli", "query a model server: list, info, predict, export, import, reset"),
+    "model": ("edgetrace.services.model.cli",
+              "query a model server: list, info, predict, export, import, reset"),
     "run": ("edgetrace.services.coordinator.cli_run", "trace one contour on a stack's rig, end to end"),
     "offline": ("edgetrace.experiments.cli_offline", "the paper's offline test (Table I)"),
     "paper": ("edgetrace.experiments.cli_paper", "every experiment of the paper beside its figures"),
-    "robustness": ("edgetrace.experiments.cli_robustness", "the policy on random sensors and shapes, both presets"),
-    "view": ("edgetrace.services.observe.cli", "serve a rig's runs live in Foxglove and/or record them to MCAP"),
-    "replay": ("edgetrace.services.observe.cli_replay", "re-extract a recording's taxels and re-run its model offline"),
-    "schema": ("edgetrace.services.cli_schema", "regenerate docs/schema/*.json and docs/protocol.md's tables"),
-    "status": ("edgetrace.services.cli_status", "list the local stacks, and every service live on the bus by rig"),
+    "robustness": ("edgetrace.experiments.cli_robustness",
+                   "the policy on random sensors and shapes, both presets"),
+    "view": ("edgetrace.services.observe.cli",
+             "serve a rig's runs live in Foxglove and/or record them to MCAP"),
+    "replay": ("edgetrace.services.observe.cli_replay",
+               "re-extract a recording's taxels and re-run its model offline"),
+    "schema": ("edgetrace.services.cli_schema",
+               "regenerate docs/schema/*.json and docs/protocol.md's tables"),
+    "status": ("edgetrace.services.cli_status",
+               "list the local stacks, and every service live on the bus by rig"),
 }
 
 
@@ -37,11 +46,9 @@ class OneLineParser(argparse.ArgumentParser):
 
 
 def version() -> str:
-    """The installed distribution's version, or the source tree's when it is not installed."""
-    try:
-        return metadata.version("edgetrace")
-    except metadata.PackageNotFoundError:
-        return "unknown (not installed)"
+    """The package's own version (edgetrace.__version__, which pyproject.toml reads too): right in a
+    checkout on PYTHONPATH as well as installed."""
+    return edgetrace.__version__
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -2,8 +2,8 @@
 events from any Arm backend, so the ABB bridge and the sim service answer with the same keys, messages and
 errors.
 
-The rig lease (``edgetrace.shared.lease``) is arbitrated here: while it is held, move, tap, unwind and clear need its
-lease_id (Conflict naming the holder otherwise); stop and pose are served to anyone. A hardware error
+The rig lease (``edgetrace.shared.lease``) is arbitrated here: while it is held, move, tap, unwind and clear
+need its lease_id (Conflict naming the holder otherwise); stop and pose are served to anyone. A hardware error
 during a motion latches in the arm: every motion is refused (``unsafe``, field ``fault``) until clear.
 
 A tap gets its id when it starts (above the pose, before the press): ``start`` is published then,

@@ -181,7 +181,8 @@ def default_instance() -> str:
 
 def token_rig(service: str, rig: str | None = None) -> str | None:
     """The rig of ``service``'s liveliness token: ``rig`` if given; else EDGETRACE_RIG (the rig the process
-    serves, as its keys use) for the rig services of edgetrace.shared.keys.RIG_SERVICES, and none for the others."""
+    serves, as its keys use) for the rig services of edgetrace.shared.keys.RIG_SERVICES, and none for the
+    others."""
     if rig is not None:
         return rig
     return rig_name() if service in keys.RIG_SERVICES else None

@@ -1,8 +1,8 @@
 """The rig lease: one run drives a rig at a time, whoever starts it (the coordinator service or the CLI).
 
-The arm server (``edgetrace.shared.arm_server``, both backends) holds at most one lease per rig. A holder acquires it
-with a name for people and the key of its own liveliness token; while it is held every move, tap, unwind
-and clear must carry its ``lease_id``, and a second acquire is refused at once (Conflict naming the
+The arm server (``edgetrace.shared.arm_server``, both backends) holds at most one lease per rig. A holder
+acquires it with a name for people and the key of its own liveliness token; while it is held every move, tap,
+unwind and clear must carry its ``lease_id``, and a second acquire is refused at once (Conflict naming the
 holder). Stop is always accepted from anyone. The lease ends on release, or when the holder's token goes
 (the process died or closed its session): the server watches liveliness. With no lease held, requests
 without a lease_id are served as before (manual jogging tools); a request carrying a lease_id that is not

@@ -69,8 +69,8 @@ MODEL_FILE = ("conflict", "the model's store file failed to load at start (the m
 class Endpoint:
     """One key expression of the protocol.
 
-    ``builder`` is the edgetrace.shared.keys function that builds it and ``fixed`` its arguments that are constant
-    here (an operation); the others are the key's variable segments. ``reply`` is what a publication
+    ``builder`` is the edgetrace.shared.keys function that builds it and ``fixed`` its arguments that are
+    constant here (an operation); the others are the key's variable segments. ``reply`` is what a publication
     carries. ``keyed`` says what the server reads from the query's key ("model", "tap"): the key must
     name exactly one, so a wildcard there is refused. ``errors`` are (code, when) beyond a malformed request.
     """
@@ -218,8 +218,9 @@ ENDPOINTS: tuple[Endpoint, ...] = (
            "deletes the model and its store file"),
     Endpoint(keys.models_list, "queryable", MODEL, "every model the server holds, and store files it could "
              "not load", Empty, ModelList),
-    Endpoint(keys.bench, "queryable", "`edgetrace bench` (`python -m edgetrace.services.bench_bus`, only while the "
-             "bench runs)", "echo 254 taxels back negated (bus round-trip benchmark)", TaxelsEcho, TaxelsEcho,
+    Endpoint(keys.bench, "queryable", "`edgetrace bench` (`python -m edgetrace.services.bench_bus`, only "
+             "while the bench runs)", "echo 254 taxels back negated (bus round-trip benchmark)", TaxelsEcho,
+             TaxelsEcho,
              fixed={"name": "echo"}),
     Endpoint(keys.alive, "liveliness", "every service, under its rig and service name", "liveliness token: "
              "present while the process runs. rig: the rig a rig service serves or drives (sim, arm, pins, "

@@ -1,5 +1,5 @@
 """Generated protocol artefacts: one JSON Schema per message (docs/schema/*.json) and the generated
-sections of docs/protocol.md, both from shared/protocol.py and the msgspec types, so neither is kept by
+sections of docs/protocol.md, both from ``shared/protocol.py`` and the msgspec types, so neither is kept by
 hand. ``edgetrace schema`` writes them; ``stale`` lists what differs from the code (a test fails then).
 """
 

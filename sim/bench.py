@@ -9,20 +9,19 @@ import subprocess
 import sys
 import threading
 import time
-from pathlib import Path
 
 import numpy as np
 
 from edgetrace.shared import keys
 from edgetrace.shared.bench import Measurement, summarise, time_calls
 from edgetrace.shared.bus import Bus, BusConfig
+from edgetrace.shared.locations import IMPORT_ROOT
 from edgetrace.shared.process import stop_all
 from edgetrace.shared.rig_messages import Frame, Pose, TapReply, TapRequest
 from edgetrace.shared.router import free_port
 from edgetrace.sim.rig import SimRig
 
 SECTION = "sim"
-ROOT = Path(__file__).resolve().parent.parent
 
 
 def in_process(quick: bool) -> list[Measurement]:
@@ -55,7 +54,8 @@ def in_process(quick: bool) -> list[Measurement]:
 
 def _spawn(args: list[str], env: dict[str, str]) -> subprocess.Popen[bytes]:
     return subprocess.Popen(
-        [sys.executable, *args], env=env, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
+        [sys.executable, *args], env=env, cwd=IMPORT_ROOT, stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
     )
 
 

@@ -1,5 +1,6 @@
-"""``python -m edgetrace.sim.figures [OUT]``: the README figure docs/img/sim-taps.png — the peak frame of an on-edge
-and an off-edge tap on the circle, with each pin's displacement from the tap's first frame as arrows."""
+"""``python -m edgetrace.sim.figures [OUT]``: the README figure docs/img/sim-taps.png — the peak frame of an
+on-edge and an off-edge tap on the circle, with each pin's displacement from the tap's first frame as
+arrows."""
 
 from __future__ import annotations
 

@@ -6,8 +6,8 @@
 
 A tap starts ``clearance_mm`` above the highest top (frame 0 is out of contact), presses to
 ``depth_mm`` below z = 0 (the stimulus top at the start point, fixed in the work frame) and comes back.
-The sensor is a ``edgetrace.sim.sensor.SensorProfile`` (pins, image, noise, magnitudes, skin memory, robot error).
-Noise, all drawn from the seed: robot position and angle, tap depth, per-pin jitter, camera noise, and
+The sensor is a ``edgetrace.sim.sensor.SensorProfile`` (pins, image, noise, magnitudes, skin memory, robot
+error). Noise, all drawn from the seed: robot position and angle, tap depth, per-pin jitter, camera noise, and
 with profiles that have them, whole-frame shake and the neutral's creep.
 """
 
@@ -45,8 +45,9 @@ class SimSettings:
     """Everything tunable about the sim (env ``EDGETRACE_SIM_<FIELD>``); ``noise_scale`` scales all noise.
 
     ``sensor`` picks the sensor: ``default`` is today's, built from the fields below (width … gel_push_mm);
-    a named profile (edgetrace.sim.sensor.PROFILES) or ``random:SEED`` replaces those sensor fields with its own,
-    except that noise_scale, grid_mm and the mechanics' base lengths (which its magnitudes multiply) apply."""
+    a named profile (edgetrace.sim.sensor.PROFILES) or ``random:SEED`` replaces those sensor fields with its
+    own, except that noise_scale, grid_mm and the mechanics' base lengths (which its magnitudes multiply)
+    apply."""
 
     stimulus: str = "circle"
     sensor: str = "default"

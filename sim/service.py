@@ -9,7 +9,8 @@
 The sensor is ``EDGETRACE_SIM_SENSOR`` (default, random:SEED or a named profile; edgetrace.sim.sensor) until a
 SetStimulus names another; Truth carries the sensor profile in force, so a run records its sensor.
 
-Move, tap, stop, clear and stimulus act only on an explicit request sent to their exact key (edgetrace.shared.bus).
+Move, tap, stop, clear and stimulus act only on an explicit request sent to their exact key
+(edgetrace.shared.bus).
 
 The arm keys are edgetrace.shared.arm_server's over a SimArm (the ABB bridge serves the same over an AbbArm);
 requests are served one at a time (a lock around the rig); a stop takes effect at once for every later

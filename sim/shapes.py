@@ -6,8 +6,8 @@
     shape:SEED     one or the other, chosen by the seed
     …@vertex, …@mid, …@concave   force the kind of start (else the seed picks one the shape has)
 
-Every draw is checked: a simple counter-clockwise outline (edgetrace.sim.stimuli.check_outline), within the sim's
-workspace with room for the sensor round it, edges of at least 15 mm (three 5 mm steps), a concave
+Every draw is checked: a simple counter-clockwise outline (edgetrace.sim.stimuli.check_outline), within the
+sim's workspace with room for the sensor round it, edges of at least 15 mm (three 5 mm steps), a concave
 curvature radius of at least 8 mm, and a perimeter of 150–650 mm (30–130 steps of 5 mm). Edge radius
 0–3 mm, height 5–30 mm, compliance 0–0.8. ``Stimulus.info`` (and the sim's Truth) records the draw.
 """

@@ -15,7 +15,8 @@ at ``default_start``: the middle of the longest stretch that is nearly straight 
 (turning by less than 10°), so never at a sharp vertex — mid-way along a triangle's longest side, a
 rounded square's side; on an outline curved everywhere (a small disc), its least curved point.
 
-Procedural stimuli (``edgetrace.sim.shapes``) load by name too: ``star:SEED``, ``polygon:SEED``, ``shape:SEED``.
+Procedural stimuli (``edgetrace.sim.shapes``) load by name too: ``star:SEED``, ``polygon:SEED``,
+``shape:SEED``.
 """
 
 from __future__ import annotations

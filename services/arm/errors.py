@@ -1,5 +1,5 @@
-"""Errors of the ABB bridge, all under edgetrace.shared.errors.HardwareError (code "hardware") so remote clients
-handle them alike; socket errors are translated into these at the client boundary.
+"""Errors of the ABB bridge, all under edgetrace.shared.errors.HardwareError (code "hardware") so remote
+clients handle them alike; socket errors are translated into these at the client boundary.
 
     HardwareError (shared)
     ├── ControllerUnreachable   no TCP connection to the controller could be made

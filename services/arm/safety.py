@@ -13,7 +13,12 @@ from dataclasses import dataclass
 from edgetrace.services.arm import frames
 from edgetrace.services.arm.abb_protocol import CartesianPose
 from edgetrace.shared.errors import SafetyError
-from edgetrace.shared.limits import MAX_ROTATION_DEG, MAX_TOTAL_ROTATION_DEG, check_rotation, check_total_rotation_limit
+from edgetrace.shared.limits import (
+    MAX_ROTATION_DEG,
+    MAX_TOTAL_ROTATION_DEG,
+    check_rotation,
+    check_total_rotation_limit,
+)
 
 
 @dataclass(frozen=True)

@@ -1,5 +1,5 @@
-"""``python -m edgetrace.services.chaos``: run the campaign, print its table, write REPORT.md and results.json; exit 1
-if anything was lost.
+"""``python -m edgetrace.services.chaos``: run the campaign, print its table, write REPORT.md and
+results.json; exit 1 if anything was lost.
 
     python -m edgetrace.services.chaos --out results/chaos                 # the full campaign (make chaos)
     python -m edgetrace.services.chaos --per-target 20 --kills sim --model-kills 0 --flips 0 --no-served-files

@@ -28,7 +28,13 @@ from edgetrace.services.model.synthetic import EdgeSensor
 from edgetrace.shared import keys
 from edgetrace.shared.bus import Bus
 from edgetrace.shared.messages import Array, encode
-from edgetrace.shared.model_messages import AddLineRequest, ExportReply, LineReply, ModelInfo, SetReferenceRequest
+from edgetrace.shared.model_messages import (
+    AddLineRequest,
+    ExportReply,
+    LineReply,
+    ModelInfo,
+    SetReferenceRequest,
+)
 from edgetrace.shared.rig_messages import (
     ClearRequest,
     Empty,
@@ -79,8 +85,9 @@ def live_stack(workdir: Path) -> Iterator[LocalStack]:
         env = {**os.environ, "EDGETRACE_ZENOH_CONNECT": stack.endpoint, "EDGETRACE_LOG_LEVEL": "WARNING",
                "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
         env.pop("EDGETRACE_ZENOH_CONFIG", None)
-        stack.processes.append(Process.start("bench-echo", [sys.executable, "-m", "edgetrace.services.bench_bus"], env,
-                                             stack.compose_file.parent, workdir / "logs" / "bench-echo.log"))
+        echo = [sys.executable, "-m", "edgetrace.services.bench_bus"]
+        stack.processes.append(Process.start("bench-echo", echo, env, stack.cwd,
+                                             workdir / "logs" / "bench-echo.log"))
         with Bus(stack.bus_config) as bus:
             bus.wait_alive(["bench-echo"], timeout_s=120.0)
         supervisor = threading.Thread(target=stack.supervise, daemon=True, args=(
@@ -209,7 +216,8 @@ def _kill_row(result: kills.KillResult) -> Row:
 
 
 def file_rows(plan: Plan) -> list[Row]:
-    """edgetrace.services.model.faults: every corrupted-file kind (and random bit flips), in process and served."""
+    """edgetrace.services.model.faults: every corrupted-file kind (and random bit flips), in process and
+    served."""
     rows = faults.run(flips=plan.flips, seed=plan.seed)
     if plan.files_in_process:
         rows.append(faults.served_at_once())

@@ -2,8 +2,8 @@
 
 A mutant the harness itself cannot decode as the endpoint's request type is invalid: it must get a clear
 error reply (an ErrorReply with a code other than ``internal`` and a message) within its timeout, and the
-stack's state (``edgetrace.services.chaos.state``) must not change. A mutant that decodes is a valid request: it
-must get a valid answer or a clear error; on a read-only endpoint it must change nothing either, and on a
+stack's state (``edgetrace.services.chaos.state``) must not change. A mutant that decodes is a valid request:
+it must get a valid answer or a clear error; on a read-only endpoint it must change nothing either, and on a
 side-effecting one its effect is allowed, counted, and taken as the new baseline (at most ``cap`` valid
 side-effecting mutants per target are sent, so a fuzz run does not become a long trace).
 """

@@ -29,7 +29,13 @@ from edgetrace.shared.bus import Bus
 from edgetrace.shared.coordinator_messages import RunProgress, RunReply, RunRequest, RunStatus
 from edgetrace.shared.errors import EdgetraceError
 from edgetrace.shared.messages import Array
-from edgetrace.shared.model_messages import AddLineRequest, LineReply, ModelInfo, ResetReply, SetReferenceRequest
+from edgetrace.shared.model_messages import (
+    AddLineRequest,
+    LineReply,
+    ModelInfo,
+    ResetReply,
+    SetReferenceRequest,
+)
 from edgetrace.shared.rig_messages import Empty, PoseReply
 
 log = logging.getLogger(__name__)

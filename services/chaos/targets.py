@@ -1,5 +1,5 @@
-"""One fuzz target per request type of the protocol (edgetrace.shared.protocol.ENDPOINTS): the concrete key to send
-to and a valid request to mutate.
+"""One fuzz target per request type of the protocol (edgetrace.shared.protocol.ENDPOINTS): the concrete key to
+send to and a valid request to mutate.
 
 Side-effecting targets get requests whose valid forms are safe to act on and whose effects show in the
 state snapshot: arm motions carry the harness's own lease (so another client's lease id, a run or a stray

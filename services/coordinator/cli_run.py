@@ -149,7 +149,8 @@ def run_remote(bus: Bus, rig: str, request: RunRequest, quiet: bool) -> RunReply
         status = bus.request(keys.coordinator(rig, "status"), Empty(), RunStatus, timeout_s=5.0)
     except NoResponder:
         raise ConfigError(f"no coordinator service serves rig {rig!r} on this stack: is "
-                          f"'python -m edgetrace.services.coordinator' running there with EDGETRACE_RIG={rig}? "
+                          "'python -m edgetrace.services.coordinator' running there with "
+                          f"EDGETRACE_RIG={rig}? "
                           "(or pass the stack's rig with --rig)") from None
     if status.running:
         raise RemoteError("conflict", f"a run is already going on rig {rig} ({status.run_id}); wait for it "

@@ -12,7 +12,13 @@ from typing import Literal
 
 import numpy as np
 
-from edgetrace.services.coordinator.record import CollectedLine, EdgeRecord, RunRecord, TapRecord, finite_or_none
+from edgetrace.services.coordinator.record import (
+    CollectedLine,
+    EdgeRecord,
+    RunRecord,
+    TapRecord,
+    finite_or_none,
+)
 from edgetrace.services.coordinator.rig import TapSample
 from edgetrace.services.coordinator.trace import Contact, Frame, Phase
 from edgetrace.shared.rig_messages import Pose

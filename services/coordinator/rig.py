@@ -1,8 +1,8 @@
 """The two things the policy drives, as small interfaces, and their implementations.
 
 ``Rig.tap(pose)`` presses once and returns the tap's taxels; ``ZenohRig`` does it over the bus (the arm
-keys of the sim service or the ABB bridge, then the pins queryable); ``edgetrace.experiments.local.LocalRig`` does
-it in process. The model is anything with the OnlineModel / ModelClient operations ``set_reference``,
+keys of the sim service or the ABB bridge, then the pins queryable); ``edgetrace.experiments.local.LocalRig``
+does it in process. The model is anything with the OnlineModel / ModelClient operations ``set_reference``,
 ``add_line``, ``label_line`` and ``predict``.
 """
 

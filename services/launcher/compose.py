@@ -25,9 +25,9 @@ from typing import Any
 import yaml
 
 from edgetrace.shared.errors import ConfigError
+from edgetrace.shared.locations import COMPOSE_FILE
 
-ROOT = Path(__file__).resolve().parents[2]
-DEFAULT_FILE = ROOT / "compose.yaml"
+DEFAULT_FILE = COMPOSE_FILE  # inside the package: the checkout's compose.yaml, or the wheel's copy of it
 ROUTER = "router"
 DATA_ROOT = "/data"
 CONDITIONS = ("service_started", "service_healthy", "service_completed_successfully")

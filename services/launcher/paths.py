@@ -1,5 +1,6 @@
 """Where the local launcher keeps what it writes: ``$EDGETRACE_HOME`` if set (tests give each its own),
-else ``.edgetrace/`` in the checkout; stack logs go to ``runs/`` beside it.
+else ``.edgetrace/`` in the checkout (stack logs in ``runs/`` beside it), or ``~/.edgetrace`` (logs in its
+``runs/``) for an installed wheel, which has no checkout to write into.
 
     .edgetrace/stacks/<name>.json   one state file per running stack (``edgetrace up --name``, else its port)
     .edgetrace/volumes/             the named volumes of the default stack; volumes-<name>/ for a named one
@@ -11,8 +12,8 @@ import os
 import re
 from pathlib import Path
 
-from edgetrace.services.launcher.compose import ROOT
 from edgetrace.shared.errors import ConfigError
+from edgetrace.shared.locations import checkout
 
 HOME_ENV = "EDGETRACE_HOME"
 DEFAULT_PORT = 7447
@@ -20,9 +21,12 @@ _NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$")
 
 
 def home() -> Path:
-    """The launcher's folder: ``$EDGETRACE_HOME`` or ``<checkout>/.edgetrace``."""
+    """The launcher's folder: ``$EDGETRACE_HOME``, ``<checkout>/.edgetrace`` or ``~/.edgetrace``."""
     value = os.environ.get(HOME_ENV)
-    return Path(value) if value else ROOT / ".edgetrace"
+    if value:
+        return Path(value)
+    root = checkout()
+    return root / ".edgetrace" if root else Path.home() / ".edgetrace"
 
 
 def stacks_dir() -> Path:
@@ -40,9 +44,9 @@ def volumes_dir(name: str | None = None) -> Path:
 
 
 def runs_dir() -> Path:
-    """Where each stack's log folder goes: ``runs/`` in the checkout, or under ``$EDGETRACE_HOME``."""
-    value = os.environ.get(HOME_ENV)
-    return Path(value) / "runs" if value else ROOT / "runs"
+    """Where each stack's log folder goes: ``runs/`` in the checkout, else under the launcher's folder."""
+    root = checkout()
+    return root / "runs" if root and not os.environ.get(HOME_ENV) else home() / "runs"
 
 
 def check_name(name: str) -> str:

@@ -1,7 +1,9 @@
 """A one-shot check compose runs beside the stack: plain ``docker compose up`` starts no rig (the sim and
 the arm bridge are in profiles), so say so plainly instead of leaving runs to find nothing to drive.
 
-    python -m edgetrace.services.launcher.rigcheck [--wait-s 120]    # exit 0 once a sim or arm joins, 1 if none does
+    python -m edgetrace.services.launcher.rigcheck [--wait-s 120]
+
+It exits 0 once a sim or arm joins, 1 if none does.
 """
 
 from __future__ import annotations

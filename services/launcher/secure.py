@@ -27,14 +27,14 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from edgetrace.shared.errors import ConfigError, EdgetraceError
+from edgetrace.shared.locations import ROUTER_ACL
 
 if TYPE_CHECKING:  # cryptography is needed only to make a setup, not to use one
     from cryptography import x509
     from cryptography.hazmat.primitives.asymmetric import ec
     from cryptography.hazmat.primitives.asymmetric.types import CertificatePublicKeyTypes
 
-DEPLOY = Path(__file__).resolve().parents[2] / "deploy" / "zenoh"
-ROUTER_CONFIG = DEPLOY / "router.json5"
+ROUTER_CONFIG = ROUTER_ACL  # deploy/zenoh/router.json5, shipped inside the package
 IDENTITIES = ("coordinator", "model", "pins", "rig", "tool", "view")
 SERVICE_IDENTITY = {
     "model": "model", "pins": "pins", "sim": "rig", "arm": "rig", "coordinator": "coordinator",

@@ -4,9 +4,9 @@
         with Bus(stack.bus_config) as bus:
             ...
 
-The ``router`` service is replaced by ``python -m edgetrace.shared.router`` on a free loopback port; every other
-service of the profile runs with its compose command and environment (``EDGETRACE_ZENOH_CONNECT`` pointed
-at that router, container paths under its volumes mapped to local folders), started in ``depends_on``
+The ``router`` service is replaced by ``python -m edgetrace.shared.router`` on a free loopback port; every
+other service of the profile runs with its compose command and environment (``EDGETRACE_ZENOH_CONNECT``
+pointed at that router, container paths under its volumes mapped to local folders), started in ``depends_on``
 order once its dependencies' liveliness tokens are up. Each process gets its own session and process
 group, so a terminal's Ctrl-C reaches only the launcher, which stops them in reverse order.
 
@@ -39,6 +39,7 @@ from edgetrace.services.launcher.state import holder_of
 from edgetrace.shared.bus import Bus, BusConfig
 from edgetrace.shared.errors import EdgetraceError
 from edgetrace.shared.keys import AliveKey
+from edgetrace.shared.locations import IMPORT_ROOT
 from edgetrace.shared.router import free_port
 
 STOP_TIMEOUT_S = 5.0
@@ -142,8 +143,10 @@ class LocalStack:
 
     ``port`` fixes the router's loopback port (None: a free one); ``name`` picks the data folder
     (paths.volumes_dir) unless ``data_dir`` is given, which the stack locks while it runs. ``base_env``
-    (default: this process's environment), ``cwd`` and ``exec_prefix`` (e.g. ``setpriv --reuid ...``)
-    let a test run the processes as a container would: another user, another folder, compose's env only.
+    (default: this process's environment), ``cwd`` (default: the folder the code is imported from, not the
+    compose file's, which may be inside the installed package) and ``exec_prefix`` (e.g. ``setpriv
+    --reuid ...``) let a test run the processes as a container would: another user, another folder,
+    compose's env only.
     """
 
     def __init__(
@@ -173,7 +176,7 @@ class LocalStack:
             raise StackError(f"--port must be in 1..65535; got {port}")
         self.env = dict(env or {})
         self.base_env = dict(os.environ if base_env is None else base_env)
-        self.cwd = Path(cwd) if cwd else self.compose_file.parent
+        self.cwd = Path(cwd) if cwd else IMPORT_ROOT
         self.exec_prefix = list(exec_prefix)
         self.timeout_s = timeout_s
         self.python = python

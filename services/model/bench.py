@@ -1,8 +1,8 @@
 """Benchmark section "model": predict and add_line against model size, through zenoh vs in process,
 and side by side with GPy's infer_newX on the same trained model. One BLAS thread, as in the service.
 
-Models are grown from the synthetic edge sensor (edgetrace.services.model.synthetic): up to 200 taps line by line
-through OnlineModel.add_line exactly as online; for 500 and 1000 taps the lines are labelled with their
+Models are grown from the synthetic edge sensor (edgetrace.services.model.synthetic): up to 200 taps line by
+line through OnlineModel.add_line exactly as online; for 500 and 1000 taps the lines are labelled with their
 true r and a φ from their angle and θ fitted once (growing a 1000-tap model line by line takes minutes).
 """
 
@@ -159,7 +159,8 @@ def _served(document: bytes) -> Iterator[tuple[str, str]]:
         f.write(document)
     env = {**os.environ, "EDGETRACE_ZENOH_CONNECT": endpoint, "EDGETRACE_MODEL_STORE_DIR": folder,
            "OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "EDGETRACE_LOG_LEVEL": "WARNING"}
-    procs = [subprocess.Popen([sys.executable, "-m", "edgetrace.shared.router", "--listen", endpoint], env=env)]
+    router = [sys.executable, "-m", "edgetrace.shared.router", "--listen", endpoint]
+    procs = [subprocess.Popen(router, env=env)]
     try:
         procs.append(subprocess.Popen([sys.executable, "-m", "edgetrace.services.model"], env=env))
         yield endpoint, folder

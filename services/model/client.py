@@ -8,7 +8,8 @@
         p = model.predict(taxels)           # Prediction(r_mm, phi, r_sd_mm, revision, log_density)
 
 It returns the types OnlineModel returns (services/model/results.py), so a caller takes either.
-Errors come back as edgetrace.shared.errors.RemoteError carrying the server's code (not_found, conflict, bad_message…).
+Errors come back as edgetrace.shared.errors.RemoteError carrying the server's code (not_found, conflict,
+bad_message…).
 """
 
 from __future__ import annotations

@@ -5,7 +5,7 @@ refuses every request on its name, leaves the folder exactly as it was (bytes, f
 and every other model answers exactly (to the bit) as before. ``lost`` counts the models that did not
 (a good model missing or answering differently, or the damaged one loading with changed predictions).
 
-    python -m edgetrace.services.model.faults [--flips N] [--seed S] [--process]    # the full campaign (make chaos)
+    python -m edgetrace.services.model.faults [--flips N] [--seed S] [--process]   # the full campaign (chaos)
 
 ``run()`` is the fast suite (every kind, in process; tests/model/test_store_faults.py runs it);
 ``run(flips=N)`` adds N random single-bit flips anywhere in a file, and ``served_at_once()`` puts every
@@ -41,7 +41,12 @@ from edgetrace.services.model.store import MAX_FILE_BYTES, SUFFIX, wrap
 from edgetrace.services.model.synthetic import EdgeSensor
 from edgetrace.shared.errors import Conflict, EdgetraceError
 from edgetrace.shared.messages import Array, encode
-from edgetrace.shared.model_messages import AddLineRequest, ImportRequest, PredictBatchRequest, SetReferenceRequest
+from edgetrace.shared.model_messages import (
+    AddLineRequest,
+    ImportRequest,
+    PredictBatchRequest,
+    SetReferenceRequest,
+)
 from edgetrace.shared.process import stop_all
 from edgetrace.shared.rig_messages import Empty
 from edgetrace.shared.service import one_blas_thread
@@ -422,7 +427,8 @@ def _served(folder: Path) -> Iterator[str]:
     env = {**os.environ, "EDGETRACE_ZENOH_CONNECT": endpoint, "EDGETRACE_MODEL_STORE_DIR": str(folder),
            "OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1",
            "EDGETRACE_LOG_LEVEL": "WARNING"}
-    procs = [subprocess.Popen([sys.executable, "-m", "edgetrace.shared.router", "--listen", endpoint], env=env)]
+    router = [sys.executable, "-m", "edgetrace.shared.router", "--listen", endpoint]
+    procs = [subprocess.Popen(router, env=env)]
     try:
         procs.append(subprocess.Popen([sys.executable, "-m", "edgetrace.services.model"], env=env,
                                       stderr=subprocess.DEVNULL))

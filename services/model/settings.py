@@ -10,8 +10,8 @@ from edgetrace.shared.config import from_env
 
 ENV_PREFIX = "EDGETRACE_MODEL_"
 # The simulated TacTip's taxel noise: the standard deviation of each taxel (dx, dy in camera px) over 40
-# repeated taps at one pose with the sim's default noise (edgetrace.sim.rig.SimSettings), averaged over the 254
-# taxels of its 127-pin tip — measured by the sim helper (tests/sim:
+# repeated taps at one pose with the sim's default noise (edgetrace.sim.rig.SimSettings), averaged over the
+# 254 taxels of its 127-pin tip — measured by the sim helper (tests/sim:
 # test_measured_taxel_scatter_is_about_one_pixel checks it).
 # The paper fixed σn = 1.14 px for its real rig the same way; set EDGETRACE_MODEL_SIGMA_N for a real sensor.
 SIM_TAXEL_SCATTER_PX = 1.03

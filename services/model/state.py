@@ -11,7 +11,13 @@ from edgetrace.services.model.dataset import REFERENCE_LINE, Dataset
 from edgetrace.services.model.kernel import Hyper
 from edgetrace.shared.errors import MessageError
 from edgetrace.shared.messages import Array, check_finite, decode, encode
-from edgetrace.shared.model_messages import DOCUMENT_FORMAT, DOCUMENT_VERSION, LineRecord, ModelDocument, ModelInfo
+from edgetrace.shared.model_messages import (
+    DOCUMENT_FORMAT,
+    DOCUMENT_VERSION,
+    LineRecord,
+    ModelDocument,
+    ModelInfo,
+)
 
 # a taxel noise of 1000 px is beyond any camera image; the fit bounds get a rounding margin
 MAX_SIGMA_N = 1e3

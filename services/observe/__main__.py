@@ -1,5 +1,6 @@
-"""``python -m edgetrace.services.observe``: the view service (liveliness "view"), ``edgetrace view`` as a service:
-serves the rig's runs over the Foxglove WebSocket protocol and, with a record folder, records each."""
+"""``python -m edgetrace.services.observe``: the view service (liveliness "view"), ``edgetrace view`` as a
+service: serves the rig's runs over the Foxglove WebSocket protocol and, with a record folder, records
+each."""
 
 from __future__ import annotations
 

@@ -19,7 +19,15 @@ from edgetrace.services.coordinator.record import CollectedLine, EdgeRecord, Run
 from edgetrace.services.observe import protowire
 from edgetrace.services.observe.topics import FRAME_INFO, IMAGE, METADATA, PARTS, FrameInfo, event_topic
 from edgetrace.shared.errors import ConfigError
-from edgetrace.shared.run_events import EdgeDone, LineDone, PhaseDone, PredictionDone, RunEnd, RunStart, TapDone
+from edgetrace.shared.run_events import (
+    EdgeDone,
+    LineDone,
+    PhaseDone,
+    PredictionDone,
+    RunEnd,
+    RunStart,
+    TapDone,
+)
 
 _TOPICS = {event_topic(kind): kind for kind in PARTS}
 

@@ -12,7 +12,12 @@ import pytest
 
 from edgetrace.services.arm.abb_client import AbbClient, _recv_exact
 from edgetrace.services.arm.abb_protocol import CartesianPose, Command, Zone
-from edgetrace.services.arm.errors import ConnectionLost, ControllerRefused, ControllerUnreachable, ReplyTimeout
+from edgetrace.services.arm.errors import (
+    ConnectionLost,
+    ControllerRefused,
+    ControllerUnreachable,
+    ReplyTimeout,
+)
 from edgetrace.shared.errors import HardwareError
 from edgetrace.shared.router import free_port
 

@@ -9,6 +9,7 @@ from pathlib import Path
 
 import pytest
 
+import edgetrace
 from edgetrace.services import cli
 from edgetrace.shared.router import free_port
 
@@ -131,5 +132,5 @@ def test_version(capsys: pytest.CaptureFixture[str]) -> None:
         cli.main(["--version"])
     assert done.value.code == 0
     out = capsys.readouterr().out.strip()
-    assert out.startswith("edgetrace ") and out.split()[1][0].isdigit(), out
+    assert out == f"edgetrace {edgetrace.__version__}", out
     assert json.dumps(out)  # one printable line

@@ -28,7 +28,8 @@ RUN = ["run", "--stimulus", "circle", "--step", "20", "--taps-per-line", "6", "-
 def stack(router, tmp_path):
     """The services of a sim stack on the test's router; the coordinator's results root and its policy
     variable (at most 2 steps) are the test's."""
-    router.spawn("edgetrace.services.model", wait_for="model", EDGETRACE_MODEL_STORE_DIR=str(tmp_path / "models"))
+    router.spawn("edgetrace.services.model", wait_for="model",
+                 EDGETRACE_MODEL_STORE_DIR=str(tmp_path / "models"))
     router.spawn("edgetrace.sim", wait_for="sim")
     router.spawn("edgetrace.services.pins", wait_for="pins")
     router.spawn("edgetrace.services.coordinator", wait_for="coordinator",
@@ -111,7 +112,8 @@ def test_a_run_naming_no_stimulus_runs_on_the_rig_as_it_is(router, bus, tmp_path
     """``--rig NAME`` without a stimulus: nothing is loaded (a real rig's object; here the sim's own),
     and the model is ``{rig}-run``."""
     rig = {"EDGETRACE_RIG": "bench"}
-    router.spawn("edgetrace.services.model", wait_for="model", EDGETRACE_MODEL_STORE_DIR=str(tmp_path / "models"))
+    router.spawn("edgetrace.services.model", wait_for="model",
+                 EDGETRACE_MODEL_STORE_DIR=str(tmp_path / "models"))
     router.spawn("edgetrace.sim", wait_for="sim", EDGETRACE_SIM_STIMULUS="flower", **rig)
     router.spawn("edgetrace.services.pins", wait_for="pins", **rig)
     router.spawn("edgetrace.services.coordinator", wait_for="coordinator",

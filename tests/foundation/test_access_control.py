@@ -76,7 +76,8 @@ def secure(tmp_path_factory: pytest.TempPathFactory) -> Iterator[SecureBus]:
     folder = tmp_path_factory.mktemp("secure")
     init(folder)
     stack = SecureBus(folder, f"tls/127.0.0.1:{free_port()}")
-    router = [sys.executable, "-m", "edgetrace.shared.router", "--config", str(folder / "router" / "router.json5"),
+    router = [sys.executable, "-m", "edgetrace.shared.router",
+              "--config", str(folder / "router" / "router.json5"),
               "--listen", stack.endpoint]
     stack.processes.append(subprocess.Popen(router, cwd=ROOT))
     try:
@@ -216,7 +217,8 @@ def test_init_gives_the_folder_to_the_containers_user(tmp_path: Path) -> None:
 
 
 def test_the_secure_init_command_prints_what_it_wrote_and_refuses_to_overwrite(tmp_path: Path) -> None:
-    cmd = [sys.executable, "-m", "edgetrace.services.cli", "secure", "init", str(tmp_path / "s"), "--host", "rig.local"]
+    cmd = [sys.executable, "-m", "edgetrace.services.cli", "secure", "init", str(tmp_path / "s"),
+           "--host", "rig.local"]
     first = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=60)
     assert first.returncode == 0, first.stderr
     assert all(str(tmp_path / "s" / i) in first.stdout for i in IDENTITIES)

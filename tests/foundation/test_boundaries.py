@@ -1,5 +1,6 @@
 """The layers stay apart: every module's imports (read with ast, including imports inside functions)
-against the rules of the architecture.
+against the rules of the architecture. Every layer is a subpackage of edgetrace (edgetrace.shared, ...);
+test_packaging.py checks that none is imported by its bare name.
 
     shared        imports no service, no sim, no experiments
     sim           imports shared only (no service, no experiments)
@@ -18,6 +19,7 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[2]
+NAMESPACE = "edgetrace"
 PACKAGES = ("shared", "sim", "services", "experiments")
 CLIENT_MODULES = {
     "edgetrace.services.model.client": "the model server's client",
@@ -31,23 +33,26 @@ CLIENT_MODULES = {
 }
 # The observer is an offline tool over recordings as well as a live view: it rebuilds the run record and
 # its figure, re-runs the pin extractor on recorded frames and the model in process (edgetrace replay).
-OFFLINE_TOOLS = {"edgetrace.services.observe": ("edgetrace.services.coordinator.record", "edgetrace.services.coordinator.plot",
-                                      "edgetrace.services.coordinator.core", "edgetrace.services.coordinator.presets",
-                                      "edgetrace.services.coordinator.trace",
-                                      "edgetrace.services.pins.extract", "edgetrace.services.pins.settings",
-                                      "edgetrace.services.model.online", "edgetrace.services.model.settings")}
+OFFLINE_TOOLS = {"edgetrace.services.observe": (
+    "edgetrace.services.coordinator.record", "edgetrace.services.coordinator.plot",
+    "edgetrace.services.coordinator.core", "edgetrace.services.coordinator.presets",
+    "edgetrace.services.coordinator.trace",
+    "edgetrace.services.pins.extract", "edgetrace.services.pins.settings",
+    "edgetrace.services.model.online", "edgetrace.services.model.settings")}
 
 
 def _modules() -> Iterator[tuple[str, Path]]:
+    """Every module of the four folders, by its installed name (``edgetrace.shared.keys``)."""
     for package in PACKAGES:
         for path in sorted((ROOT / package).rglob("*.py")):
             parts = path.relative_to(ROOT).with_suffix("").parts
-            yield ".".join(p for p in parts if p != "__init__"), path
+            yield ".".join((NAMESPACE, *(p for p in parts if p != "__init__"))), path
 
 
 def imports_of(path: Path) -> set[str]:
     """Every module name ``path`` imports, absolute (relative imports resolved), at any depth."""
-    return imports_in(path.read_text(), ".".join(path.relative_to(ROOT).parts[:-1]), str(path))
+    package = ".".join((NAMESPACE, *path.relative_to(ROOT).parts[:-1]))
+    return imports_in(path.read_text(), package, str(path))
 
 
 def imports_in(source: str, package: str, filename: str = "<source>") -> set[str]:
@@ -67,12 +72,12 @@ def imports_in(source: str, package: str, filename: str = "<source>") -> set[str
 
 
 def _owner(module: str) -> str:
-    """The layer, or for services the service package (``edgetrace.services.model``); top-level tool modules of
-    ``services`` (the CLI, the bench harness) count as their own owners."""
+    """The layer, or for services the service package (``edgetrace.services.model``); top-level tool modules
+    of ``services`` (the CLI, the bench harness) count as their own owners."""
     parts = module.split(".")
-    if parts[0] == "services" and len(parts) > 2:
-        return ".".join(parts[:2])
-    return module if parts[0] == "services" else parts[0]
+    if parts[1] == "services" and len(parts) > 3:
+        return ".".join(parts[:3])
+    return module if parts[1] == "services" else ".".join(parts[:2])
 
 
 def _is_client(imported: str) -> bool:
@@ -82,22 +87,22 @@ def _is_client(imported: str) -> bool:
 
 def violation(module: str, imported: str) -> str | None:
     """Why ``module`` may not import ``imported``, or None if it may."""
-    top = imported.split(".")[0]
-    if top not in PACKAGES:
+    inside = imported.split(".")
+    if inside[0] != NAMESPACE or len(inside) < 2 or inside[1] not in PACKAGES:
         return None
-    layer = module.split(".")[0]
+    top, layer = inside[1], module.split(".")[1]
     if layer == "experiments":
         return None
     if layer == "shared":
-        return None if top == "shared" else "shared must not import services, sim or experiments"
+        return None if top == "shared" else "shared must not use services, sim or experiments"
     if layer == "sim":
-        return None if top in ("shared", "sim") else "sim may import only shared"
+        return None if top in ("shared", "sim") else "sim may use only shared"
     if top in ("sim", "experiments"):
-        return "a service runs on the real rig: it must not import sim or experiments"
+        return "a service runs on the real rig: it must not use sim or experiments"
     mine, theirs = _owner(module), _owner(imported)
-    if top == "shared" or theirs == mine or len(module.split(".")) == 2:
+    if top == "shared" or theirs == mine or len(module.split(".")) == 3:
         return None
-    if theirs == "services" or _is_client(imported):
+    if theirs == f"{NAMESPACE}.services" or _is_client(imported):
         return None
     if any(imported == m or imported.startswith(m + ".") for m in OFFLINE_TOOLS.get(mine, ())):
         return None
@@ -141,4 +146,5 @@ def test_the_rules_themselves(module: str, imported: str, allowed: bool) -> None
 
 def test_relative_and_nested_imports_are_seen() -> None:
     source = "def f():\n    from ..model import online\n    import edgetrace.sim.rig\n"
-    assert {"edgetrace.services.model.online", "edgetrace.sim.rig"} <= imports_in(source, "edgetrace.services.coordinator")
+    found = imports_in(source, "edgetrace.services.coordinator")
+    assert {"edgetrace.services.model.online", "edgetrace.sim.rig"} <= found

@@ -18,7 +18,7 @@ from edgetrace.services.launcher.compose import DEFAULT_FILE, load, reference_pr
 CONTRACT = {
     "model": "edgetrace.services.model",
     "pins": "edgetrace.services.pins",
-    "sim": "sim",
+    "sim": "edgetrace.sim",
     "arm": "edgetrace.services.arm",
     "view": "edgetrace.services.observe",
     "coordinator": "edgetrace.services.coordinator",
@@ -172,7 +172,8 @@ def test_the_checker_cli_exits_nonzero_on_a_broken_file(tmp_path: Path, doc: dic
     assert proc.returncode == 1
     assert "commandd" in proc.stderr and "camera" in proc.stderr
     good = subprocess.run(
-        [sys.executable, "-m", "edgetrace.services.launcher.compose"], capture_output=True, text=True, timeout=60
+        [sys.executable, "-m", "edgetrace.services.launcher.compose"], capture_output=True, text=True,
+        timeout=60,
     )
     assert good.returncode == 0, good.stderr
 

@@ -11,9 +11,10 @@ import pytest
 import zenoh
 
 from edgetrace.services.launcher import compose
-from edgetrace.services.launcher.compose import DEFAULT_FILE, ROOT, ROUTER
+from edgetrace.services.launcher.compose import DEFAULT_FILE, ROUTER
 from edgetrace.services.launcher.secure import IDENTITIES, ROUTER_CONFIG, SERVICE_IDENTITY
 
+ROOT = Path(__file__).resolve().parents[2]
 SECURE_FILE = ROOT / "compose.secure.yaml"
 MOUNT = "/etc/edgetrace/zenoh"
 

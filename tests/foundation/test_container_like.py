@@ -28,7 +28,7 @@ from edgetrace.services.launcher.stack import LocalStack
 pytestmark = pytest.mark.integration
 ROOT = Path(__file__).resolve().parents[2]
 UID = 10001  # the Dockerfile's user
-CODE = ("shared", "services", "sim", "experiments")
+CODE = ("edgetrace", "shared", "services", "sim", "experiments", "deploy")  # as the Dockerfile COPYs them
 FILES = ("compose.yaml", "compose.secure.yaml", "pyproject.toml")
 DOC = ROOT / "docs" / "compose.md"
 SECTIONS = ("Start a run on the simulated rig", "Read the results")
@@ -114,7 +114,8 @@ def container() -> Iterator[Container]:
     base.chmod(0o755)
     app, home, data, host = base / "app", base / "home", base / "data", base / "host"
     for name in CODE:
-        shutil.copytree(ROOT / name, app / name, ignore=shutil.ignore_patterns("__pycache__", "*.pyc"))
+        shutil.copytree(ROOT / name, app / name, symlinks=True,
+                        ignore=shutil.ignore_patterns("__pycache__", "*.pyc"))
     for name in FILES:
         shutil.copy(ROOT / name, app / name)
     home.mkdir()

@@ -217,8 +217,9 @@ def test_a_service_ignoring_sigterm_is_killed_within_the_stop_budget(tmp_path: P
 
 def _up_command(tmp_path: Path, compose: Path, state: Path) -> list[str]:
     """``edgetrace up`` on ``compose`` with its state, logs and data under ``tmp_path``."""
-    return [sys.executable, "-m", "edgetrace.services.cli", "up", "--file", str(compose), "--state", str(state),
-            "--logs", str(tmp_path / "logs"), "--data", str(tmp_path / "data"), "--port", str(free_port())]
+    return [sys.executable, "-m", "edgetrace.services.cli", "up", "--file", str(compose),
+            "--state", str(state), "--logs", str(tmp_path / "logs"), "--data", str(tmp_path / "data"),
+            "--port", str(free_port())]
 
 
 def _up(tmp_path: Path, compose: Path) -> tuple[subprocess.Popen[str], StackState]:

@@ -31,8 +31,8 @@ def _compose(tmp_path: Path) -> Path:
 
 
 def _cli(*args: str) -> subprocess.CompletedProcess[str]:
-    return subprocess.run([sys.executable, "-m", "edgetrace.services.cli", *args], cwd=ROOT, capture_output=True,
-                          text=True, timeout=60)
+    return subprocess.run([sys.executable, "-m", "edgetrace.services.cli", *args], cwd=ROOT,
+                          capture_output=True, text=True, timeout=60)
 
 
 class Up:

@@ -69,10 +69,12 @@ from edgetrace.shared.sim_messages import SetStimulus
 ROOT = Path(__file__).resolve().parents[2]
 DOC = ROOT / "docs" / "protocol.md"
 SCHEMAS = ROOT / "docs" / "schema"
-MESSAGE_MODULES = ("edgetrace.shared.messages", "edgetrace.shared.rig_messages", "edgetrace.shared.model_messages", "edgetrace.shared.sim_messages",
-                   "edgetrace.shared.coordinator_messages", "edgetrace.shared.bench_messages", "edgetrace.shared.run_events")
-ERROR_MODULES = ("edgetrace.shared.errors", "edgetrace.services.pins.errors", "edgetrace.services.arm.errors", "edgetrace.services.model.store",
-                 "edgetrace.services.model.objective")
+MESSAGE_MODULES = ("edgetrace.shared.messages", "edgetrace.shared.rig_messages",
+                   "edgetrace.shared.model_messages", "edgetrace.shared.sim_messages",
+                   "edgetrace.shared.coordinator_messages", "edgetrace.shared.bench_messages",
+                   "edgetrace.shared.run_events")
+ERROR_MODULES = ("edgetrace.shared.errors", "edgetrace.services.pins.errors", "edgetrace.services.arm.errors",
+                 "edgetrace.services.model.store", "edgetrace.services.model.objective")
 SIDE_EFFECTS = {f"edgetrace/@v1/rig/{{rig}}/{k}" for k in (
     "arm/move", "arm/tap", "arm/unwind", "arm/stop", "arm/clear", "arm/lease", "arm/release",
     "tactip/neutral", "coordinator/run", "sim/stimulus")} | {

@@ -1,6 +1,6 @@
 """docs/examples/third_party_client.py, which uses only zenoh, msgpack and numpy, lists, inspects, predicts
-and exports against a live model server (real router, `python -m edgetrace.services.model`), importing no edgetrace
-module; and the document's claims about wildcards and replies hold on the live bus."""
+and exports against a live model server (real router, `python -m edgetrace.services.model`), importing no
+edgetrace module; and the document's claims about wildcards and replies hold on the live bus."""
 
 from __future__ import annotations
 
@@ -59,7 +59,8 @@ def _run_client(tmp_path: Path, endpoint: str, taps: np.ndarray) -> tuple[dict[s
 
 
 def test_a_client_with_only_zenoh_and_msgpack_follows_the_document(router: Any, tmp_path: Path) -> None:
-    router.spawn("edgetrace.services.model", wait_for="model", EDGETRACE_MODEL_STORE_DIR=str(tmp_path / "store"))
+    router.spawn("edgetrace.services.model", wait_for="model",
+                 EDGETRACE_MODEL_STORE_DIR=str(tmp_path / "store"))
     with Bus(router.config) as bus:
         client, taps = _train(bus, "contour")
         ModelClient(bus, "other").set_reference(taps[0])
@@ -90,7 +91,8 @@ def _validate(kind: str, payload: bytes) -> dict[str, Any]:
 
 
 def test_live_replies_match_the_schemas_and_wildcards_act_as_documented(router: Any, tmp_path: Path) -> None:
-    router.spawn("edgetrace.services.model", wait_for="model", EDGETRACE_MODEL_STORE_DIR=str(tmp_path / "store"))
+    router.spawn("edgetrace.services.model", wait_for="model",
+                 EDGETRACE_MODEL_STORE_DIR=str(tmp_path / "store"))
     with Bus(router.config) as bus:
         _client, taps = _train(bus, "contour")
         session = bus.session

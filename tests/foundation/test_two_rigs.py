@@ -83,7 +83,8 @@ def _start_rigs(router: Any, tmp_path: Path) -> None:
         env = {"EDGETRACE_RIG": rig.name}
         router.spawn("edgetrace.sim", EDGETRACE_SIM_FRAMES_PER_TAP=str(rig.frames_per_tap), **env)
         router.spawn("edgetrace.services.pins", EDGETRACE_PINS_KEEP_TAPS="1000", **env)
-        router.spawn("edgetrace.services.coordinator", EDGETRACE_COORDINATOR_OUT_ROOT=str(tmp_path / rig.name / "runs"),
+        router.spawn("edgetrace.services.coordinator",
+                     EDGETRACE_COORDINATOR_OUT_ROOT=str(tmp_path / rig.name / "runs"),
                      **env)
 
 

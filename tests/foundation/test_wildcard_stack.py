@@ -79,7 +79,8 @@ def test_a_wildcard_get_on_a_live_stack_changes_nothing(router, bus: Bus, tmp_pa
     router.spawn("edgetrace.services.model", wait_for="model", EDGETRACE_MODEL_STORE_DIR=str(store))
     router.spawn("edgetrace.sim", wait_for="sim")
     spawn_logged(router, "edgetrace.services.pins", pins_log, "pins")
-    router.spawn("edgetrace.services.coordinator", wait_for="coordinator", EDGETRACE_COORDINATOR_OUT_ROOT=str(runs))
+    router.spawn("edgetrace.services.coordinator", wait_for="coordinator",
+                 EDGETRACE_COORDINATOR_OUT_ROOT=str(runs))
 
     bus.request(keys.sim_stimulus(RIG), SetStimulus(stimulus="circle", seed=2), Truth, timeout_s=30.0)
     tap = bus.request(keys.arm(RIG, "tap"), TapRequest(pose=Pose(x_mm=-3.0, y_mm=0.0)), TapReply,

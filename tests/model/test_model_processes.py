@@ -88,8 +88,9 @@ def test_a_model_served_across_a_restart_answers_identically(router: Any, tmp_pa
         assert _answers(bus, taxels) == before
         assert [m.name for m in ModelClient.list(bus).models] == ["proc"]
     assert (tmp_path / "proc.gplvm").read_bytes() == file_bytes
-    out = subprocess.run([sys.executable, "-m", "edgetrace.services.cli", "model", "info", "proc", "--connect",
-                          router.endpoint], capture_output=True, text=True, timeout=60, check=True)
+    out = subprocess.run([sys.executable, "-m", "edgetrace.services.cli", "model", "info", "proc",
+                          "--connect", router.endpoint],
+                         capture_output=True, text=True, timeout=60, check=True)
     assert json.loads(out.stdout)["revision"] == 3
     np.save(tmp_path / "tap.npy", taxels[0])
     out = subprocess.run([sys.executable, "-m", "edgetrace.services.cli", "model", "predict", "proc",

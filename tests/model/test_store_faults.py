@@ -1,6 +1,6 @@
 """The store under damage: every kind of corrupted file reported and left in place while the rest serve
-(edgetrace.services.model.faults, the fast suite of make chaos), old files without a checksum, backups on import and
-reset, and writes that fail leaving the old file."""
+(edgetrace.services.model.faults, the fast suite of make chaos), old files without a checksum, backups on
+import and reset, and writes that fail leaving the old file."""
 
 from __future__ import annotations
 

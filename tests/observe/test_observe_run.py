@@ -57,7 +57,8 @@ def observed(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Observed]:
     try:
         with Bus(config) as bus:
             bus.wait_alive(["router"], timeout_s=30.0)
-            procs += [_spawn(endpoint, "edgetrace.services.model", EDGETRACE_MODEL_STORE_DIR=str(tmp / "models")),
+            procs += [_spawn(endpoint, "edgetrace.services.model",
+                             EDGETRACE_MODEL_STORE_DIR=str(tmp / "models")),
                       _spawn(endpoint, "edgetrace.sim"), _spawn(endpoint, "edgetrace.services.pins")]
             bus.wait_alive(["model", "sim", "pins"], timeout_s=120.0)
             with Observer(bus, "sim", port=free_port(), record=tmp / "run.mcap") as observer:

@@ -1,6 +1,6 @@
-"""The view service (``python -m edgetrace.services.observe``, compose's ``view``) as a real process: it announces
-itself, serves the Foxglove WebSocket protocol, relays a run's events to a client and records the run;
-``edgetrace view`` refuses options that would do nothing."""
+"""The view service (``python -m edgetrace.services.observe``, compose's ``view``) as a real process: it
+announces itself, serves the Foxglove WebSocket protocol, relays a run's events to a client and records the
+run; ``edgetrace view`` refuses options that would do nothing."""
 
 from __future__ import annotations
 

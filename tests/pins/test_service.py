@@ -84,7 +84,8 @@ def test_a_restarted_sim_service_begins_tap_ids_afresh(router, bus):
 def test_the_pin_count_is_whatever_the_sensor_has(router, bus):
     """On a 331-pin sim the taxels are 662 numbers; after the sim changes to a 91-pin sensor and the
     neutral is recaptured, 182."""
-    router.spawn("edgetrace.sim", wait_for="sim", EDGETRACE_SIM_SENSOR="tactip-331", EDGETRACE_SIM_STIMULUS="circle")
+    router.spawn("edgetrace.sim", wait_for="sim", EDGETRACE_SIM_SENSOR="tactip-331",
+                 EDGETRACE_SIM_STIMULUS="circle")
     router.spawn("edgetrace.services.pins", wait_for="pins", **PINS_ENV)
     truth = bus.request(keys.sim_truth(RIG), Empty(), Truth, timeout_s=10.0)
     assert truth.sensor["pins"] == 331
