@@ -43,7 +43,7 @@ def unknown(variables: list[str]) -> list[str]:
     return bad
 
 
-@pytest.mark.parametrize("path", [DEFAULT_FILE, DEFAULT_FILE.parent / "compose.secure.yaml"])
+@pytest.mark.parametrize("path", [DEFAULT_FILE, Path(__file__).resolve().parents[2] / "compose.secure.yaml"])
 def test_every_edgetrace_variable_in_compose_is_a_setting(path: Path) -> None:
     doc = compose.read(path, env={})
     for name, spec in doc["services"].items():
