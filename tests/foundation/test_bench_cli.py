@@ -37,7 +37,7 @@ def test_bus_section_writes_every_field_with_ratios(
 def test_a_section_that_does_not_import_is_reported_as_missing(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    monkeypatch.setitem(bench.SECTIONS, "later", "services.not_written_yet.bench")
+    monkeypatch.setitem(bench.SECTIONS, "later", "edgetrace.services.not_written_yet.bench")
     assert bench.run(_args(tmp_path, ["later"])) == 1  # asked for by name: an error
     doc = json.loads((tmp_path / "bench.json").read_text())
     assert "later" in doc["missing"] and doc["measurements"] == []
