@@ -44,9 +44,12 @@ def _python_files() -> Iterator[Path]:
 
 def bare_uses(source: str, filename: str = "<source>") -> list[str]:
     """Each bare use of the four names in ``source``: an absolute import, a ``"-m", NAME`` pair in a list or
-    tuple, or a NAME passed to a ``*spawn*`` helper (the test helpers that run ``python -m NAME``)."""
+    tuple, a NAME passed to a ``*spawn*`` helper (the test helpers that run ``python -m NAME``), or a string
+    that is a module of the checkout by its bare dotted name (importlib, mock targets, logger names)."""
     found: list[str] = []
     for node in ast.walk(ast.parse(source, filename=filename)):
+        if isinstance(node, ast.Constant) and _bare_module_path(node.value):
+            found.append(f"{node.lineno}: {node.value!r}")
         if isinstance(node, ast.Import):
             found += [f"{node.lineno}: import {a.name}" for a in node.names if a.name.split(".")[0] in BARE]
         elif isinstance(node, ast.ImportFrom) and node.level == 0 and _bare(node.module):
@@ -67,6 +70,14 @@ def _bare(value: object) -> bool:
     return isinstance(value, str) and value.split(".")[0] in BARE
 
 
+def _bare_module_path(value: object) -> bool:
+    """``value`` is a bare package name, then a module or package of that folder (like shared/keys.py)."""
+    if not isinstance(value, str) or not re.fullmatch(r"[a-z_]+(?:\.[A-Za-z_]\w*)+", value):
+        return False
+    top, first = value.split(".")[:2]
+    return top in BARE and ((ROOT / top / f"{first}.py").is_file() or (ROOT / top / first).is_dir())
+
+
 def _called(node: ast.Call) -> str:
     func = node.func
     return func.id if isinstance(func, ast.Name) else func.attr if isinstance(func, ast.Attribute) else ""
@@ -84,9 +95,15 @@ def test_no_module_uses_the_bare_package_names() -> None:
     ("def f():\n    from {0}.bus import Bus\n", "from {0}.bus import ..."),
     ("cmd = [sys.executable, '-m', '{0}']\n", "-m {0}"),
     ("router.spawn('{0}', wait_for='sim')\n", "spawn('{0}')"),
+    ("patch('{0}.' + 'x')\n", None),
 ])
-def test_the_check_sees_each_kind_of_bare_use(source: str, use: str) -> None:
+def test_the_check_sees_each_kind_of_bare_use(source: str, use: str | None) -> None:
     for name in BARE:
+        if use is None:  # a module path string; pieces joined so that the rewrite leaves the example alone
+            first = next(p.stem for p in sorted((ROOT / name).glob("*.py")) if p.stem != "__init__")
+            assert bare_uses(f"patch({name + '.' + first!r})\n"), name
+            assert not bare_uses(f"patch({name + '.no_such_module'!r})\n"), name
+            continue
         assert any(use.format(name) in u for u in bare_uses(source.format(name))), (source, name)
     fine = source.format("edgetrace.shared").replace("as s", "as t")
     assert bare_uses(fine) == []
