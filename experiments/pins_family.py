@@ -2,7 +2,8 @@
 at contact depths across the tap-depth range and one in free space, run through the real extractor
 (services/pins: detect, track, register), scored against the sim's true pin positions.
 
-    python -m edgetrace.experiments.pins_family --seeds 0:200 --extra 1452951065,1446976552,1729685080 --jitter 1 2
+    python -m edgetrace.experiments.pins_family --seeds 0:200 \
+        --extra 1452951065,1446976552,1729685080 --jitter 1 2
 
 Per sensor: taps that would fail with TooFewPins at the default floor (or fail otherwise), the fewest
 detections and tracked pins per frame against the true count, the tracked displacement error (each
@@ -229,7 +230,8 @@ def _seeds(spec: str) -> list[int]:
 def main(argv: Sequence[str] | None = None) -> int:
     from edgetrace.experiments.pool import run_all
 
-    p = argparse.ArgumentParser(prog="python -m edgetrace.experiments.pins_family", description=__doc__.split("\n")[0])
+    p = argparse.ArgumentParser(prog="python -m edgetrace.experiments.pins_family",
+                                description=__doc__.split("\n")[0])
     p.add_argument("--seeds", default="0:200", help="sensor seeds, A:B or a list (default 0:200)")
     p.add_argument("--extra", default="", help="more sensor seeds, comma-separated")
     p.add_argument("--robustness", type=int, default=0, metavar="N",
