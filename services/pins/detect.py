@@ -39,12 +39,32 @@ class ComponentsDetector:
         self.settings = settings or DetectorSettings()
         size = self.settings.background_px
         self._kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (size, size)) if size > 0 else None
+        self.pin_area: float | None = None
+        """A pin's dot area (px) measured on the neutral frame (``calibrate``); until then each frame's
+        median region stands for it."""
 
-    def detect(self, image: np.ndarray) -> np.ndarray:
+    def _regions(self, image: np.ndarray) -> tuple[np.ndarray, float, int, np.ndarray, np.ndarray]:
+        """The image the regions come from, its threshold, and the labelled regions (count, labels, stats)."""
         img = image if self._kernel is None else cv2.morphologyEx(image, cv2.MORPH_TOPHAT, self._kernel)
         mode = cv2.THRESH_BINARY | (cv2.THRESH_OTSU if self.settings.threshold == 0 else 0)
         thr, binary = cv2.threshold(img, self.settings.threshold, 255, mode)
         count, labels, stats, _ = cv2.connectedComponentsWithStats(binary, connectivity=8, ltype=cv2.CV_32S)
+        return img, float(thr), int(count), labels, stats
+
+    def calibrate(self, image: np.ndarray, pins: np.ndarray) -> None:
+        """Measure a pin's dot area on the neutral frame ``image`` whose pins (P×2) are known: a tap's frame
+        may show more specks (a noisy rim) than pins, and its median region would be a speck."""
+        _, _, _, labels, stats = self._regions(image)
+        h, w = labels.shape
+        xs = np.clip(np.rint(pins[:, 0]).astype(int), 0, w - 1)
+        ys = np.clip(np.rint(pins[:, 1]).astype(int), 0, h - 1)
+        own = labels[ys, xs]
+        own = own[own > 0]
+        if len(own):
+            self.pin_area = float(np.median(stats[own, cv2.CC_STAT_AREA]))
+
+    def detect(self, image: np.ndarray) -> np.ndarray:
+        img, thr, count, labels, stats = self._regions(image)
         if count <= 1:
             return np.empty((0, 2))
         flat = labels.ravel()
@@ -60,7 +80,7 @@ class ComponentsDetector:
         keep[0] = False
         if not keep.any():
             return np.empty((0, 2))
-        typical = float(np.median(area[keep]))
+        typical = self.pin_area or float(np.median(area[keep]))
         keep &= area <= self.settings.merge_area * typical  # the rim's ring or a glare: not pins
         keep &= area >= self.settings.min_area_share * typical  # a speck of noise or of the rim
         merged = keep & (area > self.settings.split_area * typical)

@@ -83,6 +83,9 @@ class TapExtractor:
         self.detector: Detector = make_detector(detect)
         self.tracker = PinTracker(self.detector.detect(image), gate_px=self.track_settings.gate_px,
                                   previous=previous, expected=self.track_settings.pins)
+        calibrate = getattr(self.detector, "calibrate", None)
+        if calibrate is not None:  # the components detector learns a pin's dot size from the neutral
+            calibrate(image, self.neutral_pins)
         self.min_pins = self.track_settings.min_pins_for(self.pins)
         self.registration = (RimRegistration(image, self.neutral_pins) if self.track_settings.register_rim
                              else None)

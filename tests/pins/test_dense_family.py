@@ -97,15 +97,19 @@ def test_dense_draws_keep_every_tap_and_every_pin_on_its_track(seed: int, jitter
             assert not np.any(off[seen] > 0.5 * np.broadcast_to(gap[order], off.shape)[seen])
 
 
-@pytest.mark.parametrize("seed", [44, 109])
+@pytest.mark.parametrize("seed", [44, 109, 150])
 def test_the_rim_ring_is_not_taken_for_pins(seed: int):
     """On noisy images the rim's bright ring passes the threshold as one huge region (random:44: 245×245,
     camera noise 7 grey levels), whose arcs' centroids lie among the pins and replaced a real pin in the
     neutral, or as dozens of specks (random:109: noise 7.8), which made the neutral look like a 169-pin
-    tip missing 19 pins. Every neutral pin is now a true pin."""
+    tip missing 19 pins, or (random:150) more specks in a tap frame than pins, whose median region then
+    was a speck and every pin was dropped as too big. Every neutral pin is a true pin, and taps pass."""
     profile = sensor.draw(seed, pin_jitter_px=1.0)
     with sim_rig.SimRig("circle", seed=3, sensor=profile) as rig:
         neutral = rig.neutral()
-        pins = TapExtractor(neutral.frames[0]).neutral_pins
-        dist, _ = cKDTree(neutral.pins_px[0]).query(pins)
-        assert len(pins) == profile.pins and dist.max() < 0.5
+        extractor = TapExtractor(neutral.frames[0])
+        dist, _ = cKDTree(neutral.pins_px[0]).query(extractor.neutral_pins)
+        assert extractor.pins == profile.pins and dist.max() < 0.5
+        for x, depth in ((-10.0, 1.0), (-6.0, 8.0)):
+            result = extractor.extract(rig.tap(Pose(x_mm=x, y_mm=0.0, theta_rad=0.3), depth).frames)
+            assert result.pins_found >= TrackSettings().min_pins_for(profile.pins)
