@@ -85,7 +85,8 @@ class EdgeDone(msgspec.Struct, kw_only=True):
 
 
 class PhaseDone(msgspec.Struct, kw_only=True):
-    """The run entered ``phase`` (reference, triangle, bootstrap_line, localise, line) at ``step``."""
+    """The run entered ``phase`` (reference, triangle, bootstrap_line, localise, line, recentre) at
+    ``step``."""
 
     phase: str
     step: int

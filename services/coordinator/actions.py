@@ -85,6 +85,19 @@ class CrossLine:
 
 
 @dataclass(frozen=True)
+class Recentre:
+    """The start looks like a corner: take a line across an edge beside it (``frame``, centred
+    ``centre_mm`` along its normal) and start the trace again, with a fresh model, from where that line is
+    centred on the edge by its pin energy (at most ``lines`` lines, each moved half its width toward the
+    edge if the last did not cross it)."""
+
+    reason: str
+    frame: Frame
+    centre_mm: float
+    lines: int = 3
+
+
+@dataclass(frozen=True)
 class Stop:
     """End the run, with a reason for the record."""
 

@@ -29,10 +29,12 @@ from edgetrace.services.coordinator.actions import (
     LineOutcome,
     LineView,
     LocalisationView,
+    Recentre,
     Retake,
     Stop,
     Turn,
 )
+from edgetrace.services.coordinator.centring import Centring, centre_by_energy
 from edgetrace.services.coordinator.presets import Policy
 from edgetrace.services.coordinator.rules import TurnRecovery
 from edgetrace.services.coordinator.trace import Calibration, Contact, EdgeSource, Frame, Levels, TraceState
@@ -128,6 +130,37 @@ def next_step(state: TraceState, policy: Policy) -> Explore | Stop:
     if state.steps >= s.max_steps:
         return Stop(f"step limit reached: {state.steps} steps without returning to the start")
     return explore(state.replace(steps=state.steps + 1), policy)
+
+
+def after_start_edge(state: TraceState, policy: Policy, frame: Frame) -> Recentre | None:
+    """After the bootstrap line's edge (``frame``: the line's): a rule may start the trace again beside it."""
+    return next((v for rule in policy.rules if (v := rule.on_start_edge(state, frame)) is not None), None)
+
+
+def centre_line(state: TraceState, positions_mm: np.ndarray, norms: np.ndarray) -> Centring:
+    """Where a line across the edge is centred by its pin energy, between the bootstrap's free-space level
+    and the pressing level (the bootstrap's or the line's own), or which way to move it."""
+    assert state.levels is not None, "levels are measured at bootstrap"
+    return centre_by_energy(positions_mm, norms, state.levels.free, state.levels.pressing)
+
+
+def centres_reference(state: TraceState) -> bool:
+    """Whether the bootstrap re-takes its reference where its line is centred by pin energy: only for a
+    start moved off a corner, which is near the edge but not on it."""
+    return state.restarts > 0
+
+
+def moved_start(state: TraceState, start: Pose, reference_norm: float) -> TraceState:
+    """The bootstrap's start moved along its line to ``start``, with the reference tap taken there."""
+    assert state.levels is not None, "levels are measured at bootstrap"
+    levels = Levels(state.levels.free, state.levels.pressing, reference_norm)
+    return state.replace(start=start, origin=np.array([start.x_mm, start.y_mm], dtype=float), levels=levels)
+
+
+def restart(state: TraceState, policy: Policy, start: Pose) -> TraceState:
+    """The state before a new reference tap at ``start``: everything learnt is dropped but the taps
+    taken and the restarts made."""
+    return begin(policy, start).replace(taps=state.taps, restarts=state.restarts + 1)
 
 
 def tap_allowed(state: TraceState, policy: Policy) -> Stop | None:

@@ -25,6 +25,7 @@ from edgetrace.services.coordinator.actions import (
     LabelLine,
     LineOutcome,
     LineView,
+    Recentre,
     Retake,
     Stop,
     Turn,
@@ -126,13 +127,40 @@ class ContourFollower:
                                        reference_level_px=levels.reference)
         if reverse:
             taps.reverse()
+        if core.centres_reference(self.state):
+            frame = self._centre_reference(frame, taps)
         edge = self._line(frame, 0, Phase.BOOTSTRAP_LINE, final=True, taken=taps)
         assert edge is not None, "a final line always gives an edge"
         self._accept(edge, 0)
+        recentre = core.after_start_edge(self.state, self.policy, frame)
+        if recentre is not None and self._recentre(recentre):
+            return
         self._report("bootstrap")
         self.state, first = core.first_localisation(self.state, self.policy, frame)
         self._localise(first, 0, final=True)
         self.state = core.after_bootstrap(self.state, self.policy)
+
+    def _centre_reference(self, frame: Frame, taps: list[TapSample]) -> Frame:
+        """A start moved off a corner is only near the edge: the reference is taken again where the
+        bootstrap line (across the straight edge) is centred by its pin energy, and the model restarted from
+        it; the frame moves there (unchanged if the line does not cross the edge)."""
+        positions = core.positions_along(frame, [t.commanded for t in taps], [t.reached for t in taps])
+        found = core.centre_line(self.state, positions, _norms(taps))
+        if found.centre_mm is None:
+            log.warning("the bootstrap line beside the corner did not cross the edge; keeping its start")
+            return frame
+        at = frame.pose(found.centre_mm)
+        refs = [self._tap(at, Phase.REFERENCE, 0) for _ in range(core.reference_taps(self.policy))]
+        cal = core.calibrate(self.policy, [t.taxels for t in refs])
+        self.model.reset()
+        self.model.set_reference(cal.reference, sigma_n=cal.sigma_n_px)
+        reference_norm = float(np.mean(_norms(refs)))
+        self.state = core.moved_start(self.state, at, reference_norm)
+        self.record.start = (at.x_mm, at.y_mm, at.theta_rad)
+        self.record.calibration.update(sigma_n_px=cal.sigma_n_px, reference_taps=2 * len(refs),
+                                       reference_level_px=reference_norm)
+        log.info("reference taken again %.1f mm along the bootstrap line, where it centres", found.centre_mm)
+        return Frame(self.state.origin, frame.normal, frame.theta)
 
     def _bootstrap_line(self, descent: np.ndarray, poses: list[Pose], reference_norm: float,
                         sigma_n_px: float | None) -> tuple[list[TapSample], Frame, bool]:
@@ -158,6 +186,43 @@ class ContourFollower:
         if isinstance(verdict, Stop):
             raise RunStopped(verdict)
         return taps, frame, reverse
+
+    def _recentre(self, recentre: Recentre) -> bool:
+        """Start again (bootstrap included), with a fresh model, from where a line across the edge beside the
+        start is centred by its pin energy; False (carry on as before) if no line crossed the edge."""
+        step, frame = self.state.steps, recentre.frame
+        log.info("%s; starting again from a line across the edge beside it", recentre.reason)
+        crossed = self._centred_line(frame, step, recentre.centre_mm, recentre.lines)
+        if crossed is None:
+            log.warning("no line across the edge beside the start crossed it; carrying on from the start")
+            return False
+        taps, positions, centre = crossed
+        start = frame.pose(centre)
+        self.rec.restart(step, recentre.reason, start)
+        self.rec.line(step, Phase.RECENTRE, [self._entry(t) for t in taps], frame, positions, centre,
+                      contact=Contact.EDGE, bracketed=True)
+        self.model.reset()
+        self.state = core.restart(self.state, self.policy, start)
+        self._bootstrap()
+        return True
+
+    def _centred_line(self, frame: Frame, step: int, offset: float,
+                      lines: int) -> tuple[list[TapSample], np.ndarray, float] | None:
+        """A line across the edge at ``frame`` centred ``offset`` mm along its normal, and where its pin
+        energy centres it; moved half its width toward the edge while it does not cross it (at most
+        ``lines`` lines; None if none crossed)."""
+        for _ in range(lines):
+            taps = [self._tap(p, Phase.RECENTRE, step) for p in core.line_poses(self.policy, frame, offset)]
+            positions = core.positions_along(frame, [t.commanded for t in taps], [t.reached for t in taps])
+            found = core.centre_line(self.state, positions, _norms(taps))
+            if found.centre_mm is not None:
+                return taps, positions, found.centre_mm
+            self.rec.line(step, Phase.RECENTRE, [self._entry(t) for t in taps], frame, positions, offset,
+                          contact=Contact.ALL if found.shift > 0 else Contact.NONE)
+            if not found.shift:
+                return None
+            offset += found.shift * self.policy.settings.line_half_width_mm
+        return None
 
     # Algorithms 1 and 2 --------------------------------------------------------------------------------
     def _step(self, frame: Frame) -> None:

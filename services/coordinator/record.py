@@ -83,6 +83,8 @@ class RunRecord:
     taps: list[TapRecord] = field(default_factory=list)
     lines: list[CollectedLine] = field(default_factory=list)
     edges: list[EdgeRecord] = field(default_factory=list)
+    restarts: list[dict[str, Any]] = field(default_factory=list)
+    """What a trace started again abandoned: its start, calibration, lines and edges, and why."""
     steps: int = 0
     completed: bool = False
     reason: str = ""
@@ -154,7 +156,8 @@ class RunRecord:
         fields = {k: doc[k] for k in ("settings", "seed", "stimulus", "rig", "model", "steps", "completed",
                                       "reason", "started_s", "ended_s", "timings_s")}
         return cls(**fields, sensor=doc.get("sensor"), calibration=doc.get("calibration", {}),
-                   start=tuple(doc["start"]), taps=taps, lines=lines, edges=edges)
+                   start=tuple(doc["start"]), taps=taps, lines=lines, edges=edges,
+                   restarts=list(doc.get("restarts", [])))
 
 
 def _poses(taps: list[TapRecord], which: str) -> np.ndarray:

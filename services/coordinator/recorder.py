@@ -8,6 +8,7 @@ import contextlib
 import logging
 import time
 from collections.abc import Callable, Iterator, Sequence
+from dataclasses import asdict
 from typing import Literal
 
 import numpy as np
@@ -76,6 +77,17 @@ class Recorder:
         self.record.lines.append(line)
         self._notify("line", line)
         return line
+
+    def restart(self, step: int, reason: str, start: Pose) -> None:
+        """The trace starts again from ``start``: its lines, edges and calibration so far are kept apart in
+        ``restarts`` (the taps stay: they were taken), so what is scored is the new trace."""
+        rec = self.record
+        rec.restarts.append({"step": step, "reason": reason, "start": rec.start,
+                             "new_start": (start.x_mm, start.y_mm, start.theta_rad),
+                             "calibration": rec.calibration, "lines": [asdict(ln) for ln in rec.lines],
+                             "edges": [asdict(e) for e in rec.edges]})
+        rec.start = (start.x_mm, start.y_mm, start.theta_rad)
+        rec.lines, rec.edges, rec.calibration = [], [], {}
 
     def edge(self, point: np.ndarray, step: int, source: str) -> None:
         entry = EdgeRecord(step=step, x_mm=float(point[0]), y_mm=float(point[1]), source=str(source))

@@ -64,6 +64,10 @@ class Model(Protocol):
 
     def predict(self, taxels: np.ndarray) -> Prediction: ...
 
+    def reset(self) -> object:
+        """Forget everything, reference included (a trace started again)."""
+        ...
+
 
 class ZenohRig:
     """A rig reached over zenoh: ``arm/tap`` on the sim service or ABB bridge, then the pins service.

@@ -10,6 +10,7 @@ hooks it cares about:
     tolerance(pred, tolerance_mm)      → the localisation tolerance for this prediction
     on_bootstrap_line(levels, σn, n)   → after the n-th bootstrap line: cross it, stop, or carry on (None)
     after_bootstrap(state)             → the state the trace starts from
+    on_start_edge(state, frame)        → after the bootstrap line's edge: start again beside it, or None
     on_localised(view)                 → what to do with a finished localisation, or None
     contact(view)                      → whether a line touched the object, if the rule can tell
     on_line(view)                      → what to do with a line of taps before the model sees it, or None
@@ -39,11 +40,12 @@ from edgetrace.services.coordinator.actions import (
     LineOutcome,
     LineView,
     LocalisationView,
+    Recentre,
     Retake,
     Stop,
     Turn,
 )
-from edgetrace.services.coordinator.trace import Calibration, Contact, EdgeSource, Levels, TraceState
+from edgetrace.services.coordinator.trace import Calibration, Contact, EdgeSource, Frame, Levels, TraceState
 from edgetrace.shared.errors import ConfigError
 
 
@@ -70,6 +72,9 @@ class Rule:
 
     def after_bootstrap(self, state: TraceState) -> TraceState:
         return state
+
+    def on_start_edge(self, state: TraceState, frame: Frame) -> Recentre | None:
+        return None
 
     def on_localised(self, view: LocalisationView) -> CollectLine | Turn | None:
         return None
@@ -306,9 +311,42 @@ class FeelCheck(Rule):
         return None
 
 
+@dataclass(frozen=True)
+class CornerStart(Rule):
+    """A reference tap that moves the pins less than ``below`` of the way from free space to pressing (in
+    pin energy; ½ is a dome centred on a straight edge) was taken at a corner: the dome covers a wedge, and
+    every straight edge would then be traced where it covers as little, millimetres outside. So once the
+    bootstrap line has given the corner's normal, a line parallel to it, ``aside_mm`` along the tangent,
+    crosses the edge beside the corner, and the trace starts again, once, from where that line is centred
+    by its pin energy (``centring.py``; a line that does not cross the edge is moved half its width toward
+    it, up to ``lines`` lines)."""
+
+    name: ClassVar[str] = "corner_start"
+    below: float = 0.47
+    aside_mm: float = 8.0
+    lines: int = 3
+
+    def __post_init__(self) -> None:
+        _check(0 < self.below < 1, self.name, "below must be in (0, 1)", self.below)
+        _check(math.isfinite(self.aside_mm) and self.aside_mm > 0, self.name, "aside_mm must be positive",
+               self.aside_mm)
+        _check(self.lines >= 1, self.name, "lines must be >= 1", self.lines)
+
+    def on_start_edge(self, state: TraceState, frame: Frame) -> Recentre | None:
+        if state.restarts or state.levels is None:
+            return None
+        coverage = state.levels.coverage(state.levels.reference)
+        if not coverage < self.below:
+            return None
+        aside = Frame(frame.point + self.aside_mm * geo.left_normal(frame.normal), frame.normal, frame.theta)
+        return Recentre(f"the reference tap covered {coverage:.2f} of the way from free space to pressing "
+                        f"(a straight edge covers about 0.5): the start is at a corner", aside,
+                        -0.75 * self.aside_mm, self.lines)
+
+
 RULES: dict[str, type[Rule]] = {cls.name: cls for cls in (
     MeasureNoise, ContactGate, TurnRecovery, RetakeUnbracketed, SkipExplained, ArcExploration, RealignStart,
-    AdaptiveTolerance, FeelCheck)}
+    AdaptiveTolerance, FeelCheck, CornerStart)}
 
 
 def rule_from_dict(values: dict[str, Any]) -> Rule:

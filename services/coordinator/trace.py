@@ -25,6 +25,7 @@ class Phase(StrEnum):
     BOOTSTRAP_LINE = "bootstrap_line"
     LOCALISE = "localise"
     LINE = "line"
+    RECENTRE = "recentre"
 
 
 class Contact(StrEnum):
@@ -71,6 +72,13 @@ class Levels:
         """How much more the pins move pressing than in free space, in units of the taxel noise σn."""
         return (self.pressing - self.free) / max(sigma_n_px, 1e-9)
 
+    def coverage(self, norm: float) -> float:
+        """How far a tap moving the pins by ``norm`` is from free space to pressing, in pin energy
+        (‖taxels‖², whose noise part is the same everywhere and cancels): 0 free, 1 pressing, ½ for a dome
+        centred on a straight edge (half its contact on the object)."""
+        span = self.pressing**2 - self.free**2
+        return (norm**2 - self.free**2) / span if span > 0 else float("nan")
+
     def between_free_and_pressing(self, fraction: float) -> float:
         return self.free + fraction * abs(self.pressing - self.free)
 
@@ -103,6 +111,7 @@ class TraceState:
     lines_offered: int = 0
     lines_added: int = 0
     model_taps: int = 0
+    restarts: int = 0
 
     @classmethod
     def at(cls, start: Pose) -> TraceState:

@@ -81,6 +81,11 @@ class OnlineModel:
             self._commit(ModelState.new(self.name, ref, sigma_n or self.settings.sigma_n, time.time()))
         return 1
 
+    def reset(self) -> None:
+        """Forget everything, reference included, so ``set_reference`` may start the model again."""
+        with self._lock:
+            self._live = None
+
     def add_line(self, taxels: object, positions_mm: object) -> LineResult:
         """Label a line of taps by dissimilarity to the reference, find its φ, refit, and add it —
         unless the line does not bracket the edge (then reported, and added only if the settings say so)."""

@@ -21,10 +21,12 @@ from edgetrace.services.coordinator.actions import (
     KeepOut,
     LabelLine,
     LineOutcome,
+    Recentre,
     Retake,
     Stop,
     Turn,
 )
+from edgetrace.services.coordinator.centring import Centring, centre_by_energy
 from edgetrace.services.coordinator.presets import Policy, preset
 from edgetrace.services.coordinator.settings import PolicySettings
 from edgetrace.services.coordinator.trace import Contact, EdgeSource, Frame, Levels, TraceState
@@ -40,7 +42,7 @@ def _state(*edges: tuple[float, float], **changes: object) -> TraceState:
     state = TraceState.at(Pose(x_mm=0.0, y_mm=0.0, theta_rad=0.0))
     for e in edges:
         state = state.with_edge(np.array(e, dtype=float))
-    return state.replace(levels=LEVELS, **changes)
+    return state.replace(**{"levels": LEVELS, **changes})
 
 
 def _frame(x: float = 0.0, y: float = 5.0) -> Frame:
@@ -242,6 +244,43 @@ def test_a_bootstrap_line_that_barely_felt_the_object_is_crossed_then_the_run_gi
     assert core.after_bootstrap_line(feel, faint, None, 0) is None  # no measured noise, no verdict
 
 
+def test_a_start_whose_reference_covered_little_is_recentred_once_beside_it() -> None:
+    corner = Levels(free=10.0, pressing=110.0, reference=60.0)  # energy coverage (60² − 10²) / … = 0.29
+    straight = Levels(free=10.0, pressing=110.0, reference=78.0)  # 0.50
+    assert corner.coverage(corner.reference) == pytest.approx(3500 / 12000)
+    assert straight.coverage(straight.reference) == pytest.approx(0.5, abs=0.01)
+    line = Frame(np.array([0.0, 0.0]), OUT, 0.2)  # the bootstrap line: outward +x, the trace goes +y
+    recentre = core.after_start_edge(_state(levels=corner), IMPROVED, line)
+    assert isinstance(recentre, Recentre) and "corner" in recentre.reason and recentre.lines == 3
+    assert np.allclose(recentre.frame.point, [0.0, 8.0]) and np.allclose(recentre.frame.normal, OUT)
+    assert recentre.centre_mm == -6.0 and recentre.frame.theta == 0.2  # starts inside, crosses outward
+    assert core.after_start_edge(_state(levels=corner, restarts=1), IMPROVED, line) is None  # once only
+    assert core.after_start_edge(_state(levels=straight), IMPROVED, line) is None
+    assert core.after_start_edge(_state(levels=corner), PAPER, line) is None  # the paper never restarts
+
+
+def test_a_restart_keeps_only_the_taps_taken_and_counts_itself() -> None:
+    old = _state((0, 0), (0, 5), steps=3, taps=40, lines_added=2, model_taps=43)
+    new = core.restart(old, IMPROVED, Pose(x_mm=2.0, y_mm=14.0, theta_rad=0.3))
+    assert new.edges == () and new.steps == 0 and new.lines_added == 0 and new.model_taps == 0
+    assert new.taps == 40 and new.restarts == 1 and new.levels is None
+    assert np.allclose(new.origin, [2.0, 14.0]) and new.theta == 0.3
+
+
+def test_a_line_is_centred_where_its_pin_energy_is_half_way_from_free_to_pressing() -> None:
+    positions = np.linspace(-10.0, 10.0, 21)
+    coverage = np.clip(0.5 - (positions - 1.3) / 8.0, 0.0, 1.0)  # half covered 1.3 mm out
+    norms = np.sqrt(25.0 + 400.0 * coverage)  # noise energy 25 everywhere, signal 400 when pressing
+    free, pressing = 5.0, 15.0  # the bootstrap's levels (pressing below the line's own inner end)
+    assert centre_by_energy(positions, norms, free, pressing).centre_mm == pytest.approx(1.3, abs=0.05)
+    state = _state(levels=Levels(free=free, pressing=pressing, reference=10.0))
+    assert core.centre_line(state, positions, norms).centre_mm == pytest.approx(1.3, abs=0.05)
+    inside = np.sqrt(25.0 + 400.0 * np.clip(coverage + 0.7, 0.0, 1.0))  # never reaches free space
+    assert centre_by_energy(positions, inside, free, pressing) == Centring(None, +1)
+    outside = np.full(21, 5.2)  # touched nothing
+    assert centre_by_energy(positions, outside, free, pressing) == Centring(None, -1)
+
+
 def test_orient_points_the_line_outward_and_measures_the_levels() -> None:
     state, descent = _state(), np.array([1.0, 0.0])
     inward_first = np.array([100.0, 90, 50, 12, 10, 10, 10, 10])
@@ -262,7 +301,7 @@ def test_realign_start_takes_the_tangent_from_the_first_two_edges() -> None:
 def test_the_paper_preset_is_the_default_settings_with_no_rules() -> None:
     assert PAPER.rules == () and PAPER.settings == PolicySettings()
     assert [rule.name for rule in IMPROVED.rules] == [
-        "measure_noise", "feel_check", "contact_gate", "turn_recovery", "retake_unbracketed",
+        "measure_noise", "feel_check", "corner_start", "contact_gate", "turn_recovery", "retake_unbracketed",
         "skip_explained", "arc_exploration", "realign_start", "adaptive_tolerance"]
 
 

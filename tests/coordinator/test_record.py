@@ -10,9 +10,11 @@ import pytest
 
 from edgetrace.services.coordinator.presets import preset
 from edgetrace.services.coordinator.record import CollectedLine, EdgeRecord, RunRecord, TapRecord
+from edgetrace.services.coordinator.recorder import Recorder
 from edgetrace.services.coordinator.scoring import format_table, score
 from edgetrace.services.coordinator.settings import PolicySettings
 from edgetrace.shared.errors import ConfigError
+from edgetrace.shared.rig_messages import Pose
 
 
 def test_defaults_are_the_papers() -> None:
@@ -26,7 +28,7 @@ def test_improved_changes_only_two_constants_besides_its_rules() -> None:
     paper, better = preset("paper"), preset("improved")
     before, after = paper.settings.as_dict(), better.settings.as_dict()
     assert {k for k in before if before[k] != after[k]} == {"triangle_leg_mm", "corrections"}
-    assert paper.rules == () and len(better.rules) == 9
+    assert paper.rules == () and len(better.rules) == 10
 
 
 @pytest.mark.parametrize("bad", [{"step_mm": 0.0}, {"step_mm": math.nan}, {"taps_per_line": 2},
@@ -70,6 +72,21 @@ def test_record_round_trips_through_its_files(tmp_path) -> None:
     assert back.taps[1].reached == rec.taps[1].reached and back.taps[0].r_mm is None
     assert back.edges == rec.edges and back.lines == rec.lines and back.settings == rec.settings
     assert json.loads((tmp_path / "run.json").read_text())["taps_in_model"] == 4
+
+
+def test_a_restart_sets_the_trace_so_far_apart_and_survives_the_files(tmp_path) -> None:
+    rec = _record()
+    rec.calibration = {"sigma_n_px": 0.7}
+    Recorder(rec).restart(3, "the start is at a corner", Pose(x_mm=2.0, y_mm=14.0, theta_rad=0.3))
+    assert rec.lines == [] and rec.edges == [] and rec.calibration == {} and len(rec.taps) == 4
+    assert rec.start == (2.0, 14.0, 0.3) and rec.taps_in_model == 1 and rec.lines_added == 0
+    (gone,) = rec.restarts
+    assert gone["step"] == 3 and gone["start"] == (0.0, 0.0, 0.0) and gone["new_start"] == (2.0, 14.0, 0.3)
+    assert len(gone["lines"]) == 1 and len(gone["edges"]) == 2 and gone["calibration"] == {"sigma_n_px": 0.7}
+    rec.save(tmp_path)
+    back = RunRecord.load(tmp_path)
+    assert back.restarts[0]["reason"] == "the start is at a corner"
+    assert back.restarts[0]["edges"][0]["x_mm"] == 53.0
 
 
 def test_corrupt_records_are_refused_with_the_file_named(tmp_path) -> None:
