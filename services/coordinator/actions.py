@@ -86,15 +86,16 @@ class CrossLine:
 
 @dataclass(frozen=True)
 class Recentre:
-    """The start looks like a corner: take a line across an edge beside it (``frame``, centred
-    ``centre_mm`` along its normal) and start the trace again, with a fresh model, from where that line is
-    centred on the edge by its pin energy (at most ``lines`` lines, each moved half its width toward the
-    edge if the last did not cross it)."""
+    """The start looks like a corner (``frame``: the bootstrap line's, at the corner): find the straight
+    edge that leaves it from lines beside it (``asides_mm`` from the corner; see rules.CornerStart) and
+    start the trace again there, with a fresh model (a line that does not cross the edge is moved half its
+    width toward it, up to ``retakes`` times; the crossings must lie within ``straight_mm`` of a line)."""
 
     reason: str
     frame: Frame
-    centre_mm: float
-    lines: int = 3
+    asides_mm: tuple[float, ...]
+    straight_mm: float
+    retakes: int
 
 
 @dataclass(frozen=True)

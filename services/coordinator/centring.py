@@ -3,8 +3,9 @@
 A tap's pin energy ‖taxels‖² is the noise's share (the same at every tap) plus the share of the pins the
 object presses, which grows with how much of the dome's contact lies on the object. A dome centred on a
 straight edge has half its contact on the object, so the edge is where the energy is half-way between free
-space and pressing. Unlike the least-dissimilar tap, this does not depend on what the reference tap looked
-like: it is the physical definition of "centred" used to move a start off a corner.
+space and pressing. That half-point is off the true edge by a bias that depends on the sensor (its contact
+size and mechanics), so it is used only through differences: lines taken alike beside a corner share the
+bias, and where they cross the edge gives the edge's direction (``edge_beside_corner``).
 """
 
 from __future__ import annotations
@@ -29,12 +30,10 @@ class Centring:
 
 
 def energy_coverage(norms: np.ndarray, free: float, pressing: float) -> np.ndarray:
-    """Each tap's pin energy from free space (0, the ``free`` level) to pressing (1): the ``pressing`` level
-    or the line's own inner quarter, whichever moved the pins more (the line runs from the object out)."""
+    """Each tap's pin energy from free space (0, the ``free`` level) to pressing (1, the ``pressing``
+    level): fixed levels, so that lines taken alike are read alike."""
     energy = np.asarray(norms, dtype=float) ** 2
-    k = max(1, len(energy) // 4)
-    full = max(pressing**2, float(energy[:k].mean()))
-    return (energy - free**2) / max(full - free**2, 1e-12)
+    return (energy - free**2) / max(pressing**2 - free**2, 1e-12)
 
 
 def centre_by_energy(positions_mm: np.ndarray, norms: np.ndarray, free: float, pressing: float, *,
@@ -54,3 +53,19 @@ def centre_by_energy(positions_mm: np.ndarray, norms: np.ndarray, free: float, p
         if c[i - 1] >= 0.5 > c[i]:
             return Centring(float(p[i] + (0.5 - c[i]) / (c[i - 1] - c[i]) * (p[i - 1] - p[i])))
     return Centring(None)
+
+
+def edge_beside_corner(asides_mm: np.ndarray, crossings_mm: np.ndarray,
+                       straight_mm: float) -> tuple[float, float] | None:
+    """The edge leaving a corner, from lines parallel to the corner's normal at ``asides_mm`` along its
+    tangent, crossing the edge ``crossings_mm`` along the normal: on a straight edge the crossing is linear
+    in the aside, c = bias + slope · aside, and the edge itself passes through the corner (c = 0 at 0), so
+    whatever the sensor's bias, the edge runs along (1, slope). Returns (slope, bias), or None if a
+    crossing lies more than ``straight_mm`` across from the fitted edge (the edge is not straight there;
+    measured across the edge, since a line meeting it at a grazing angle places it loosely along itself)."""
+    d, c = np.asarray(asides_mm, dtype=float), np.asarray(crossings_mm, dtype=float)
+    slope, bias = np.polyfit(d, c, 1)
+    across = np.abs(c - (bias + slope * d)) / np.hypot(1.0, slope)
+    if len(d) > 2 and float(np.max(across)) > straight_mm:
+        return None
+    return float(slope), float(bias)

@@ -34,7 +34,7 @@ from edgetrace.services.coordinator.actions import (
     Stop,
     Turn,
 )
-from edgetrace.services.coordinator.centring import Centring, centre_by_energy
+from edgetrace.services.coordinator.centring import Centring, centre_by_energy, edge_beside_corner
 from edgetrace.services.coordinator.presets import Policy
 from edgetrace.services.coordinator.rules import TurnRecovery
 from edgetrace.services.coordinator.trace import Calibration, Contact, EdgeSource, Frame, Levels, TraceState
@@ -138,23 +138,46 @@ def after_start_edge(state: TraceState, policy: Policy, frame: Frame) -> Recentr
 
 
 def centre_line(state: TraceState, positions_mm: np.ndarray, norms: np.ndarray) -> Centring:
-    """Where a line across the edge is centred by its pin energy, between the bootstrap's free-space level
-    and the pressing level (the bootstrap's or the line's own), or which way to move it."""
+    """Where a line across the edge is centred by its pin energy, between the bootstrap's free-space and
+    pressing levels, or which way to move it."""
     assert state.levels is not None, "levels are measured at bootstrap"
     return centre_by_energy(positions_mm, norms, state.levels.free, state.levels.pressing)
 
 
-def centres_reference(state: TraceState) -> bool:
-    """Whether the bootstrap re-takes its reference where its line is centred by pin energy: only for a
-    start moved off a corner, which is near the edge but not on it."""
-    return state.restarts > 0
+def rough_aside(recentre: Recentre) -> Frame:
+    """The first line beside the corner: parallel to the bootstrap line, the first aside along the tangent
+    (where it crosses the edge gives the edge's rough direction)."""
+    f = recentre.frame
+    return Frame(f.point + recentre.asides_mm[0] * geo.left_normal(f.normal), f.normal, f.theta)
 
 
-def moved_start(state: TraceState, start: Pose, reference_norm: float) -> TraceState:
-    """The bootstrap's start moved along its line to ``start``, with the reference tap taken there."""
-    assert state.levels is not None, "levels are measured at bootstrap"
-    levels = Levels(state.levels.free, state.levels.pressing, reference_norm)
-    return state.replace(start=start, origin=np.array([start.x_mm, start.y_mm], dtype=float), levels=levels)
+def rough_direction(recentre: Recentre, crossing_mm: float | None) -> np.ndarray:
+    """The edge's rough direction: from the corner to where the first line beside it crossed the edge, or
+    (it did not cross) a right-angled corner's, half-way between the tangent and the inward normal."""
+    f = recentre.frame
+    if crossing_mm is None:
+        return geo.unit(geo.left_normal(f.normal) - f.normal)
+    return geo.unit(rough_aside(recentre).point + crossing_mm * f.normal - f.point)
+
+
+def across(recentre: Recentre, direction: np.ndarray, index: int) -> Frame:
+    """The ``index``-th line across the edge: ``asides_mm[index]`` from the corner along its rough
+    direction, at right angles to it (outward), the sensor as at the corner."""
+    f = recentre.frame
+    return Frame(f.point + recentre.asides_mm[index] * direction, geo.right_normal(direction), f.theta)
+
+
+def start_beside_corner(recentre: Recentre, direction: np.ndarray,
+                        crossings_mm: Sequence[float]) -> Pose | None:
+    """The new start: on the straight edge through the corner, half-way along the lines across it (None if
+    the crossings are not on a line)."""
+    found = edge_beside_corner(np.asarray(recentre.asides_mm), np.asarray(crossings_mm), recentre.straight_mm)
+    if found is None:
+        return None
+    slope, _ = found
+    middle = 0.5 * (recentre.asides_mm[0] + recentre.asides_mm[-1])
+    f = recentre.frame
+    return _pose(f.point + middle * direction + slope * middle * geo.right_normal(direction), f.theta)
 
 
 def restart(state: TraceState, policy: Policy, start: Pose) -> TraceState:

@@ -127,8 +127,6 @@ class ContourFollower:
                                        reference_level_px=levels.reference)
         if reverse:
             taps.reverse()
-        if core.centres_reference(self.state):
-            frame = self._centre_reference(frame, taps)
         edge = self._line(frame, 0, Phase.BOOTSTRAP_LINE, final=True, taken=taps)
         assert edge is not None, "a final line always gives an edge"
         self._accept(edge, 0)
@@ -139,28 +137,6 @@ class ContourFollower:
         self.state, first = core.first_localisation(self.state, self.policy, frame)
         self._localise(first, 0, final=True)
         self.state = core.after_bootstrap(self.state, self.policy)
-
-    def _centre_reference(self, frame: Frame, taps: list[TapSample]) -> Frame:
-        """A start moved off a corner is only near the edge: the reference is taken again where the
-        bootstrap line (across the straight edge) is centred by its pin energy, and the model restarted from
-        it; the frame moves there (unchanged if the line does not cross the edge)."""
-        positions = core.positions_along(frame, [t.commanded for t in taps], [t.reached for t in taps])
-        found = core.centre_line(self.state, positions, _norms(taps))
-        if found.centre_mm is None:
-            log.warning("the bootstrap line beside the corner did not cross the edge; keeping its start")
-            return frame
-        at = frame.pose(found.centre_mm)
-        refs = [self._tap(at, Phase.REFERENCE, 0) for _ in range(core.reference_taps(self.policy))]
-        cal = core.calibrate(self.policy, [t.taxels for t in refs])
-        self.model.reset()
-        self.model.set_reference(cal.reference, sigma_n=cal.sigma_n_px)
-        reference_norm = float(np.mean(_norms(refs)))
-        self.state = core.moved_start(self.state, at, reference_norm)
-        self.record.start = (at.x_mm, at.y_mm, at.theta_rad)
-        self.record.calibration.update(sigma_n_px=cal.sigma_n_px, reference_taps=2 * len(refs),
-                                       reference_level_px=reference_norm)
-        log.info("reference taken again %.1f mm along the bootstrap line, where it centres", found.centre_mm)
-        return Frame(self.state.origin, frame.normal, frame.theta)
 
     def _bootstrap_line(self, descent: np.ndarray, poses: list[Pose], reference_norm: float,
                         sigma_n_px: float | None) -> tuple[list[TapSample], Frame, bool]:
@@ -188,37 +164,48 @@ class ContourFollower:
         return taps, frame, reverse
 
     def _recentre(self, recentre: Recentre) -> bool:
-        """Start again (bootstrap included), with a fresh model, from where a line across the edge beside the
-        start is centred by its pin energy; False (carry on as before) if no line crossed the edge."""
-        step, frame = self.state.steps, recentre.frame
-        log.info("%s; starting again from a line across the edge beside it", recentre.reason)
-        crossed = self._centred_line(frame, step, recentre.centre_mm, recentre.lines)
-        if crossed is None:
-            log.warning("no line across the edge beside the start crossed it; carrying on from the start")
+        """Start again (bootstrap included), with a fresh model, on the straight edge that leaves the corner;
+        False (carry on as before) if a line beside it did not cross it or the edge is not straight."""
+        step, lines = self.state.steps, recentre.retakes + 1
+        log.info("%s; finding the edge that leaves it", recentre.reason)
+        first = self._centred_line(core.rough_aside(recentre), step, -0.75 * recentre.asides_mm[0], lines)
+        if first is None:
+            log.info("the line beside the corner did not cross the edge; trying a right-angled corner's edge")
+        direction = core.rough_direction(recentre, first)
+        crossings: list[float] = []
+        for i in range(len(recentre.asides_mm)):
+            crossed = self._centred_line(core.across(recentre, direction, i), step,
+                                         crossings[-1] if crossings else 0.0, lines)
+            if crossed is None:
+                log.warning("a line across the edge beside the corner did not cross it; carrying on")
+                return False
+            crossings.append(crossed)
+        start = core.start_beside_corner(recentre, direction, crossings)
+        if start is None:
+            log.warning("the edge beside the corner is not straight (crossings %s mm); carrying on",
+                        [round(c, 1) for c in crossings])
             return False
-        taps, positions, centre = crossed
-        start = frame.pose(centre)
         self.rec.restart(step, recentre.reason, start)
-        self.rec.line(step, Phase.RECENTRE, [self._entry(t) for t in taps], frame, positions, centre,
-                      contact=Contact.EDGE, bracketed=True)
         self.model.reset()
         self.state = core.restart(self.state, self.policy, start)
         self._bootstrap()
         return True
 
-    def _centred_line(self, frame: Frame, step: int, offset: float,
-                      lines: int) -> tuple[list[TapSample], np.ndarray, float] | None:
-        """A line across the edge at ``frame`` centred ``offset`` mm along its normal, and where its pin
-        energy centres it; moved half its width toward the edge while it does not cross it (at most
-        ``lines`` lines; None if none crossed)."""
+    def _centred_line(self, frame: Frame, step: int, offset: float, lines: int) -> float | None:
+        """Where a line across the edge at ``frame``, centred ``offset`` mm along its normal, is centred by
+        its pin energy; moved half its width toward the edge while it does not cross it (at most ``lines``
+        lines; None if none crossed). Every line is kept in the record, not in the model."""
         for _ in range(lines):
             taps = [self._tap(p, Phase.RECENTRE, step) for p in core.line_poses(self.policy, frame, offset)]
             positions = core.positions_along(frame, [t.commanded for t in taps], [t.reached for t in taps])
             found = core.centre_line(self.state, positions, _norms(taps))
+            contact = Contact.EDGE if found.centre_mm is not None else (
+                Contact.ALL if found.shift > 0 else Contact.NONE)
+            self.rec.line(step, Phase.RECENTRE, [self._entry(t) for t in taps], frame, positions,
+                          offset if found.centre_mm is None else found.centre_mm, contact=contact,
+                          bracketed=found.centre_mm is not None)
             if found.centre_mm is not None:
-                return taps, positions, found.centre_mm
-            self.rec.line(step, Phase.RECENTRE, [self._entry(t) for t in taps], frame, positions, offset,
-                          contact=Contact.ALL if found.shift > 0 else Contact.NONE)
+                return found.centre_mm
             if not found.shift:
                 return None
             offset += found.shift * self.policy.settings.line_half_width_mm

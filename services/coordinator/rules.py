@@ -314,23 +314,31 @@ class FeelCheck(Rule):
 @dataclass(frozen=True)
 class CornerStart(Rule):
     """A reference tap that moves the pins less than ``below`` of the way from free space to pressing (in
-    pin energy; ½ is a dome centred on a straight edge) was taken at a corner: the dome covers a wedge, and
-    every straight edge would then be traced where it covers as little, millimetres outside. So once the
-    bootstrap line has given the corner's normal, a line parallel to it, ``aside_mm`` along the tangent,
-    crosses the edge beside the corner, and the trace starts again, once, from where that line is centred
-    by its pin energy (``centring.py``; a line that does not cross the edge is moved half its width toward
-    it, up to ``lines`` lines)."""
+    pin energy; about ½ for a dome centred on a straight edge) was taken at a corner: the dome covers a
+    wedge, and every straight edge would then be traced where it covers as little, millimetres outside.
+    The start is on the outline (the paper's assumption), so the edge leaving it passes through it. A line
+    parallel to the bootstrap line, the first aside along the tangent, gives the edge's rough direction;
+    lines at right angles to that direction, ``asides_mm`` from the corner, cross the edge at offsets linear
+    in the distance (with one sensor-dependent bias, which cancels), giving the edge itself. The trace
+    starts again, once, with a fresh model, on that edge half-way along those lines; if the crossings are
+    not within ``straight_mm`` of a line (a curved edge) it carries on from the corner."""
 
     name: ClassVar[str] = "corner_start"
     below: float = 0.47
-    aside_mm: float = 8.0
-    lines: int = 3
+    asides_mm: tuple[float, ...] = (7.0, 10.5, 14.0)
+    straight_mm: float = 1.0
+    retakes: int = 2
 
     def __post_init__(self) -> None:
         _check(0 < self.below < 1, self.name, "below must be in (0, 1)", self.below)
-        _check(math.isfinite(self.aside_mm) and self.aside_mm > 0, self.name, "aside_mm must be positive",
-               self.aside_mm)
-        _check(self.lines >= 1, self.name, "lines must be >= 1", self.lines)
+        asides = tuple(float(a) for a in self.asides_mm)
+        _check(len(asides) >= 2 and all(math.isfinite(a) and a > 0 for a in asides)
+               and list(asides) == sorted(set(asides)), self.name,
+               "asides_mm must be two or more increasing positive distances", self.asides_mm)
+        object.__setattr__(self, "asides_mm", asides)
+        _check(math.isfinite(self.straight_mm) and self.straight_mm > 0, self.name,
+               "straight_mm must be positive", self.straight_mm)
+        _check(self.retakes >= 0, self.name, "retakes must be >= 0", self.retakes)
 
     def on_start_edge(self, state: TraceState, frame: Frame) -> Recentre | None:
         if state.restarts or state.levels is None:
@@ -338,10 +346,9 @@ class CornerStart(Rule):
         coverage = state.levels.coverage(state.levels.reference)
         if not coverage < self.below:
             return None
-        aside = Frame(frame.point + self.aside_mm * geo.left_normal(frame.normal), frame.normal, frame.theta)
         return Recentre(f"the reference tap covered {coverage:.2f} of the way from free space to pressing "
-                        f"(a straight edge covers about 0.5): the start is at a corner", aside,
-                        -0.75 * self.aside_mm, self.lines)
+                        f"(a straight edge covers about 0.5): the start is at a corner", frame,
+                        self.asides_mm, self.straight_mm, self.retakes)
 
 
 RULES: dict[str, type[Rule]] = {cls.name: cls for cls in (

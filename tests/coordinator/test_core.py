@@ -26,7 +26,7 @@ from edgetrace.services.coordinator.actions import (
     Stop,
     Turn,
 )
-from edgetrace.services.coordinator.centring import Centring, centre_by_energy
+from edgetrace.services.coordinator.centring import Centring, centre_by_energy, edge_beside_corner
 from edgetrace.services.coordinator.presets import Policy, preset
 from edgetrace.services.coordinator.settings import PolicySettings
 from edgetrace.services.coordinator.trace import Contact, EdgeSource, Frame, Levels, TraceState
@@ -251,12 +251,39 @@ def test_a_start_whose_reference_covered_little_is_recentred_once_beside_it() ->
     assert straight.coverage(straight.reference) == pytest.approx(0.5, abs=0.01)
     line = Frame(np.array([0.0, 0.0]), OUT, 0.2)  # the bootstrap line: outward +x, the trace goes +y
     recentre = core.after_start_edge(_state(levels=corner), IMPROVED, line)
-    assert isinstance(recentre, Recentre) and "corner" in recentre.reason and recentre.lines == 3
-    assert np.allclose(recentre.frame.point, [0.0, 8.0]) and np.allclose(recentre.frame.normal, OUT)
-    assert recentre.centre_mm == -6.0 and recentre.frame.theta == 0.2  # starts inside, crosses outward
+    assert isinstance(recentre, Recentre) and "corner" in recentre.reason
+    assert recentre.asides_mm == (7.0, 10.5, 14.0)
+    first = core.rough_aside(recentre)
+    assert np.allclose(first.point, [0.0, 7.0]) and np.allclose(first.normal, OUT) and first.theta == 0.2
     assert core.after_start_edge(_state(levels=corner, restarts=1), IMPROVED, line) is None  # once only
     assert core.after_start_edge(_state(levels=straight), IMPROVED, line) is None
     assert core.after_start_edge(_state(levels=corner), PAPER, line) is None  # the paper never restarts
+
+
+def test_the_edge_beside_a_corner_is_found_whatever_the_sensors_bias() -> None:
+    line = Frame(np.array([0.0, 0.0]), OUT, 0.0)  # the corner at the origin, its bisector along +x
+    recentre = core.after_start_edge(_state(levels=Levels(10.0, 110.0, 60.0)), IMPROVED, line)
+    assert isinstance(recentre, Recentre)
+    # a right-angled corner: the edge leaves it along (−1, 1)/√2; the rough line (x = 7 … along +x at
+    # y = 7) read it 2 mm outward of its true crossing at (−7, 7), so the rough direction is 8.1° off
+    rough = core.rough_direction(recentre, -7.0 + 2.0)
+    assert np.allclose(rough, np.array([-5.0, 7.0]) / math.hypot(5.0, 7.0))
+    assert np.allclose(core.rough_direction(recentre, None), np.array([-1.0, 1.0]) / math.sqrt(2.0))
+    true = np.array([-1.0, 1.0]) / math.sqrt(2.0)
+    crossings = []
+    for i in range(3):  # each line at right angles to the rough direction reads the edge 1.5 mm outward
+        f = core.across(recentre, rough, i)
+        along = f.point @ true  # the line meets the edge where (point + c·normal)·edge normal = 0
+        normal_of_edge = np.array([1.0, 1.0]) / math.sqrt(2.0)
+        c = -(f.point @ normal_of_edge) / (f.normal @ normal_of_edge)
+        crossings.append(c + 1.5 / (f.normal @ normal_of_edge))
+        assert along > 0
+    start = core.start_beside_corner(recentre, rough, crossings)
+    assert start is not None
+    assert abs(start.x_mm + start.y_mm) < 1e-9 and start.y_mm > 5.0  # on the true edge, clear of the corner
+    curved = [crossings[0], crossings[1] - 3.0, crossings[2]]  # the middle one 3 mm off the line
+    assert core.start_beside_corner(recentre, rough, curved) is None
+    assert edge_beside_corner(np.array([5.0, 9.0]), np.array([1.0, 1.0]), 1.0) == pytest.approx((0.0, 1.0))
 
 
 def test_a_restart_keeps_only_the_taps_taken_and_counts_itself() -> None:
@@ -271,7 +298,7 @@ def test_a_line_is_centred_where_its_pin_energy_is_half_way_from_free_to_pressin
     positions = np.linspace(-10.0, 10.0, 21)
     coverage = np.clip(0.5 - (positions - 1.3) / 8.0, 0.0, 1.0)  # half covered 1.3 mm out
     norms = np.sqrt(25.0 + 400.0 * coverage)  # noise energy 25 everywhere, signal 400 when pressing
-    free, pressing = 5.0, 15.0  # the bootstrap's levels (pressing below the line's own inner end)
+    free, pressing = 5.0, math.sqrt(425.0)  # the bootstrap's levels
     assert centre_by_energy(positions, norms, free, pressing).centre_mm == pytest.approx(1.3, abs=0.05)
     state = _state(levels=Levels(free=free, pressing=pressing, reference=10.0))
     assert core.centre_line(state, positions, norms).centre_mm == pytest.approx(1.3, abs=0.05)
