@@ -13,6 +13,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from scipy import optimize
 
 FREE_END = 0.25
 """A line reaches free space if its outer quarter covers less than this."""
@@ -36,10 +37,10 @@ def energy_coverage(norms: np.ndarray, free: float, pressing: float) -> np.ndarr
     return (energy - free**2) / max(pressing**2 - free**2, 1e-12)
 
 
-def centre_by_energy(positions_mm: np.ndarray, norms: np.ndarray, free: float, pressing: float, *,
-                     smooth: int = 3) -> Centring:
-    """The position along the line (positions increasing outward) where its energy coverage, smoothed over
-    ``smooth`` (odd) neighbouring taps, first falls through ½ coming in from the free end."""
+def centre_by_energy(positions_mm: np.ndarray, norms: np.ndarray, free: float, pressing: float) -> Centring:
+    """The position along the line (positions increasing outward) where a logistic step from pressing (1)
+    to free space (0), fitted to the line's energy coverage by least squares (centre and width), is at ½:
+    every tap of the transition counts, not only the two around the crossing."""
     p = np.asarray(positions_mm, dtype=float)
     c = energy_coverage(norms, free, pressing)
     k = max(1, len(c) // 4)
@@ -47,12 +48,18 @@ def centre_by_energy(positions_mm: np.ndarray, norms: np.ndarray, free: float, p
         return Centring(None, +1)
     if float(c[:k].mean()) < PRESSING_END:
         return Centring(None, -1)
-    pad = smooth // 2
-    c = np.convolve(np.pad(c, pad, mode="edge"), np.ones(smooth) / smooth, mode="valid")
-    for i in range(len(c) - 1, 0, -1):
-        if c[i - 1] >= 0.5 > c[i]:
-            return Centring(float(p[i] + (0.5 - c[i]) / (c[i - 1] - c[i]) * (p[i - 1] - p[i])))
-    return Centring(None)
+    start = float(p[int(np.argmin(np.abs(c - 0.5)))])
+    span = float(p[-1] - p[0])
+    try:
+        (centre, _), _ = optimize.curve_fit(_step, p, np.clip(c, -0.5, 1.5), p0=[start, 2.0],
+                                            bounds=([p[0], 0.1], [p[-1], span]))
+    except (RuntimeError, ValueError):
+        return Centring(None)
+    return Centring(float(centre))
+
+
+def _step(x: np.ndarray, centre: float, width: float) -> np.ndarray:
+    return 1.0 / (1.0 + np.exp(np.clip((x - centre) / width, -50.0, 50.0)))
 
 
 def edge_beside_corner(asides_mm: np.ndarray, crossings_mm: np.ndarray,

@@ -325,7 +325,7 @@ class CornerStart(Rule):
 
     name: ClassVar[str] = "corner_start"
     below: float = 0.47
-    asides_mm: tuple[float, ...] = (7.0, 10.5, 14.0)
+    asides_mm: tuple[float, ...] = (10.0, 13.5, 17.0)
     straight_mm: float = 1.0
     retakes: int = 2
 

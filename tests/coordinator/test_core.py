@@ -252,9 +252,9 @@ def test_a_start_whose_reference_covered_little_is_recentred_once_beside_it() ->
     line = Frame(np.array([0.0, 0.0]), OUT, 0.2)  # the bootstrap line: outward +x, the trace goes +y
     recentre = core.after_start_edge(_state(levels=corner), IMPROVED, line)
     assert isinstance(recentre, Recentre) and "corner" in recentre.reason
-    assert recentre.asides_mm == (7.0, 10.5, 14.0)
+    assert recentre.asides_mm == (10.0, 13.5, 17.0)
     first = core.rough_aside(recentre)
-    assert np.allclose(first.point, [0.0, 7.0]) and np.allclose(first.normal, OUT) and first.theta == 0.2
+    assert np.allclose(first.point, [0.0, 10.0]) and np.allclose(first.normal, OUT) and first.theta == 0.2
     assert core.after_start_edge(_state(levels=corner, restarts=1), IMPROVED, line) is None  # once only
     assert core.after_start_edge(_state(levels=straight), IMPROVED, line) is None
     assert core.after_start_edge(_state(levels=corner), PAPER, line) is None  # the paper never restarts
@@ -264,10 +264,10 @@ def test_the_edge_beside_a_corner_is_found_whatever_the_sensors_bias() -> None:
     line = Frame(np.array([0.0, 0.0]), OUT, 0.0)  # the corner at the origin, its bisector along +x
     recentre = core.after_start_edge(_state(levels=Levels(10.0, 110.0, 60.0)), IMPROVED, line)
     assert isinstance(recentre, Recentre)
-    # a right-angled corner: the edge leaves it along (−1, 1)/√2; the rough line (x = 7 … along +x at
-    # y = 7) read it 2 mm outward of its true crossing at (−7, 7), so the rough direction is 8.1° off
-    rough = core.rough_direction(recentre, -7.0 + 2.0)
-    assert np.allclose(rough, np.array([-5.0, 7.0]) / math.hypot(5.0, 7.0))
+    # a right-angled corner: the edge leaves it along (−1, 1)/√2; the rough line (along +x at y = 10)
+    # read it 2 mm outward of its true crossing at (−10, 10), so the rough direction is off
+    rough = core.rough_direction(recentre, -10.0 + 2.0)
+    assert np.allclose(rough, np.array([-8.0, 10.0]) / math.hypot(8.0, 10.0))
     assert np.allclose(core.rough_direction(recentre, None), np.array([-1.0, 1.0]) / math.sqrt(2.0))
     true = np.array([-1.0, 1.0]) / math.sqrt(2.0)
     crossings = []

@@ -9,6 +9,8 @@ from pathlib import Path
 import pytest
 
 from edgetrace.experiments import robustness as rb
+from edgetrace.services.coordinator.record import RunRecord
+from edgetrace.sim import shapes
 
 
 def _result(index: int, preset: str, *, ok: bool, error: float | None, model_taps: int) -> rb.Result:
@@ -53,3 +55,14 @@ def test_a_random_sensor_on_a_procedural_shape_is_traced_round(index: int, tmp_p
     result = rb.run_one((draw, "improved", str(tmp_path)))
     assert result.ok, result.reason
     assert result.taps_in_model <= 106 and result.mean_error_mm is not None
+
+
+def test_a_polygon_started_on_its_sharpest_vertex_starts_again_beside_it_and_is_traced_round(
+        tmp_path: Path) -> None:
+    draw = rb.draws(34, rb.PAPER_NOISE_PX)[33]  # a 83° vertex on a 217-pin tip: 4.98 mm off before the rule
+    assert shapes.load(draw.shape).info["start"] == "vertex"
+    result = rb.run_one((draw, "improved", str(tmp_path)))
+    record = RunRecord.load(tmp_path / "runs" / f"{draw.label}_improved")
+    assert len(record.restarts) == 1 and "corner" in record.restarts[0]["reason"]
+    assert result.ok, result.reason
+    assert result.mean_error_mm is not None and result.mean_error_mm < 2.0
