@@ -85,6 +85,20 @@ class CrossLine:
 
 
 @dataclass(frozen=True)
+class Recentre:
+    """The start looks like a corner (``frame``: the bootstrap line's, at the corner): find the straight
+    edge that leaves it from lines beside it (``asides_mm`` from the corner; see rules.CornerStart) and
+    start the trace again there, with a fresh model (a line that does not cross the edge is moved half its
+    width toward it, up to ``retakes`` times; the crossings must lie within ``straight_mm`` of a line)."""
+
+    reason: str
+    frame: Frame
+    asides_mm: tuple[float, ...]
+    straight_mm: float
+    retakes: int
+
+
+@dataclass(frozen=True)
 class Stop:
     """End the run, with a reason for the record."""
 

@@ -25,6 +25,7 @@ from edgetrace.services.coordinator.actions import (
     LabelLine,
     LineOutcome,
     LineView,
+    Recentre,
     Retake,
     Stop,
     Turn,
@@ -129,6 +130,9 @@ class ContourFollower:
         edge = self._line(frame, 0, Phase.BOOTSTRAP_LINE, final=True, taken=taps)
         assert edge is not None, "a final line always gives an edge"
         self._accept(edge, 0)
+        recentre = core.after_start_edge(self.state, self.policy, frame)
+        if recentre is not None and self._recentre(recentre):
+            return
         self._report("bootstrap")
         self.state, first = core.first_localisation(self.state, self.policy, frame)
         self._localise(first, 0, final=True)
@@ -158,6 +162,54 @@ class ContourFollower:
         if isinstance(verdict, Stop):
             raise RunStopped(verdict)
         return taps, frame, reverse
+
+    def _recentre(self, recentre: Recentre) -> bool:
+        """Start again (bootstrap included), with a fresh model, on the straight edge that leaves the corner;
+        False (carry on as before) if a line beside it did not cross it or the edge is not straight."""
+        step, lines = self.state.steps, recentre.retakes + 1
+        log.info("%s; finding the edge that leaves it", recentre.reason)
+        first = self._centred_line(core.rough_aside(recentre), step, -0.75 * recentre.asides_mm[0], lines)
+        if first is None:
+            log.info("the line beside the corner did not cross the edge; trying a right-angled corner's edge")
+        direction = core.rough_direction(recentre, first)
+        crossings: list[float] = []
+        for i in range(len(recentre.asides_mm)):
+            crossed = self._centred_line(core.across(recentre, direction, i), step,
+                                         crossings[-1] if crossings else 0.0, lines)
+            if crossed is None:
+                log.warning("a line across the edge beside the corner did not cross it; carrying on")
+                return False
+            crossings.append(crossed)
+        start = core.start_beside_corner(recentre, direction, crossings)
+        if start is None:
+            log.warning("the edge beside the corner is not straight (crossings %s mm); carrying on",
+                        [round(c, 1) for c in crossings])
+            return False
+        self.rec.restart(step, recentre.reason, start)
+        self.model.reset()
+        self.state = core.restart(self.state, self.policy, start)
+        self._bootstrap()
+        return True
+
+    def _centred_line(self, frame: Frame, step: int, offset: float, lines: int) -> float | None:
+        """Where a line across the edge at ``frame``, centred ``offset`` mm along its normal, is centred by
+        its pin energy; moved half its width toward the edge while it does not cross it (at most ``lines``
+        lines; None if none crossed). Every line is kept in the record, not in the model."""
+        for _ in range(lines):
+            taps = [self._tap(p, Phase.RECENTRE, step) for p in core.line_poses(self.policy, frame, offset)]
+            positions = core.positions_along(frame, [t.commanded for t in taps], [t.reached for t in taps])
+            found = core.centre_line(self.state, positions, _norms(taps))
+            contact = Contact.EDGE if found.centre_mm is not None else (
+                Contact.ALL if found.shift > 0 else Contact.NONE)
+            self.rec.line(step, Phase.RECENTRE, [self._entry(t) for t in taps], frame, positions,
+                          offset if found.centre_mm is None else found.centre_mm, contact=contact,
+                          bracketed=found.centre_mm is not None)
+            if found.centre_mm is not None:
+                return found.centre_mm
+            if not found.shift:
+                return None
+            offset += found.shift * self.policy.settings.line_half_width_mm
+        return None
 
     # Algorithms 1 and 2 --------------------------------------------------------------------------------
     def _step(self, frame: Frame) -> None:

@@ -10,6 +10,7 @@ hooks it cares about:
     tolerance(pred, tolerance_mm)      → the localisation tolerance for this prediction
     on_bootstrap_line(levels, σn, n)   → after the n-th bootstrap line: cross it, stop, or carry on (None)
     after_bootstrap(state)             → the state the trace starts from
+    on_start_edge(state, frame)        → after the bootstrap line's edge: start again beside it, or None
     on_localised(view)                 → what to do with a finished localisation, or None
     contact(view)                      → whether a line touched the object, if the rule can tell
     on_line(view)                      → what to do with a line of taps before the model sees it, or None
@@ -39,11 +40,12 @@ from edgetrace.services.coordinator.actions import (
     LineOutcome,
     LineView,
     LocalisationView,
+    Recentre,
     Retake,
     Stop,
     Turn,
 )
-from edgetrace.services.coordinator.trace import Calibration, Contact, EdgeSource, Levels, TraceState
+from edgetrace.services.coordinator.trace import Calibration, Contact, EdgeSource, Frame, Levels, TraceState
 from edgetrace.shared.errors import ConfigError
 
 
@@ -70,6 +72,9 @@ class Rule:
 
     def after_bootstrap(self, state: TraceState) -> TraceState:
         return state
+
+    def on_start_edge(self, state: TraceState, frame: Frame) -> Recentre | None:
+        return None
 
     def on_localised(self, view: LocalisationView) -> CollectLine | Turn | None:
         return None
@@ -306,9 +311,49 @@ class FeelCheck(Rule):
         return None
 
 
+@dataclass(frozen=True)
+class CornerStart(Rule):
+    """A reference tap that moves the pins less than ``below`` of the way from free space to pressing (in
+    pin energy; about ½ for a dome centred on a straight edge) was taken at a corner: the dome covers a
+    wedge, and every straight edge would then be traced where it covers as little, millimetres outside.
+    The start is on the outline (the paper's assumption), so the edge leaving it passes through it. A line
+    parallel to the bootstrap line, the first aside along the tangent, gives the edge's rough direction;
+    lines at right angles to that direction, ``asides_mm`` from the corner, cross the edge at offsets linear
+    in the distance (with one sensor-dependent bias, which cancels), giving the edge itself. The trace
+    starts again, once, with a fresh model, on that edge half-way along those lines; if the crossings are
+    not within ``straight_mm`` of a line (a curved edge) it carries on from the corner."""
+
+    name: ClassVar[str] = "corner_start"
+    below: float = 0.47
+    asides_mm: tuple[float, ...] = (10.0, 13.5, 17.0)
+    straight_mm: float = 1.0
+    retakes: int = 2
+
+    def __post_init__(self) -> None:
+        _check(0 < self.below < 1, self.name, "below must be in (0, 1)", self.below)
+        asides = tuple(float(a) for a in self.asides_mm)
+        _check(len(asides) >= 2 and all(math.isfinite(a) and a > 0 for a in asides)
+               and list(asides) == sorted(set(asides)), self.name,
+               "asides_mm must be two or more increasing positive distances", self.asides_mm)
+        object.__setattr__(self, "asides_mm", asides)
+        _check(math.isfinite(self.straight_mm) and self.straight_mm > 0, self.name,
+               "straight_mm must be positive", self.straight_mm)
+        _check(self.retakes >= 0, self.name, "retakes must be >= 0", self.retakes)
+
+    def on_start_edge(self, state: TraceState, frame: Frame) -> Recentre | None:
+        if state.restarts or state.levels is None:
+            return None
+        coverage = state.levels.coverage(state.levels.reference)
+        if not coverage < self.below:
+            return None
+        return Recentre(f"the reference tap covered {coverage:.2f} of the way from free space to pressing "
+                        f"(a straight edge covers about 0.5): the start is at a corner", frame,
+                        self.asides_mm, self.straight_mm, self.retakes)
+
+
 RULES: dict[str, type[Rule]] = {cls.name: cls for cls in (
     MeasureNoise, ContactGate, TurnRecovery, RetakeUnbracketed, SkipExplained, ArcExploration, RealignStart,
-    AdaptiveTolerance, FeelCheck)}
+    AdaptiveTolerance, FeelCheck, CornerStart)}
 
 
 def rule_from_dict(values: dict[str, Any]) -> Rule:
