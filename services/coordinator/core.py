@@ -137,6 +137,17 @@ def after_start_edge(state: TraceState, policy: Policy, frame: Frame) -> Recentr
     return next((v for rule in policy.rules if (v := rule.on_start_edge(state, frame)) is not None), None)
 
 
+def keep_start_line(state: TraceState, frame: Frame | None) -> TraceState:
+    """The trace goes on from its start: keep the bootstrap line (None: not) so that a rule may still start
+    again beside it after the first steps."""
+    return state.replace(start_line=frame, start_lines=state.lines_added)
+
+
+def after_step(state: TraceState, policy: Policy) -> Recentre | None:
+    """After a step: a rule may start the trace again beside its start (once: the start line is dropped)."""
+    return next((v for rule in policy.rules if (v := rule.on_step(state)) is not None), None)
+
+
 def centre_line(state: TraceState, positions_mm: np.ndarray, norms: np.ndarray) -> Centring:
     """Where a line across the edge is centred by its pin energy, between the bootstrap's free-space and
     pressing levels, or which way to move it."""

@@ -96,6 +96,7 @@ class ContourFollower:
                 self._go(action)
                 rec.steps = self.state.steps
                 self._step(action.frame)
+                self._after_step()
         except RunStopped as stopped:
             rec.completed, rec.reason = stopped.stop.completed, stopped.stop.reason
         except RemoteError as exc:
@@ -133,6 +134,7 @@ class ContourFollower:
         recentre = core.after_start_edge(self.state, self.policy, frame)
         if recentre is not None and self._recentre(recentre):
             return
+        self.state = core.keep_start_line(self.state, frame if recentre is None else None)
         self._report("bootstrap")
         self.state, first = core.first_localisation(self.state, self.policy, frame)
         self._localise(first, 0, final=True)
@@ -162,6 +164,13 @@ class ContourFollower:
         if isinstance(verdict, Stop):
             raise RunStopped(verdict)
         return taps, frame, reverse
+
+    def _after_step(self) -> None:
+        """Start again beside the start if a rule says the first steps show it was a corner (tried once)."""
+        recentre = core.after_step(self.state, self.policy)
+        if recentre is not None:
+            self.state = core.keep_start_line(self.state, None)
+            self._recentre(recentre)
 
     def _recentre(self, recentre: Recentre) -> bool:
         """Start again (bootstrap included), with a fresh model, on the straight edge that leaves the corner;

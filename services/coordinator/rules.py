@@ -76,6 +76,9 @@ class Rule:
     def on_start_edge(self, state: TraceState, frame: Frame) -> Recentre | None:
         return None
 
+    def on_step(self, state: TraceState) -> Recentre | None:
+        return None
+
     def on_localised(self, view: LocalisationView) -> CollectLine | Turn | None:
         return None
 
@@ -313,24 +316,34 @@ class FeelCheck(Rule):
 
 @dataclass(frozen=True)
 class CornerStart(Rule):
-    """A reference tap that moves the pins less than ``below`` of the way from free space to pressing (in
-    pin energy; about ½ for a dome centred on a straight edge) was taken at a corner: the dome covers a
-    wedge, and every straight edge would then be traced where it covers as little, millimetres outside.
+    """A start at a corner is found in one of two ways, and the trace starts again beside it, once.
+
+    - At once: the reference tap moved the pins less than ``below`` of the way from free space to pressing
+      (in pin energy; about ½ for a dome centred on a straight edge). The dome covered a wedge, and every
+      straight edge would then be traced where it covers as little, millimetres outside.
+    - Or by its effect: the model needed ``early_lines`` new lines within the first ``early_steps`` steps
+      (an obtuse corner's reference covers nearly as much as a straight edge's, and a smooth bump's tip as
+      little as a corner's, so the level alone cannot tell them apart).
+
     The start is on the outline (the paper's assumption), so the edge leaving it passes through it. A line
     parallel to the bootstrap line, the first aside along the tangent, gives the edge's rough direction;
     lines at right angles to that direction, ``asides_mm`` from the corner, cross the edge at offsets linear
     in the distance (with one sensor-dependent bias, which cancels), giving the edge itself. The trace
-    starts again, once, with a fresh model, on that edge half-way along those lines; if the crossings are
-    not within ``straight_mm`` of a line (a curved edge) it carries on from the corner."""
+    starts again, with a fresh model, on that edge half-way along those lines; if the crossings are not
+    within ``straight_mm`` of a line (a curved edge) it carries on as it was."""
 
     name: ClassVar[str] = "corner_start"
-    below: float = 0.47
+    below: float = 0.44
+    early_steps: int = 6
+    early_lines: int = 2
     asides_mm: tuple[float, ...] = (10.0, 13.5, 17.0)
     straight_mm: float = 1.0
     retakes: int = 2
 
     def __post_init__(self) -> None:
         _check(0 < self.below < 1, self.name, "below must be in (0, 1)", self.below)
+        _check(self.early_steps >= 0, self.name, "early_steps must be >= 0", self.early_steps)
+        _check(self.early_lines >= 1, self.name, "early_lines must be >= 1", self.early_lines)
         asides = tuple(float(a) for a in self.asides_mm)
         _check(len(asides) >= 2 and all(math.isfinite(a) and a > 0 for a in asides)
                and list(asides) == sorted(set(asides)), self.name,
@@ -346,9 +359,20 @@ class CornerStart(Rule):
         coverage = state.levels.coverage(state.levels.reference)
         if not coverage < self.below:
             return None
-        return Recentre(f"the reference tap covered {coverage:.2f} of the way from free space to pressing "
-                        f"(a straight edge covers about 0.5): the start is at a corner", frame,
-                        self.asides_mm, self.straight_mm, self.retakes)
+        return self._recentre(f"the reference tap covered {coverage:.2f} of the way from free space to "
+                              f"pressing (a straight edge covers about 0.5): the start is at a corner", frame)
+
+    def on_step(self, state: TraceState) -> Recentre | None:
+        if state.restarts or state.start_line is None or state.steps > self.early_steps:
+            return None
+        added = state.lines_added - state.start_lines
+        if added < self.early_lines:
+            return None
+        return self._recentre(f"the model needed {added} new lines in the first {state.steps} steps: the "
+                              f"start is at a corner", state.start_line)
+
+    def _recentre(self, reason: str, frame: Frame) -> Recentre:
+        return Recentre(reason, frame, self.asides_mm, self.straight_mm, self.retakes)
 
 
 RULES: dict[str, type[Rule]] = {cls.name: cls for cls in (

@@ -112,6 +112,10 @@ class TraceState:
     lines_added: int = 0
     model_taps: int = 0
     restarts: int = 0
+    start_line: Frame | None = None
+    """The bootstrap line's frame while a rule may still start the trace again beside it (see
+    rules.CornerStart); ``start_lines`` is how many lines the model had then."""
+    start_lines: int = 0
 
     @classmethod
     def at(cls, start: Pose) -> TraceState:
