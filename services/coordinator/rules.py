@@ -11,11 +11,12 @@ hooks it cares about:
     on_bootstrap_line(levels, σn, n)   → after the n-th bootstrap line: cross it, stop, or carry on (None)
     after_bootstrap(state)             → the state the trace starts from
     on_start_edge(state, frame)        → after the bootstrap line's edge: start again beside it, or None
+    on_step(state)                     → after a step: start again beside the start, or None
     on_localised(view)                 → what to do with a finished localisation, or None
     contact(view)                      → whether a line touched the object, if the rule can tell
     on_line(view)                      → what to do with a line of taps before the model sees it, or None
     on_labels(view, labels)            → whether the model already explains the line, or None
-    after_line(outcome, attempt, final)→ what follows a line: accept its edge, retake, turn; or None
+    after_line(outcome, attempt, final)→ what follows a line: accept its edge, retake, cross, turn; or None
 
 A new rule is a new class here and an entry in ``RULES``; no branch of the core changes.
 """
@@ -31,6 +32,7 @@ import numpy as np
 from edgetrace.services.coordinator import geometry as geo
 from edgetrace.services.coordinator.actions import (
     AcceptEdge,
+    Across,
     AddLine,
     CollectLine,
     CrossLine,
@@ -93,7 +95,7 @@ class Rule:
         return None
 
     def after_line(self, outcome: LineOutcome, attempt: int,
-                   final: bool) -> AcceptEdge | Retake | Turn | None:
+                   final: bool) -> AcceptEdge | Retake | Turn | Across | None:
         return None
 
     def as_dict(self) -> dict[str, Any]:
@@ -132,13 +134,19 @@ class MeasureNoise(Rule):
 class ContactGate(Rule):
     """Give the model only lines that cross the edge (some taps touching the object, some not): a line over
     free space would teach it that free space is an edge. A localisation whose tap touched nothing is not
-    accepted. A tap touches from ``fraction`` of the way from free space to pressing (bootstrap levels)."""
+    accepted. A tap touches from ``fraction`` of the way from free space to pressing (bootstrap levels), and
+    a line crosses the edge only if its inner quarter also presses the object, at least ``inner_coverage``
+    of the way in pin energy: a line of noise over free space, or one whose object lies at its outer end,
+    otherwise counts as crossing and its edge is wherever the noise put it."""
 
     name: ClassVar[str] = "contact_gate"
     fraction: float = 0.1
+    inner_coverage: float = 0.0
 
     def __post_init__(self) -> None:
         _check(0 < self.fraction < 1, self.name, "fraction must be in (0, 1)", self.fraction)
+        _check(0 <= self.inner_coverage < 1, self.name, "inner_coverage must be in [0, 1)",
+               self.inner_coverage)
 
     def threshold(self, state: TraceState) -> float:
         assert state.levels is not None, "levels are measured at bootstrap"
@@ -151,7 +159,16 @@ class ContactGate(Rule):
 
     def contact(self, view: LineView) -> Contact:
         touching = view.norms > self.threshold(view.state)
-        return Contact.ALL if touching.all() else Contact.EDGE if touching.any() else Contact.NONE
+        if touching.all():
+            return Contact.ALL
+        if not touching.any() or not self._inner_presses(view):
+            return Contact.NONE
+        return Contact.EDGE
+
+    def _inner_presses(self, view: LineView) -> bool:
+        assert view.state.levels is not None, "levels are measured at bootstrap"
+        inner = np.asarray(view.norms)[np.argsort(view.positions_mm)][:max(1, len(view.norms) // 4)]
+        return float(np.mean([view.state.levels.coverage(float(n)) for n in inner])) >= self.inner_coverage
 
     def on_line(self, view: LineView) -> KeepOut | None:
         contact = self.contact(view)
@@ -214,6 +231,21 @@ class RetakeUnbracketed(Rule):
             return None
         way = {Contact.NONE: -1.0, Contact.ALL: 1.0}.get(outcome.contact, outcome.edge_mm - outcome.centre_mm)
         return Retake(centre_mm=outcome.centre_mm + math.copysign(outcome.half_width_mm, way))
+
+
+@dataclass(frozen=True)
+class CrossPressing(Rule):
+    """A line that pressed the object along its whole length, after any retakes outward, ran along the edge
+    (after a corner the exploration can face the edge head-on, and its normal then runs along it): once per
+    step, a line at right angles through the same point, run outward toward its freer end, crosses the
+    edge, instead of the far end of the last retake being taken for it."""
+
+    name: ClassVar[str] = "cross_pressing"
+
+    def after_line(self, outcome: LineOutcome, attempt: int, final: bool) -> Across | None:
+        if outcome.contact is Contact.ALL and not outcome.across:
+            return Across("the line and its retakes pressed the object all along: it runs along the edge")
+        return None
 
 
 @dataclass(frozen=True)
@@ -376,8 +408,8 @@ class CornerStart(Rule):
 
 
 RULES: dict[str, type[Rule]] = {cls.name: cls for cls in (
-    MeasureNoise, ContactGate, TurnRecovery, RetakeUnbracketed, SkipExplained, ArcExploration, RealignStart,
-    AdaptiveTolerance, FeelCheck, CornerStart)}
+    MeasureNoise, ContactGate, TurnRecovery, RetakeUnbracketed, CrossPressing, SkipExplained, ArcExploration,
+    RealignStart, AdaptiveTolerance, FeelCheck, CornerStart)}
 
 
 def rule_from_dict(values: dict[str, Any]) -> Rule:

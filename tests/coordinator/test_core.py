@@ -3,6 +3,7 @@ and an observation, with no simulator, no bus and no model."""
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -12,6 +13,7 @@ from edgetrace.services.coordinator import core
 from edgetrace.services.coordinator import rules as r
 from edgetrace.services.coordinator.actions import (
     AcceptEdge,
+    Across,
     AddLine,
     CollectLine,
     Correct,
@@ -163,6 +165,20 @@ def test_the_contact_gate_keeps_lines_that_do_not_cross_the_edge_out_of_the_mode
     assert core.line_contact(IMPROVED, _view([90.0, 50.0, 12.0])) is Contact.EDGE
 
 
+def test_a_line_whose_inner_end_never_pressed_the_object_does_not_cross_the_edge() -> None:
+    # free at 10, pressing at 110 (pin energy 100 … 12100); a tap touches above 20
+    noise = [12.0, 24.0, 15.0, 22.0, 11.0, 13.0, 25.0, 12.0]  # touching by noise alone
+    assert core.line_contact(IMPROVED, _view(noise)) is Contact.NONE
+    kept = core.judge_line(IMPROVED, _view(noise))
+    assert isinstance(kept, KeepOut) and kept.contact is Contact.NONE
+    backwards = [12.0, 14.0, 13.0, 30.0, 60.0, 90.0, 100.0, 105.0]  # the object at the outer end
+    assert core.line_contact(IMPROVED, _view(backwards)) is Contact.NONE
+    crossing = [105.0, 100.0, 90.0, 80.0, 50.0, 20.0, 12.0, 11.0]
+    assert core.line_contact(IMPROVED, _view(crossing)) is Contact.EDGE
+    lenient = Policy(PolicySettings(), (r.ContactGate(fraction=0.1),))  # inner_coverage 0: any touch
+    assert core.line_contact(lenient, _view(noise)) is Contact.EDGE
+
+
 def test_skip_explained_asks_the_model_only_once_it_has_learnt_a_line() -> None:
     crossing = [90.0, 50.0, 12.0]
     assert isinstance(core.judge_line(IMPROVED, _view(crossing)), AddLine)
@@ -194,6 +210,23 @@ def test_an_unbracketed_line_is_retaken_toward_the_edge_until_its_retakes_are_us
     assert isinstance(outward, Retake) and outward.centre_mm == 10.0
     assert isinstance(pressing, Retake) and pressing.centre_mm == 10.0
     assert isinstance(core.after_line(IMPROVED, _outcome(9.5, bracketed=False), 2, False), AcceptEdge)
+
+
+def test_a_line_that_pressed_all_along_through_its_retakes_is_crossed_at_right_angles_once() -> None:
+    pressing = _outcome(30.0, bracketed=False, contact=Contact.ALL)
+    assert isinstance(core.after_line(IMPROVED, pressing, 1, False), Retake)  # retakes outward first
+    across = core.after_line(IMPROVED, pressing, 2, False)
+    assert isinstance(across, Across) and "along the edge" in across.reason
+    crossed = dataclasses.replace(pressing, across=True)
+    assert isinstance(core.after_line(IMPROVED, crossed, 2, False), AcceptEdge)  # once per step
+    assert isinstance(core.after_line(PAPER, pressing, 2, False), AcceptEdge)  # the paper accepts it
+    turned = core.at_right_angles(_frame())  # outward +x, the trace along +y: the new line runs along +y
+    np.testing.assert_allclose(turned.normal, [0.0, 1.0])
+    np.testing.assert_allclose(turned.point, [0.0, 5.0])
+    free_last, free_first = np.array([90.0, 80.0, 50.0, 12.0]), np.array([12.0, 50.0, 80.0, 90.0])
+    assert core.outward(turned, free_last) == (turned, False)
+    facing, reverse = core.outward(turned, free_first)
+    assert reverse and np.allclose(facing.normal, [0.0, -1.0])
 
 
 def test_a_line_that_touched_nothing_turns_the_step_before_any_retake() -> None:
@@ -346,7 +379,7 @@ def test_the_paper_preset_is_the_default_settings_with_no_rules() -> None:
     assert PAPER.rules == () and PAPER.settings == PolicySettings()
     assert [rule.name for rule in IMPROVED.rules] == [
         "measure_noise", "feel_check", "corner_start", "contact_gate", "turn_recovery", "retake_unbracketed",
-        "skip_explained", "arc_exploration", "realign_start", "adaptive_tolerance"]
+        "cross_pressing", "skip_explained", "arc_exploration", "realign_start", "adaptive_tolerance"]
 
 
 def test_a_policy_survives_its_record_and_names_what_is_wrong() -> None:
