@@ -70,14 +70,6 @@ class Explained:
 
 
 @dataclass(frozen=True)
-class Across:
-    """The line pressed the object along its whole length, its retakes outward included: it runs along the
-    edge. Take one at right angles through the frame's point, run outward toward its freer end."""
-
-    reason: str
-
-
-@dataclass(frozen=True)
 class Retake:
     """Take the line again, centred ``centre_mm`` along its normal from the frame's point."""
 
@@ -156,8 +148,6 @@ class LineOutcome:
     contact: Contact
     centre_mm: float
     half_width_mm: float
-    across: bool = False
-    """The line was taken at right angles to one that ran along the edge (see ``Across``)."""
 
     @property
     def edge_point(self) -> np.ndarray:

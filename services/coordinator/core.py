@@ -18,7 +18,6 @@ import numpy as np
 from edgetrace.services.coordinator import geometry as geo
 from edgetrace.services.coordinator.actions import (
     AcceptEdge,
-    Across,
     AddLine,
     CollectLine,
     Correct,
@@ -320,28 +319,13 @@ def judge_labels(policy: Policy, view: LineView, edge_mm: float, bracketed: bool
     return AddLine()
 
 
-def after_line(policy: Policy, outcome: LineOutcome, attempt: int,
-               final: bool) -> AcceptEdge | Retake | Turn | Across:
-    """After a line: accept its edge (the paper), or a rule retakes it, crosses it or turns the step."""
+def after_line(policy: Policy, outcome: LineOutcome, attempt: int, final: bool) -> AcceptEdge | Retake | Turn:
+    """After a line: accept its edge (the paper), or a rule retakes it or turns the step."""
     for rule in policy.rules:
         verdict = rule.after_line(outcome, attempt, final)
         if verdict is not None:
             return verdict
     return AcceptEdge(outcome.edge_point, EdgeSource.LINE)
-
-
-def at_right_angles(frame: Frame) -> Frame:
-    """The frame turned a quarter turn about its point (its normal along the old tangent), the sensor kept."""
-    return Frame(frame.point, geo.left_normal(frame.normal), frame.theta)
-
-
-def outward(frame: Frame, norms: np.ndarray) -> tuple[Frame, bool]:
-    """The frame facing the end of its line where the pins moved less (free space), and whether the line's
-    taps must be reversed to run outward."""
-    k = max(1, len(norms) // 4)
-    if float(np.mean(norms[-k:])) <= float(np.mean(norms[:k])):
-        return frame, False
-    return Frame(frame.point, -frame.normal, frame.theta), True
 
 
 def positions_along(frame: Frame, commanded: Sequence[Pose], reached: Sequence[Pose]) -> np.ndarray:

@@ -3,7 +3,6 @@ record through the Recorder, and reports progress. Every decision is the core's 
 
 from __future__ import annotations
 
-import dataclasses
 import logging
 import math
 import time
@@ -16,7 +15,6 @@ from edgetrace.services.coordinator import core
 from edgetrace.services.coordinator import geometry as geo
 from edgetrace.services.coordinator.actions import (
     AcceptEdge,
-    Across,
     AddLine,
     CollectLine,
     Correct,
@@ -268,36 +266,23 @@ class ContourFollower:
         """Lines across the edge until the core accepts an edge (returned) or turns the step (None)."""
         centre = 0.0
         attempt = 0
-        across = False
         while True:
             stop = core.line_allowed(self.state, self.policy, step)
             if stop is not None:
                 raise RunStopped(stop)
             taps = taken if attempt == 0 and taken else [
                 self._tap(p, phase, step) for p in core.line_poses(self.policy, frame, centre)]
-            outcome = dataclasses.replace(self._offer(frame, step, phase, taps, centre), across=across)
+            outcome = self._offer(frame, step, phase, taps, centre)
             action = core.after_line(self.policy, outcome, attempt, final)
             if isinstance(action, AcceptEdge):
                 return action.point
             if isinstance(action, Turn):
                 log.info("step %d: %s; turning toward the object", step, action.reason)
                 return None
-            if isinstance(action, Across):
-                log.info("step %d: %s; crossing it at right angles", step, action.reason)
-                frame, taken = self._across(frame, step, phase)
-                centre, attempt, across = 0.0, 0, True
-                continue
             assert isinstance(action, Retake)
             log.info("step %d: line edge at %.1f mm not bracketed (contact %s); retaking centred at %.1f mm",
                      step, outcome.edge_mm, outcome.contact, action.centre_mm)
             centre, attempt = action.centre_mm, attempt + 1
-
-    def _across(self, frame: Frame, step: int, phase: Phase) -> tuple[Frame, list[TapSample]]:
-        """A line at right angles to ``frame``'s through its point, facing (and its taps running) outward."""
-        turned = core.at_right_angles(frame)
-        taps = [self._tap(p, phase, step) for p in core.line_poses(self.policy, turned, 0.0)]
-        facing, reverse = core.outward(turned, _norms(taps))
-        return facing, taps[::-1] if reverse else taps
 
     def _offer(self, frame: Frame, step: int, phase: Phase, taps: list[TapSample],
                centre: float) -> LineOutcome:

@@ -16,7 +16,7 @@ hooks it cares about:
     contact(view)                      → whether a line touched the object, if the rule can tell
     on_line(view)                      → what to do with a line of taps before the model sees it, or None
     on_labels(view, labels)            → whether the model already explains the line, or None
-    after_line(outcome, attempt, final)→ what follows a line: accept its edge, retake, cross, turn; or None
+    after_line(outcome, attempt, final)→ what follows a line: accept its edge, retake, turn; or None
 
 A new rule is a new class here and an entry in ``RULES``; no branch of the core changes.
 """
@@ -32,7 +32,6 @@ import numpy as np
 from edgetrace.services.coordinator import geometry as geo
 from edgetrace.services.coordinator.actions import (
     AcceptEdge,
-    Across,
     AddLine,
     CollectLine,
     CrossLine,
@@ -95,7 +94,7 @@ class Rule:
         return None
 
     def after_line(self, outcome: LineOutcome, attempt: int,
-                   final: bool) -> AcceptEdge | Retake | Turn | Across | None:
+                   final: bool) -> AcceptEdge | Retake | Turn | None:
         return None
 
     def as_dict(self) -> dict[str, Any]:
@@ -231,21 +230,6 @@ class RetakeUnbracketed(Rule):
             return None
         way = {Contact.NONE: -1.0, Contact.ALL: 1.0}.get(outcome.contact, outcome.edge_mm - outcome.centre_mm)
         return Retake(centre_mm=outcome.centre_mm + math.copysign(outcome.half_width_mm, way))
-
-
-@dataclass(frozen=True)
-class CrossPressing(Rule):
-    """A line that pressed the object along its whole length, after any retakes outward, ran along the edge
-    (after a corner the exploration can face the edge head-on, and its normal then runs along it): once per
-    step, a line at right angles through the same point, run outward toward its freer end, crosses the
-    edge, instead of the far end of the last retake being taken for it."""
-
-    name: ClassVar[str] = "cross_pressing"
-
-    def after_line(self, outcome: LineOutcome, attempt: int, final: bool) -> Across | None:
-        if outcome.contact is Contact.ALL and not outcome.across:
-            return Across("the line and its retakes pressed the object all along: it runs along the edge")
-        return None
 
 
 @dataclass(frozen=True)
@@ -408,8 +392,8 @@ class CornerStart(Rule):
 
 
 RULES: dict[str, type[Rule]] = {cls.name: cls for cls in (
-    MeasureNoise, ContactGate, TurnRecovery, RetakeUnbracketed, CrossPressing, SkipExplained, ArcExploration,
-    RealignStart, AdaptiveTolerance, FeelCheck, CornerStart)}
+    MeasureNoise, ContactGate, TurnRecovery, RetakeUnbracketed, SkipExplained, ArcExploration, RealignStart,
+    AdaptiveTolerance, FeelCheck, CornerStart)}
 
 
 def rule_from_dict(values: dict[str, Any]) -> Rule:

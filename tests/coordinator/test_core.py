@@ -3,7 +3,6 @@ and an observation, with no simulator, no bus and no model."""
 
 from __future__ import annotations
 
-import dataclasses
 import math
 
 import numpy as np
@@ -13,7 +12,6 @@ from edgetrace.services.coordinator import core
 from edgetrace.services.coordinator import rules as r
 from edgetrace.services.coordinator.actions import (
     AcceptEdge,
-    Across,
     AddLine,
     CollectLine,
     Correct,
@@ -212,23 +210,6 @@ def test_an_unbracketed_line_is_retaken_toward_the_edge_until_its_retakes_are_us
     assert isinstance(core.after_line(IMPROVED, _outcome(9.5, bracketed=False), 2, False), AcceptEdge)
 
 
-def test_a_line_that_pressed_all_along_through_its_retakes_is_crossed_at_right_angles_once() -> None:
-    pressing = _outcome(30.0, bracketed=False, contact=Contact.ALL)
-    assert isinstance(core.after_line(IMPROVED, pressing, 1, False), Retake)  # retakes outward first
-    across = core.after_line(IMPROVED, pressing, 2, False)
-    assert isinstance(across, Across) and "along the edge" in across.reason
-    crossed = dataclasses.replace(pressing, across=True)
-    assert isinstance(core.after_line(IMPROVED, crossed, 2, False), AcceptEdge)  # once per step
-    assert isinstance(core.after_line(PAPER, pressing, 2, False), AcceptEdge)  # the paper accepts it
-    turned = core.at_right_angles(_frame())  # outward +x, the trace along +y: the new line runs along +y
-    np.testing.assert_allclose(turned.normal, [0.0, 1.0])
-    np.testing.assert_allclose(turned.point, [0.0, 5.0])
-    free_last, free_first = np.array([90.0, 80.0, 50.0, 12.0]), np.array([12.0, 50.0, 80.0, 90.0])
-    assert core.outward(turned, free_last) == (turned, False)
-    facing, reverse = core.outward(turned, free_first)
-    assert reverse and np.allclose(facing.normal, [0.0, -1.0])
-
-
 def test_a_line_that_touched_nothing_turns_the_step_before_any_retake() -> None:
     blind = _outcome(-10.0, bracketed=False, contact=Contact.NONE)
     assert isinstance(core.after_line(IMPROVED, blind, 0, False), Turn)
@@ -379,7 +360,7 @@ def test_the_paper_preset_is_the_default_settings_with_no_rules() -> None:
     assert PAPER.rules == () and PAPER.settings == PolicySettings()
     assert [rule.name for rule in IMPROVED.rules] == [
         "measure_noise", "feel_check", "corner_start", "contact_gate", "turn_recovery", "retake_unbracketed",
-        "cross_pressing", "skip_explained", "arc_exploration", "realign_start", "adaptive_tolerance"]
+        "skip_explained", "arc_exploration", "realign_start", "adaptive_tolerance"]
 
 
 def test_a_policy_survives_its_record_and_names_what_is_wrong() -> None:
