@@ -140,7 +140,12 @@ def after_start_edge(state: TraceState, policy: Policy, frame: Frame) -> Recentr
 def keep_start_line(state: TraceState, frame: Frame | None) -> TraceState:
     """The trace goes on from its start: keep the bootstrap line (None: not) so that a rule may still start
     again beside it after the first steps."""
-    return state.replace(start_line=frame, start_lines=state.lines_added)
+    return state.replace(start_line=frame)
+
+
+def line_taken(state: TraceState, step: int) -> TraceState:
+    """The model could not localise at ``step``: a line is taken there."""
+    return state if step in state.line_steps else state.replace(line_steps=(*state.line_steps, step))
 
 
 def after_step(state: TraceState, policy: Policy) -> Recentre | None:

@@ -266,6 +266,8 @@ class ContourFollower:
         """Lines across the edge until the core accepts an edge (returned) or turns the step (None)."""
         centre = 0.0
         attempt = 0
+        if phase is Phase.LINE:
+            self.state = core.line_taken(self.state, step)
         while True:
             stop = core.line_allowed(self.state, self.policy, step)
             if stop is not None:

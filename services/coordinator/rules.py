@@ -337,9 +337,9 @@ class CornerStart(Rule):
     - At once: the reference tap moved the pins less than ``below`` of the way from free space to pressing
       (in pin energy; about ½ for a dome centred on a straight edge). The dome covered a wedge, and every
       straight edge would then be traced where it covers as little, millimetres outside.
-    - Or by its effect: the model needed ``early_lines`` new lines within the first ``early_steps`` steps
-      (an obtuse corner's reference covers nearly as much as a straight edge's, and a smooth bump's tip as
-      little as a corner's, so the level alone cannot tell them apart).
+    - Or by its effect: the model could not localise (a line was taken) at ``early_lines`` of the first
+      ``early_steps`` steps (an obtuse corner's reference covers nearly as much as a straight edge's, and a
+      smooth bump's tip as little as a corner's, so the level alone cannot tell them apart).
 
     The start is on the outline (the paper's assumption), so the edge leaving it passes through it. A line
     parallel to the bootstrap line, the first aside along the tangent, gives the edge's rough direction;
@@ -381,10 +381,10 @@ class CornerStart(Rule):
     def on_step(self, state: TraceState) -> Recentre | None:
         if state.restarts or state.start_line is None or state.steps > self.early_steps:
             return None
-        added = state.lines_added - state.start_lines
-        if added < self.early_lines:
+        misses = len(state.line_steps)
+        if misses < self.early_lines:
             return None
-        return self._recentre(f"the model needed {added} new lines in the first {state.steps} steps: the "
+        return self._recentre(f"the model needed lines at {misses} of the first {state.steps + 1} steps: the "
                               f"start is at a corner", state.start_line)
 
     def _recentre(self, reason: str, frame: Frame) -> Recentre:

@@ -113,9 +113,9 @@ class TraceState:
     model_taps: int = 0
     restarts: int = 0
     start_line: Frame | None = None
-    """The bootstrap line's frame while a rule may still start the trace again beside it (see
-    rules.CornerStart); ``start_lines`` is how many lines the model had then."""
-    start_lines: int = 0
+    """The bootstrap line's frame while a rule may still start again beside it (rules.CornerStart)."""
+    line_steps: tuple[int, ...] = ()
+    """The steps at which the model could not localise and a line was taken."""
 
     @classmethod
     def at(cls, start: Pose) -> TraceState:

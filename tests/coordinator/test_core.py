@@ -274,21 +274,21 @@ def test_a_start_whose_reference_covered_little_is_recentred_once_beside_it() ->
     assert core.after_start_edge(_state(levels=corner), PAPER, line) is None  # the paper never restarts
 
 
-def test_a_start_whose_first_steps_needed_new_lines_is_recentred_beside_it_once() -> None:
+def test_a_start_whose_first_steps_needed_lines_is_recentred_beside_it_once() -> None:
     line = Frame(np.array([0.0, 0.0]), OUT, 0.2)
     straight = Levels(free=10.0, pressing=110.0, reference=78.0)  # covers 0.5: not a corner by its level
-    kept = core.keep_start_line(_state(levels=straight, lines_added=1), line)
-    assert kept.start_line is line and kept.start_lines == 1
-    assert core.after_start_edge(kept, IMPROVED, line) is None
-    assert core.after_step(kept.replace(steps=2, lines_added=2), IMPROVED) is None  # one new line: go on
-    late = core.after_step(kept.replace(steps=6, lines_added=3), IMPROVED)
-    assert isinstance(late, Recentre) and "2 new lines in the first 6 steps" in late.reason
+    kept = core.keep_start_line(_state(levels=straight), line)
+    assert kept.start_line is line and core.after_start_edge(kept, IMPROVED, line) is None
+    once = core.line_taken(core.line_taken(kept, 2), 2)  # two lines at one step: one step missed
+    assert once.line_steps == (2,) and core.after_step(once.replace(steps=2), IMPROVED) is None
+    twice = core.line_taken(once, 5).replace(steps=5)
+    late = core.after_step(twice, IMPROVED)
+    assert isinstance(late, Recentre) and "lines at 2 of the first 6 steps" in late.reason
     assert late.frame is line and late.asides_mm == (10.0, 13.5, 17.0)
-    assert core.after_step(kept.replace(steps=7, lines_added=3), IMPROVED) is None  # too late to tell
-    assert core.after_step(kept.replace(steps=3, lines_added=3, restarts=1), IMPROVED) is None  # once only
-    dropped = core.keep_start_line(kept, None)  # a recentre was tried: not again
-    assert core.after_step(dropped.replace(steps=3, lines_added=3), IMPROVED) is None
-    assert core.after_step(kept.replace(steps=3, lines_added=3), PAPER) is None  # the paper never restarts
+    assert core.after_step(twice.replace(steps=7), IMPROVED) is None  # too late to tell
+    assert core.after_step(twice.replace(restarts=1), IMPROVED) is None  # once only
+    assert core.after_step(core.keep_start_line(twice, None), IMPROVED) is None  # a recentre was tried
+    assert core.after_step(twice, PAPER) is None  # the paper never restarts
 
 
 def test_the_edge_beside_a_corner_is_found_whatever_the_sensors_bias() -> None:
