@@ -112,6 +112,10 @@ class TraceState:
     lines_added: int = 0
     model_taps: int = 0
     restarts: int = 0
+    start_line: Frame | None = None
+    """The bootstrap line's frame while a rule may still start again beside it (rules.CornerStart)."""
+    line_steps: tuple[int, ...] = ()
+    """The steps at which the model could not localise and a line was taken."""
 
     @classmethod
     def at(cls, start: Pose) -> TraceState:

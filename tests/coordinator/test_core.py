@@ -163,6 +163,20 @@ def test_the_contact_gate_keeps_lines_that_do_not_cross_the_edge_out_of_the_mode
     assert core.line_contact(IMPROVED, _view([90.0, 50.0, 12.0])) is Contact.EDGE
 
 
+def test_a_line_whose_inner_end_never_pressed_the_object_does_not_cross_the_edge() -> None:
+    # free at 10, pressing at 110 (pin energy 100 … 12100); a tap touches above 20
+    noise = [12.0, 24.0, 15.0, 22.0, 11.0, 13.0, 25.0, 12.0]  # touching by noise alone
+    assert core.line_contact(IMPROVED, _view(noise)) is Contact.NONE
+    kept = core.judge_line(IMPROVED, _view(noise))
+    assert isinstance(kept, KeepOut) and kept.contact is Contact.NONE
+    backwards = [12.0, 14.0, 13.0, 30.0, 60.0, 90.0, 100.0, 105.0]  # the object at the outer end
+    assert core.line_contact(IMPROVED, _view(backwards)) is Contact.NONE
+    crossing = [105.0, 100.0, 90.0, 80.0, 50.0, 20.0, 12.0, 11.0]
+    assert core.line_contact(IMPROVED, _view(crossing)) is Contact.EDGE
+    lenient = Policy(PolicySettings(), (r.ContactGate(fraction=0.1),))  # inner_coverage 0: any touch
+    assert core.line_contact(lenient, _view(noise)) is Contact.EDGE
+
+
 def test_skip_explained_asks_the_model_only_once_it_has_learnt_a_line() -> None:
     crossing = [90.0, 50.0, 12.0]
     assert isinstance(core.judge_line(IMPROVED, _view(crossing)), AddLine)
@@ -258,6 +272,23 @@ def test_a_start_whose_reference_covered_little_is_recentred_once_beside_it() ->
     assert core.after_start_edge(_state(levels=corner, restarts=1), IMPROVED, line) is None  # once only
     assert core.after_start_edge(_state(levels=straight), IMPROVED, line) is None
     assert core.after_start_edge(_state(levels=corner), PAPER, line) is None  # the paper never restarts
+
+
+def test_a_start_whose_first_steps_needed_lines_is_recentred_beside_it_once() -> None:
+    line = Frame(np.array([0.0, 0.0]), OUT, 0.2)
+    straight = Levels(free=10.0, pressing=110.0, reference=78.0)  # covers 0.5: not a corner by its level
+    kept = core.keep_start_line(_state(levels=straight), line)
+    assert kept.start_line is line and core.after_start_edge(kept, IMPROVED, line) is None
+    once = core.line_taken(core.line_taken(kept, 2), 2)  # two lines at one step: one step missed
+    assert once.line_steps == (2,) and core.after_step(once.replace(steps=2), IMPROVED) is None
+    twice = core.line_taken(once, 5).replace(steps=5)
+    late = core.after_step(twice, IMPROVED)
+    assert isinstance(late, Recentre) and "lines at 2 of the first 6 steps" in late.reason
+    assert late.frame is line and late.asides_mm == (10.0, 13.5, 17.0)
+    assert core.after_step(twice.replace(steps=7), IMPROVED) is None  # too late to tell
+    assert core.after_step(twice.replace(restarts=1), IMPROVED) is None  # once only
+    assert core.after_step(core.keep_start_line(twice, None), IMPROVED) is None  # a recentre was tried
+    assert core.after_step(twice, PAPER) is None  # the paper never restarts
 
 
 def test_the_edge_beside_a_corner_is_found_whatever_the_sensors_bias() -> None:
