@@ -37,16 +37,23 @@ def energy_coverage(norms: np.ndarray, free: float, pressing: float) -> np.ndarr
     return (energy - free**2) / max(pressing**2 - free**2, 1e-12)
 
 
+def end_means(values: np.ndarray) -> tuple[float, float]:
+    """The mean of a line's first quarter and of its last (at least one value each): its two ends."""
+    v = np.asarray(values, dtype=float)
+    k = max(1, len(v) // 4)
+    return float(v[:k].mean()), float(v[-k:].mean())
+
+
 def centre_by_energy(positions_mm: np.ndarray, norms: np.ndarray, free: float, pressing: float) -> Centring:
     """The position along the line (positions increasing outward) where a logistic step from pressing (1)
     to free space (0), fitted to the line's energy coverage by least squares (centre and width), is at ½:
     every tap of the transition counts, not only the two around the crossing."""
     p = np.asarray(positions_mm, dtype=float)
     c = energy_coverage(norms, free, pressing)
-    k = max(1, len(c) // 4)
-    if float(c[-k:].mean()) > FREE_END:
+    inner, outer = end_means(c)
+    if outer > FREE_END:
         return Centring(None, +1)
-    if float(c[:k].mean()) < PRESSING_END:
+    if inner < PRESSING_END:
         return Centring(None, -1)
     start = float(p[int(np.argmin(np.abs(c - 0.5)))])
     span = float(p[-1] - p[0])

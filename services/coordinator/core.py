@@ -34,7 +34,7 @@ from edgetrace.services.coordinator.actions import (
     Stop,
     Turn,
 )
-from edgetrace.services.coordinator.centring import Centring, centre_by_energy, edge_beside_corner
+from edgetrace.services.coordinator.centring import Centring, centre_by_energy, edge_beside_corner, end_means
 from edgetrace.services.coordinator.presets import Policy
 from edgetrace.services.coordinator.rules import TurnRecovery
 from edgetrace.services.coordinator.trace import Calibration, Contact, EdgeSource, Frame, Levels, TraceState
@@ -99,8 +99,7 @@ def orient(state: TraceState, descent: np.ndarray, norms: np.ndarray,
            reference_norm: float) -> tuple[TraceState, Frame, bool]:
     """Which end of the bootstrap line is over free space (the pins move less there): the outward normal,
     the measured levels, and whether the line's taps must be reversed to run outward."""
-    k = max(1, len(norms) // 4)
-    inner, outer = float(np.mean(norms[:k])), float(np.mean(norms[-k:]))
+    inner, outer = end_means(norms)
     levels = Levels(free=min(inner, outer), pressing=max(inner, outer), reference=reference_norm)
     reverse = not outer < inner
     normal = -descent if reverse else descent

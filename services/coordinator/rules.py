@@ -46,6 +46,7 @@ from edgetrace.services.coordinator.actions import (
     Stop,
     Turn,
 )
+from edgetrace.services.coordinator.centring import end_means
 from edgetrace.services.coordinator.trace import Calibration, Contact, EdgeSource, Frame, Levels, TraceState
 from edgetrace.shared.errors import ConfigError
 
@@ -166,8 +167,9 @@ class ContactGate(Rule):
 
     def _inner_presses(self, view: LineView) -> bool:
         assert view.state.levels is not None, "levels are measured at bootstrap"
-        inner = np.asarray(view.norms)[np.argsort(view.positions_mm)][:max(1, len(view.norms) // 4)]
-        return float(np.mean([view.state.levels.coverage(float(n)) for n in inner])) >= self.inner_coverage
+        inward = np.asarray(view.norms)[np.argsort(view.positions_mm)]
+        inner, _ = end_means(np.array([view.state.levels.coverage(float(n)) for n in inward]))
+        return inner >= self.inner_coverage
 
     def on_line(self, view: LineView) -> KeepOut | None:
         contact = self.contact(view)
