@@ -142,9 +142,14 @@ def keep_start_line(state: TraceState, frame: Frame | None) -> TraceState:
     return state.replace(start_line=frame)
 
 
-def line_taken(state: TraceState, step: int) -> TraceState:
-    """The model could not localise at ``step``: a line is taken there."""
-    return state if step in state.line_steps else state.replace(line_steps=(*state.line_steps, step))
+def line_taken(state: TraceState, step: int, contact: Contact) -> TraceState:
+    """The model could not localise at ``step`` and a line was taken there, its first touching the object
+    as ``contact`` says. A first line that pressed the object all along is not counted: the trace stepped
+    onto the object (a long step into a concave stretch), which says nothing of a model learnt at a corner,
+    whose taps land outside the edge."""
+    if contact is Contact.ALL or step in state.line_steps:
+        return state
+    return state.replace(line_steps=(*state.line_steps, step))
 
 
 def after_step(state: TraceState, policy: Policy) -> Recentre | None:

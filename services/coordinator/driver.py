@@ -266,8 +266,6 @@ class ContourFollower:
         """Lines across the edge until the core accepts an edge (returned) or turns the step (None)."""
         centre = 0.0
         attempt = 0
-        if phase is Phase.LINE:
-            self.state = core.line_taken(self.state, step)
         while True:
             stop = core.line_allowed(self.state, self.policy, step)
             if stop is not None:
@@ -275,6 +273,8 @@ class ContourFollower:
             taps = taken if attempt == 0 and taken else [
                 self._tap(p, phase, step) for p in core.line_poses(self.policy, frame, centre)]
             outcome = self._offer(frame, step, phase, taps, centre)
+            if phase is Phase.LINE and attempt == 0:
+                self.state = core.line_taken(self.state, step, outcome.contact)
             action = core.after_line(self.policy, outcome, attempt, final)
             if isinstance(action, AcceptEdge):
                 return action.point

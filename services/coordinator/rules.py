@@ -341,7 +341,9 @@ class CornerStart(Rule):
       straight edge would then be traced where it covers as little, millimetres outside.
     - Or by its effect: the model could not localise (a line was taken) at ``early_lines`` of the first
       ``early_steps`` steps (an obtuse corner's reference covers nearly as much as a straight edge's, and a
-      smooth bump's tip as little as a corner's, so the level alone cannot tell them apart).
+      smooth bump's tip as little as a corner's, so the level alone cannot tell them apart). A step whose
+      first line pressed the object all along does not count (core.line_taken): the trace stepped onto the
+      object, as a long step does into a concave stretch, where a corner's model puts its taps outside.
 
     The start is on the outline (the paper's assumption), so the edge leaving it passes through it. A line
     parallel to the bootstrap line, the first aside along the tangent, gives the edge's rough direction;
