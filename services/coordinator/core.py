@@ -143,13 +143,12 @@ def keep_start_line(state: TraceState, frame: Frame | None) -> TraceState:
 
 
 def line_taken(state: TraceState, step: int, contact: Contact) -> TraceState:
-    """The model could not localise at ``step`` and a line was taken there, its first touching the object
-    as ``contact`` says. A first line that pressed the object all along is not counted: the trace stepped
-    onto the object (a long step into a concave stretch), which says nothing of a model learnt at a corner,
-    whose taps land outside the edge."""
-    if contact is Contact.ALL or step in state.line_steps:
+    """The model could not localise at ``step`` and a line was taken there, the first of them touching
+    the object as ``contact`` says (a first line that touched nothing: the tap was outside the edge)."""
+    if step in state.line_steps:
         return state
-    return state.replace(line_steps=(*state.line_steps, step))
+    outside = (*state.outside_steps, step) if contact is Contact.NONE else state.outside_steps
+    return state.replace(line_steps=(*state.line_steps, step), outside_steps=outside)
 
 
 def after_step(state: TraceState, policy: Policy) -> Recentre | None:
