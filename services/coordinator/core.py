@@ -144,11 +144,11 @@ def keep_start_line(state: TraceState, frame: Frame | None) -> TraceState:
 
 def line_taken(state: TraceState, step: int, contact: Contact) -> TraceState:
     """The model could not localise at ``step`` and a line was taken there, the first of them touching
-    the object as ``contact`` says (a first line that touched nothing: the tap was outside the edge)."""
+    the object as ``contact`` says."""
     if step in state.line_steps:
         return state
-    outside = (*state.outside_steps, step) if contact is Contact.NONE else state.outside_steps
-    return state.replace(line_steps=(*state.line_steps, step), outside_steps=outside)
+    return state.replace(line_steps=(*state.line_steps, step),
+                         first_contacts=(*state.first_contacts, contact))
 
 
 def after_step(state: TraceState, policy: Policy) -> Recentre | None:

@@ -341,10 +341,11 @@ class CornerStart(Rule):
       straight edge would then be traced where it covers as little, millimetres outside.
     - Or by its effect: the model could not localise (a line was taken) at ``early_lines`` of the first
       ``early_steps`` steps (an obtuse corner's reference covers nearly as much as a straight edge's, and a
-      smooth bump's tip as little as a corner's, so the level alone cannot tell them apart), one of them
-      a step whose first line touched nothing. A model learnt at a convex corner reads a straight edge as
-      pressing more than its reference, so it puts its taps outside the edge; a long step over a curved
-      edge misses it both ways (on the flower at 10 mm the trace steps onto the petals).
+      smooth bump's tip as little as a corner's, so the level alone cannot tell them apart). A step whose
+      first line pressed the object all along counts only beside one whose first line touched nothing:
+      alone it says the trace stepped onto the object, as a long step over a curved edge does (the flower
+      at 10 mm, stepping onto its petals), not that the model failed at the edge; a model learnt at a
+      convex corner reads a straight edge as pressing more than its reference and puts taps outside it.
 
     The start is on the outline (the paper's assumption), so the edge leaving it passes through it. A line
     parallel to the bootstrap line, the first aside along the tangent, gives the edge's rough direction;
@@ -387,7 +388,9 @@ class CornerStart(Rule):
         if state.restarts or state.start_line is None or state.steps > self.early_steps:
             return None
         misses = len(state.line_steps)
-        if misses < self.early_lines or not state.outside_steps:
+        onto = state.first_contacts.count(Contact.ALL)
+        if misses - onto < self.early_lines and not (misses >= self.early_lines
+                                                     and Contact.NONE in state.first_contacts):
             return None
         return self._recentre(f"the model needed lines at {misses} of the first {state.steps + 1} steps: the "
                               f"start is at a corner", state.start_line)

@@ -116,8 +116,9 @@ class TraceState:
     """The bootstrap line's frame while a rule may still start again beside it (rules.CornerStart)."""
     line_steps: tuple[int, ...] = ()
     """The steps at which the model could not localise and a line was taken."""
-    outside_steps: tuple[int, ...] = ()
-    """Those of ``line_steps`` whose first line touched nothing: the model put the tap outside the edge."""
+    first_contacts: tuple[Contact, ...] = ()
+    """How the first line at each of ``line_steps`` touched the object (NONE: the tap was outside the edge;
+    ALL: the trace had stepped onto the object)."""
 
     @classmethod
     def at(cls, start: Pose) -> TraceState:

@@ -280,10 +280,13 @@ def test_a_start_whose_first_steps_needed_lines_is_recentred_beside_it_once() ->
     kept = core.keep_start_line(_state(levels=straight), line)
     assert kept.start_line is line and core.after_start_edge(kept, IMPROVED, line) is None
     once = core.line_taken(core.line_taken(kept, 2, Contact.NONE), 2, Contact.EDGE)  # one step missed
-    assert once.line_steps == once.outside_steps == (2,) and core.after_step(once.replace(steps=2), IMPROVED) is None
+    assert once.line_steps == (2,) and once.first_contacts == (Contact.NONE,)
+    assert core.after_step(once.replace(steps=2), IMPROVED) is None
     onto = core.line_taken(core.line_taken(kept, 2, Contact.ALL), 4, Contact.EDGE).replace(steps=4)
-    assert onto.line_steps == (2, 4) and core.after_step(onto, IMPROVED) is None  # no tap outside the edge
-    twice = core.line_taken(once, 5, Contact.ALL).replace(steps=5)
+    assert onto.line_steps == (2, 4) and core.after_step(onto, IMPROVED) is None  # stepped onto the object
+    at_edge = core.line_taken(core.line_taken(kept, 2, Contact.EDGE), 4, Contact.EDGE).replace(steps=4)
+    assert isinstance(core.after_step(at_edge, IMPROVED), Recentre)  # taps at the edge, the model lost
+    twice = core.line_taken(once, 5, Contact.ALL).replace(steps=5)  # onto the object, beside a tap outside
     late = core.after_step(twice, IMPROVED)
     assert isinstance(late, Recentre) and "lines at 2 of the first 6 steps" in late.reason
     assert late.frame is line and late.asides_mm == (10.0, 13.5, 17.0)
