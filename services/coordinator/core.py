@@ -188,15 +188,22 @@ def across(recentre: Recentre, direction: np.ndarray, index: int) -> Frame:
 
 def start_beside_corner(recentre: Recentre, direction: np.ndarray,
                         crossings_mm: Sequence[float]) -> Pose | None:
-    """The new start: on the straight edge through the corner, half-way along the lines across it (None if
-    the crossings are not on a line)."""
-    found = edge_beside_corner(np.asarray(recentre.asides_mm), np.asarray(crossings_mm), recentre.straight_mm)
+    """The new start: on the straight edge through the corner, ``start_mm`` from it (None if the crossings
+    are not on a line). Far lines may reach past the edge's other end, so while three or more remain the
+    farthest is dropped until the rest are straight: the longer the lines' span, the less each one's error
+    turns the edge (a line's error moves the start by start_mm / span times as much)."""
+    asides, crossings = np.asarray(recentre.asides_mm[:len(crossings_mm)]), np.asarray(crossings_mm)
+    found = None
+    for n in range(len(crossings), 1, -1):
+        found = edge_beside_corner(asides[:n], crossings[:n], recentre.straight_mm)
+        if found is not None or n <= 3:
+            break
     if found is None:
         return None
     slope, _ = found
-    middle = 0.5 * (recentre.asides_mm[0] + recentre.asides_mm[-1])
     f = recentre.frame
-    return _pose(f.point + middle * direction + slope * middle * geo.right_normal(direction), f.theta)
+    along = geo.unit(direction + slope * geo.right_normal(direction))
+    return _pose(f.point + recentre.start_mm * along, f.theta)
 
 
 def restart(state: TraceState, policy: Policy, start: Pose) -> TraceState:

@@ -351,16 +351,20 @@ class CornerStart(Rule):
     parallel to the bootstrap line, the first aside along the tangent, gives the edge's rough direction;
     lines at right angles to that direction, ``asides_mm`` from the corner, cross the edge at offsets linear
     in the distance (with one sensor-dependent bias, which cancels), giving the edge itself. The trace
-    starts again, with a fresh model, on that edge half-way along those lines; if the crossings are not
-    within ``straight_mm`` of a line (a curved edge) it carries on as it was."""
+    starts again, with a fresh model, on that edge ``start_mm`` from the corner; if the crossings are not
+    within ``straight_mm`` of a line (a curved edge; the farthest are dropped while three remain, as they
+    may reach past the edge's other end) it carries on as it was. The edge is pinned to the corner, so a
+    crossing's error turns it: at ``start_mm`` it moves the start by start_mm / span of the asides, and
+    the lines are spread over 15 mm (each crossing reads the edge to about ±0.5 mm)."""
 
     name: ClassVar[str] = "corner_start"
     below: float = 0.44
     early_steps: int = 6
     early_lines: int = 2
-    asides_mm: tuple[float, ...] = (10.0, 13.5, 17.0)
+    asides_mm: tuple[float, ...] = (10.0, 15.0, 20.0, 25.0)
     straight_mm: float = 1.0
     retakes: int = 2
+    start_mm: float = 15.0
 
     def __post_init__(self) -> None:
         _check(0 < self.below < 1, self.name, "below must be in (0, 1)", self.below)
@@ -374,6 +378,8 @@ class CornerStart(Rule):
         _check(math.isfinite(self.straight_mm) and self.straight_mm > 0, self.name,
                "straight_mm must be positive", self.straight_mm)
         _check(self.retakes >= 0, self.name, "retakes must be >= 0", self.retakes)
+        _check(math.isfinite(self.start_mm) and self.start_mm > 0, self.name, "start_mm must be positive",
+               self.start_mm)
 
     def on_start_edge(self, state: TraceState, frame: Frame) -> Recentre | None:
         if state.restarts or state.levels is None:
@@ -396,7 +402,7 @@ class CornerStart(Rule):
                               f"start is at a corner", state.start_line)
 
     def _recentre(self, reason: str, frame: Frame) -> Recentre:
-        return Recentre(reason, frame, self.asides_mm, self.straight_mm, self.retakes)
+        return Recentre(reason, frame, self.asides_mm, self.straight_mm, self.retakes, self.start_mm)
 
 
 RULES: dict[str, type[Rule]] = {cls.name: cls for cls in (
