@@ -89,8 +89,8 @@ class Recentre:
     """The start looks like a corner (``frame``: the bootstrap line's, at the corner): find the straight
     edge that leaves it from lines beside it (``asides_mm`` from the corner; see rules.CornerStart) and
     start the trace again on it, ``start_mm`` from the corner, with a fresh model (a line that does not
-    cross the edge is moved half its width toward it, up to ``retakes`` times; the farthest crossing is
-    dropped while they are not within ``straight_mm`` of a line and more than two remain)."""
+    cross the edge is moved half its width toward it, up to ``retakes`` times; the crossings must lie
+    within ``straight_mm`` of a line, the farthest dropped while three remain)."""
 
     reason: str
     frame: Frame

@@ -185,8 +185,8 @@ class ContourFollower:
         for i in range(len(recentre.asides_mm)):
             crossed = self._centred_line(core.across(recentre, direction, i), step,
                                          crossings[-1] if crossings else 0.0, lines)
-            if crossed is None and len(crossings) >= 2:
-                break  # the edge ends before this line: the nearer ones give it
+            if crossed is None and len(crossings) >= 3:
+                break  # the edge ends before this line: the nearer ones suffice
             if crossed is None:
                 log.warning("a line across the edge beside the corner did not cross it; carrying on")
                 return False

@@ -66,8 +66,8 @@ def _rule_list(listed: object) -> list[dict[str, Any]]:
 
 def _improved() -> Policy:
     rules = (r.MeasureNoise(taps=3), r.FeelCheck(cross_below=8.0, give_up=3.0),
-             r.CornerStart(below=0.44, early_steps=6, early_lines=2, asides_mm=(10.0, 15.0, 20.0),
-                           straight_mm=1.0, retakes=2, start_mm=12.5),
+             r.CornerStart(below=0.44, early_steps=6, early_lines=2, asides_mm=(10.0, 15.0, 20.0, 25.0),
+                           straight_mm=1.0, retakes=2, start_mm=15.0),
              r.ContactGate(fraction=0.1, inner_coverage=0.2),
              r.TurnRecovery(turns=2, turn_deg=45.0, grazing_fraction=0.45),
              r.RetakeUnbracketed(times=2), r.SkipExplained(),

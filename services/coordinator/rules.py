@@ -351,21 +351,20 @@ class CornerStart(Rule):
     parallel to the bootstrap line, the first aside along the tangent, gives the edge's rough direction;
     lines at right angles to that direction, ``asides_mm`` from the corner, cross the edge at offsets linear
     in the distance (with one sensor-dependent bias, which cancels), giving the edge itself. The trace
-    starts again, with a fresh model, on that edge ``start_mm`` from the corner. While the crossings are
-    not within ``straight_mm`` of a line the farthest is dropped (it may reach past the edge's other end;
-    two always are); if a line does not cross the edge at all, it carries on as it was. The edge is pinned
-    to the corner, so a crossing's error turns it and moves the start by about start_mm / span of the
-    asides as much: the lines are spread over 10 mm (each crossing reads the edge to about ±0.5 mm) and
-    the start is between the first two."""
+    starts again, with a fresh model, on that edge ``start_mm`` from the corner; if the crossings are not
+    within ``straight_mm`` of a line (a curved edge; the farthest are dropped while three remain, as they
+    may reach past the edge's other end) it carries on as it was. The edge is pinned to the corner, so a
+    crossing's error turns it: at ``start_mm`` it moves the start by start_mm / span of the asides, and
+    the lines are spread over 15 mm (each crossing reads the edge to about ±0.5 mm)."""
 
     name: ClassVar[str] = "corner_start"
     below: float = 0.44
     early_steps: int = 6
     early_lines: int = 2
-    asides_mm: tuple[float, ...] = (10.0, 15.0, 20.0)
+    asides_mm: tuple[float, ...] = (10.0, 15.0, 20.0, 25.0)
     straight_mm: float = 1.0
     retakes: int = 2
-    start_mm: float = 12.5
+    start_mm: float = 15.0
 
     def __post_init__(self) -> None:
         _check(0 < self.below < 1, self.name, "below must be in (0, 1)", self.below)

@@ -266,7 +266,7 @@ def test_a_start_whose_reference_covered_little_is_recentred_once_beside_it() ->
     line = Frame(np.array([0.0, 0.0]), OUT, 0.2)  # the bootstrap line: outward +x, the trace goes +y
     recentre = core.after_start_edge(_state(levels=corner), IMPROVED, line)
     assert isinstance(recentre, Recentre) and "corner" in recentre.reason
-    assert recentre.asides_mm == (10.0, 15.0, 20.0)
+    assert recentre.asides_mm == (10.0, 15.0, 20.0, 25.0)
     first = core.rough_aside(recentre)
     assert np.allclose(first.point, [0.0, 10.0]) and np.allclose(first.normal, OUT) and first.theta == 0.2
     assert core.after_start_edge(_state(levels=corner, restarts=1), IMPROVED, line) is None  # once only
@@ -289,7 +289,7 @@ def test_a_start_whose_first_steps_needed_lines_is_recentred_beside_it_once() ->
     twice = core.line_taken(once, 5, Contact.ALL).replace(steps=5)  # onto the object, beside a tap outside
     late = core.after_step(twice, IMPROVED)
     assert isinstance(late, Recentre) and "lines at 2 of the first 6 steps" in late.reason
-    assert late.frame is line and late.asides_mm == (10.0, 15.0, 20.0)
+    assert late.frame is line and late.asides_mm == (10.0, 15.0, 20.0, 25.0)
     assert core.after_step(twice.replace(steps=7), IMPROVED) is None  # too late to tell
     assert core.after_step(twice.replace(restarts=1), IMPROVED) is None  # once only
     assert core.after_step(core.keep_start_line(twice, None), IMPROVED) is None  # a recentre was tried
@@ -307,7 +307,7 @@ def test_the_edge_beside_a_corner_is_found_whatever_the_sensors_bias() -> None:
     assert np.allclose(core.rough_direction(recentre, None), np.array([-1.0, 1.0]) / math.sqrt(2.0))
     true = np.array([-1.0, 1.0]) / math.sqrt(2.0)
     crossings = []
-    for i in range(3):  # each line at right angles to the rough direction reads the edge 1.5 mm outward
+    for i in range(4):  # each line at right angles to the rough direction reads the edge 1.5 mm outward
         f = core.across(recentre, rough, i)
         along = f.point @ true  # the line meets the edge where (point + c·normal)·edge normal = 0
         normal_of_edge = np.array([1.0, 1.0]) / math.sqrt(2.0)
@@ -318,13 +318,13 @@ def test_the_edge_beside_a_corner_is_found_whatever_the_sensors_bias() -> None:
     assert start is not None
     assert abs(start.x_mm + start.y_mm) < 1e-9  # on the true edge, start_mm from the corner
     assert math.hypot(start.x_mm, start.y_mm) == pytest.approx(recentre.start_mm)
-    past_the_end = [*crossings[:2], crossings[2] + 4.0]  # the farthest line met the next edge: dropped
+    past_the_end = [*crossings[:3], crossings[3] + 4.0]  # the farthest line met the next edge: dropped
     beyond = core.start_beside_corner(recentre, rough, past_the_end)
     assert beyond is not None and np.allclose([beyond.x_mm, beyond.y_mm], [start.x_mm, start.y_mm])
-    assert core.start_beside_corner(recentre, rough, crossings[:2]) is not None  # the third never crossed
-    bent = [crossings[0], crossings[1] + 0.5, crossings[2] + 6.0]  # the third dropped; 0.5 mm off
-    moved = core.start_beside_corner(recentre, rough, bent)
-    assert moved is not None and 0.1 < math.hypot(moved.x_mm - start.x_mm, moved.y_mm - start.y_mm) < 1.5
+    assert core.start_beside_corner(recentre, rough, crossings[:3]) is not None  # the fourth never crossed
+    curved = [crossings[0], crossings[1] - 3.0, crossings[2], crossings[3]]  # one 3 mm off the line
+    assert core.start_beside_corner(recentre, rough, curved) is None
+    assert core.start_beside_corner(recentre, rough, curved[:3]) is None
     assert edge_beside_corner(np.array([5.0, 9.0]), np.array([1.0, 1.0]), 1.0) == pytest.approx((0.0, 1.0))
 
 
