@@ -59,10 +59,10 @@ def test_a_random_sensor_on_a_procedural_shape_is_traced_round(index: int, tmp_p
 
 def test_a_polygon_started_on_its_sharpest_vertex_starts_again_beside_it_and_is_traced_round(
         tmp_path: Path) -> None:
-    draw = rb.draws(34, rb.PAPER_NOISE_PX)[33]  # a 83° vertex on a 217-pin tip: 4.98 mm off before the rule
+    draw = rb.draws(28, rb.PAPER_NOISE_PX)[27]  # a vertex whose reference covered 0.36, on a 127-pin tip
     assert shapes.load(draw.shape).info["start"] == "vertex"
     result = rb.run_one((draw, "improved", str(tmp_path)))
     record = RunRecord.load(tmp_path / "runs" / f"{draw.label}_improved")
     assert len(record.restarts) == 1 and "corner" in record.restarts[0]["reason"]
     assert result.ok, result.reason
-    assert result.mean_error_mm is not None and result.mean_error_mm < 2.0
+    assert result.mean_error_mm is not None and result.mean_error_mm < 1.0  # 1.94 mm with 3 lines to 17 mm
