@@ -189,15 +189,15 @@ def across(recentre: Recentre, direction: np.ndarray, index: int) -> Frame:
 def start_beside_corner(recentre: Recentre, direction: np.ndarray,
                         crossings_mm: Sequence[float]) -> Pose | None:
     """The new start: on the straight edge through the corner, ``start_mm`` from it (None if the crossings
-    are not on a line). Far lines may reach past the edge's other end, so while three or more remain the
-    farthest is dropped until the rest are straight: the longer the lines' span, the less each one's error
+    are not on a line). Far lines may reach past the edge's other end, so the farthest is dropped, down to
+    three, until the rest are straight: the longer the lines' span, the less each one's error
     turns the edge (a line's error moves the start by start_mm / span times as much)."""
     asides, crossings = np.asarray(recentre.asides_mm[:len(crossings_mm)]), np.asarray(crossings_mm)
-    found = None
-    for n in range(len(crossings), 1, -1):
+    n = len(crossings)
+    found = edge_beside_corner(asides, crossings, recentre.straight_mm)
+    while found is None and n > 3:
+        n -= 1
         found = edge_beside_corner(asides[:n], crossings[:n], recentre.straight_mm)
-        if found is not None or n <= 3:
-            break
     if found is None:
         return None
     slope, _ = found

@@ -352,8 +352,8 @@ class CornerStart(Rule):
     lines at right angles to that direction, ``asides_mm`` from the corner, cross the edge at offsets linear
     in the distance (with one sensor-dependent bias, which cancels), giving the edge itself. The trace
     starts again, with a fresh model, on that edge ``start_mm`` from the corner; if the crossings are not
-    within ``straight_mm`` of a line (a curved edge; the farthest are dropped while three remain, as they
-    may reach past the edge's other end) it carries on as it was. The edge is pinned to the corner, so a
+    within ``straight_mm`` of a line (a curved edge; the farthest are dropped down to three, as they may
+    reach past the edge's other end) it carries on as it was. The edge is pinned to the corner, so a
     crossing's error turns it: at ``start_mm`` it moves the start by start_mm / span of the asides, and
     the lines are spread over 15 mm (each crossing reads the edge to about ±0.5 mm)."""
 
@@ -394,9 +394,9 @@ class CornerStart(Rule):
         if state.restarts or state.start_line is None or state.steps > self.early_steps:
             return None
         misses = len(state.line_steps)
-        onto = state.first_contacts.count(Contact.ALL)
-        if misses - onto < self.early_lines and not (misses >= self.early_lines
-                                                     and Contact.NONE in state.first_contacts):
+        at_edge = misses - state.first_contacts.count(Contact.ALL)  # steps not onto the object
+        outside = Contact.NONE in state.first_contacts
+        if not (at_edge >= self.early_lines or (misses >= self.early_lines and outside)):
             return None
         return self._recentre(f"the model needed lines at {misses} of the first {state.steps + 1} steps: the "
                               f"start is at a corner", state.start_line)
