@@ -101,6 +101,14 @@ class Recentre:
 
 
 @dataclass(frozen=True)
+class StartAgain:
+    """Start the trace again at ``start``, with a fresh model (bootstrap included)."""
+
+    reason: str
+    start: Pose
+
+
+@dataclass(frozen=True)
 class Stop:
     """End the run, with a reason for the record."""
 

@@ -31,6 +31,7 @@ from edgetrace.services.coordinator.actions import (
     LocalisationView,
     Recentre,
     Retake,
+    StartAgain,
     Stop,
     Turn,
 )
@@ -131,8 +132,9 @@ def next_step(state: TraceState, policy: Policy) -> Explore | Stop:
     return explore(state.replace(steps=state.steps + 1), policy)
 
 
-def after_start_edge(state: TraceState, policy: Policy, frame: Frame) -> Recentre | None:
-    """After the bootstrap line's edge (``frame``: the line's): a rule may start the trace again beside it."""
+def after_start_edge(state: TraceState, policy: Policy, frame: Frame) -> Recentre | StartAgain | None:
+    """After the bootstrap line's edge (``frame``: the line's): a rule may start the trace again beside it,
+    or where it first started."""
     return next((v for rule in policy.rules if (v := rule.on_start_edge(state, frame)) is not None), None)
 
 
@@ -209,7 +211,8 @@ def start_beside_corner(recentre: Recentre, direction: np.ndarray,
 def restart(state: TraceState, policy: Policy, start: Pose) -> TraceState:
     """The state before a new reference tap at ``start``: everything learnt is dropped but the taps
     taken and the restarts made."""
-    return begin(policy, start).replace(taps=state.taps, restarts=state.restarts + 1)
+    return begin(policy, start).replace(taps=state.taps, restarts=state.restarts + 1,
+                                        first_start=state.first_start or state.start)
 
 
 def tap_allowed(state: TraceState, policy: Policy) -> Stop | None:

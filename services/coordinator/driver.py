@@ -27,6 +27,7 @@ from edgetrace.services.coordinator.actions import (
     LineView,
     Recentre,
     Retake,
+    StartAgain,
     Stop,
     Turn,
 )
@@ -131,10 +132,14 @@ class ContourFollower:
         edge = self._line(frame, 0, Phase.BOOTSTRAP_LINE, final=True, taken=taps)
         assert edge is not None, "a final line always gives an edge"
         self._accept(edge, 0)
-        recentre = core.after_start_edge(self.state, self.policy, frame)
-        if recentre is not None and self._recentre(recentre):
+        verdict = core.after_start_edge(self.state, self.policy, frame)
+        if isinstance(verdict, StartAgain):
+            log.info("%s", verdict.reason)
+            self._start_again(verdict.reason, verdict.start)
             return
-        self.state = core.keep_start_line(self.state, frame if recentre is None else None)
+        if verdict is not None and self._recentre(verdict):
+            return
+        self.state = core.keep_start_line(self.state, frame if verdict is None else None)
         self._report("bootstrap")
         self.state, first = core.first_localisation(self.state, self.policy, frame)
         self._localise(first, 0, final=True)
@@ -196,11 +201,15 @@ class ContourFollower:
             log.warning("the edge beside the corner is not straight (crossings %s mm); carrying on",
                         [round(c, 1) for c in crossings])
             return False
-        self.rec.restart(step, recentre.reason, start)
+        self._start_again(recentre.reason, start)
+        return True
+
+    def _start_again(self, reason: str, start: Pose) -> None:
+        """Start the trace again at ``start`` with a fresh model (the bootstrap included)."""
+        self.rec.restart(self.state.steps, reason, start)
         self.model.reset()
         self.state = core.restart(self.state, self.policy, start)
         self._bootstrap()
-        return True
 
     def _centred_line(self, frame: Frame, step: int, offset: float, lines: int) -> float | None:
         """Where a line across the edge at ``frame``, centred ``offset`` mm along its normal, is centred by

@@ -43,6 +43,7 @@ from edgetrace.services.coordinator.actions import (
     LocalisationView,
     Recentre,
     Retake,
+    StartAgain,
     Stop,
     Turn,
 )
@@ -75,7 +76,7 @@ class Rule:
     def after_bootstrap(self, state: TraceState) -> TraceState:
         return state
 
-    def on_start_edge(self, state: TraceState, frame: Frame) -> Recentre | None:
+    def on_start_edge(self, state: TraceState, frame: Frame) -> Recentre | StartAgain | None:
         return None
 
     def on_step(self, state: TraceState) -> Recentre | None:
@@ -355,10 +356,16 @@ class CornerStart(Rule):
     within ``straight_mm`` of a line (a curved edge; the farthest are dropped down to three, as they may
     reach past the edge's other end) it carries on as it was. The edge is pinned to the corner, so a
     crossing's error turns it: at ``start_mm`` it moves the start by start_mm / span of the asides, and
-    the lines are spread over 15 mm (each crossing reads the edge to about ±0.5 mm)."""
+    the lines are spread over 15 mm (each crossing reads the edge to about ±0.5 mm).
+
+    The new start is on a straight edge, so its reference tap covers about as much as one; if it covers
+    more than ``above``, the dome is mostly on the object and the edge found is not the one that leaves
+    the start (a start mid-edge whose far lines reached past a vertex, or a bend): the trace starts again
+    where it first started, as it would have without this rule."""
 
     name: ClassVar[str] = "corner_start"
     below: float = 0.44
+    above: float = 0.8
     early_steps: int = 6
     early_lines: int = 2
     asides_mm: tuple[float, ...] = (10.0, 15.0, 20.0, 25.0)
@@ -368,6 +375,8 @@ class CornerStart(Rule):
 
     def __post_init__(self) -> None:
         _check(0 < self.below < 1, self.name, "below must be in (0, 1)", self.below)
+        _check(math.isfinite(self.above) and self.above > self.below, self.name, "above must exceed below",
+               self.above)
         _check(self.early_steps >= 0, self.name, "early_steps must be >= 0", self.early_steps)
         _check(self.early_lines >= 1, self.name, "early_lines must be >= 1", self.early_lines)
         asides = tuple(float(a) for a in self.asides_mm)
@@ -381,10 +390,17 @@ class CornerStart(Rule):
         _check(math.isfinite(self.start_mm) and self.start_mm > 0, self.name, "start_mm must be positive",
                self.start_mm)
 
-    def on_start_edge(self, state: TraceState, frame: Frame) -> Recentre | None:
-        if state.restarts or state.levels is None:
+    def on_start_edge(self, state: TraceState, frame: Frame) -> Recentre | StartAgain | None:
+        if state.levels is None or state.restarts > 1:
             return None
         coverage = state.levels.coverage(state.levels.reference)
+        if state.restarts:
+            if state.first_start is None or not coverage > self.above:
+                return None
+            reason = (f"the start beside the corner covered {coverage:.2f} of the way from free space to "
+                      f"pressing (a straight edge covers about 0.5): it is on the object, not its edge; "
+                      f"starting again where the trace first started")
+            return StartAgain(reason, state.first_start)
         if not coverage < self.below:
             return None
         return self._recentre(f"the reference tap covered {coverage:.2f} of the way from free space to "

@@ -112,6 +112,8 @@ class TraceState:
     lines_added: int = 0
     model_taps: int = 0
     restarts: int = 0
+    first_start: Pose | None = None
+    """Where the trace first started, once it has started again elsewhere."""
     start_line: Frame | None = None
     """The bootstrap line's frame while a rule may still start again beside it (rules.CornerStart)."""
     line_steps: tuple[int, ...] = ()

@@ -23,6 +23,7 @@ from edgetrace.services.coordinator.actions import (
     LineOutcome,
     Recentre,
     Retake,
+    StartAgain,
     Stop,
     Turn,
 )
@@ -272,6 +273,22 @@ def test_a_start_whose_reference_covered_little_is_recentred_once_beside_it() ->
     assert core.after_start_edge(_state(levels=corner, restarts=1), IMPROVED, line) is None  # once only
     assert core.after_start_edge(_state(levels=straight), IMPROVED, line) is None
     assert core.after_start_edge(_state(levels=corner), PAPER, line) is None  # the paper never restarts
+
+
+def test_a_start_beside_a_corner_that_is_on_the_object_goes_back_to_the_first_start() -> None:
+    line = Frame(np.array([0.0, 0.0]), OUT, 0.2)
+    first = Pose(x_mm=3.0, y_mm=-4.0, theta_rad=0.2)
+    beside = core.restart(TraceState.at(first), IMPROVED, Pose(x_mm=-6.0, y_mm=14.0, theta_rad=0.2))
+    assert beside.restarts == 1 and beside.first_start == first and beside.start.y_mm == 14.0
+    on_object = Levels(free=10.0, pressing=110.0, reference=100.0)  # covers 0.83
+    back = core.after_start_edge(beside.replace(levels=on_object), IMPROVED, line)
+    assert isinstance(back, StartAgain) and back.start == first and "on the object" in back.reason
+    straight = Levels(free=10.0, pressing=110.0, reference=78.0)
+    assert core.after_start_edge(beside.replace(levels=straight), IMPROVED, line) is None
+    again = core.restart(beside, IMPROVED, back.start)
+    assert again.restarts == 2 and again.first_start == first  # the first start is kept, not the last
+    assert core.after_start_edge(again.replace(levels=on_object), IMPROVED, line) is None  # once only
+    assert core.after_start_edge(beside.replace(levels=on_object), PAPER, line) is None
 
 
 def test_a_start_whose_first_steps_needed_lines_is_recentred_beside_it_once() -> None:
