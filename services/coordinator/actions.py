@@ -43,7 +43,8 @@ class Turn:
 
 @dataclass(frozen=True)
 class KeepOut:
-    """Keep the line in the record but not in the model; ``edge_mm`` is its end nearest the edge."""
+    """Keep the line in the record but not in the model; ``edge_mm`` is where its pin energy falls through
+    the reference tap's level, if it does, else its end nearest the edge."""
 
     edge_mm: float
     contact: Contact

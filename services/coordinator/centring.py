@@ -55,14 +55,39 @@ def centre_by_energy(positions_mm: np.ndarray, norms: np.ndarray, free: float, p
         return Centring(None, +1)
     if inner < PRESSING_END:
         return Centring(None, -1)
+    fitted = _fit_step(p, c)
+    return Centring(None if fitted is None else fitted[0])
+
+
+def level_crossing(positions_mm: np.ndarray, norms: np.ndarray, free: float, pressing: float,
+                   level: float) -> float | None:
+    """Where a line's energy coverage (positions increasing outward) falls through ``level``, on the
+    logistic step fitted to it; None unless its inner quarter covers more than ``level`` and its outer
+    quarter less (a line at a grazing angle to a rounded edge can cross it while every tap still touches)."""
+    order = np.argsort(positions_mm)
+    p = np.asarray(positions_mm, dtype=float)[order]
+    c = energy_coverage(np.asarray(norms)[order], free, pressing)
+    inner, outer = end_means(c)
+    if not (0.0 < level < 1.0 and inner > level > outer):
+        return None
+    fitted = _fit_step(p, c)
+    if fitted is None:
+        return None
+    centre, width = fitted
+    at = centre + width * float(np.log(1.0 / level - 1.0))
+    return float(at) if p[0] <= at <= p[-1] else None
+
+
+def _fit_step(p: np.ndarray, c: np.ndarray) -> tuple[float, float] | None:
+    """The logistic step (centre, width) fitted by least squares to coverage ``c`` at positions ``p``."""
     start = float(p[int(np.argmin(np.abs(c - 0.5)))])
     span = float(p[-1] - p[0])
     try:
-        (centre, _), _ = optimize.curve_fit(_step, p, np.clip(c, -0.5, 1.5), p0=[start, 2.0],
-                                            bounds=([p[0], 0.1], [p[-1], span]))
+        (centre, width), _ = optimize.curve_fit(_step, p, np.clip(c, -0.5, 1.5), p0=[start, 2.0],
+                                                bounds=([p[0], 0.1], [p[-1], span]))
     except (RuntimeError, ValueError):
-        return Centring(None)
-    return Centring(float(centre))
+        return None
+    return float(centre), float(width)
 
 
 def _step(x: np.ndarray, centre: float, width: float) -> np.ndarray:

@@ -47,7 +47,7 @@ from edgetrace.services.coordinator.actions import (
     Stop,
     Turn,
 )
-from edgetrace.services.coordinator.centring import end_means
+from edgetrace.services.coordinator.centring import end_means, level_crossing
 from edgetrace.services.coordinator.trace import Calibration, Contact, EdgeSource, Frame, Levels, TraceState
 from edgetrace.shared.errors import ConfigError
 
@@ -138,7 +138,9 @@ class ContactGate(Rule):
     accepted. A tap touches from ``fraction`` of the way from free space to pressing (bootstrap levels), and
     a line crosses the edge only if its inner quarter also presses the object, at least ``inner_coverage``
     of the way in pin energy: a line of noise over free space, or one whose object lies at its outer end,
-    otherwise counts as crossing and its edge is wherever the noise put it."""
+    otherwise counts as crossing and its edge is wherever the noise put it. A line kept out places the edge
+    where its pin energy falls through the reference tap's level, if it does (a line at a grazing angle
+    to a rounded edge touches at every tap, yet crosses it), else at its end nearest the edge."""
 
     name: ClassVar[str] = "contact_gate"
     fraction: float = 0.1
@@ -176,6 +178,12 @@ class ContactGate(Rule):
         contact = self.contact(view)
         if contact is Contact.EDGE:
             return None
+        levels = view.state.levels
+        assert levels is not None, "levels are measured at bootstrap"
+        crossing = level_crossing(view.positions_mm, view.norms, levels.free, levels.pressing,
+                                  levels.coverage(levels.reference))
+        if crossing is not None:
+            return KeepOut(edge_mm=crossing, contact=contact)
         end = float(view.positions_mm[0] if contact is Contact.NONE else view.positions_mm[-1])
         return KeepOut(edge_mm=end, contact=contact)
 

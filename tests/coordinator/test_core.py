@@ -27,7 +27,12 @@ from edgetrace.services.coordinator.actions import (
     Stop,
     Turn,
 )
-from edgetrace.services.coordinator.centring import Centring, centre_by_energy, edge_beside_corner
+from edgetrace.services.coordinator.centring import (
+    Centring,
+    centre_by_energy,
+    edge_beside_corner,
+    level_crossing,
+)
 from edgetrace.services.coordinator.presets import Policy, preset
 from edgetrace.services.coordinator.settings import PolicySettings
 from edgetrace.services.coordinator.trace import Contact, EdgeSource, Frame, Levels, TraceState
@@ -162,6 +167,22 @@ def test_the_contact_gate_keeps_lines_that_do_not_cross_the_edge_out_of_the_mode
     assert isinstance(kept_none, KeepOut) and kept_none.contact is Contact.NONE and kept_none.edge_mm == -10
     assert isinstance(kept_all, KeepOut) and kept_all.contact is Contact.ALL and kept_all.edge_mm == 10
     assert core.line_contact(IMPROVED, _view([90.0, 50.0, 12.0])) is Contact.EDGE
+
+
+def test_a_line_that_touches_at_every_tap_but_crosses_the_reference_level_places_the_edge_there() -> None:
+    # a line at a grazing angle to a rounded edge: every tap touches (coverage > 0.025, norm > 20), yet its
+    # pin energy falls from pressing through the reference tap's level (LEVELS: 0.29) toward free space
+    positions = np.linspace(-10, 10, 21)
+    coverage = 1.0 / (1.0 + np.exp((positions - 2.0) / 3.0))
+    norms = np.sqrt(100.0 + coverage * 12000.0)
+    view = core.line_view(_state((0, 0)), IMPROVED, positions, np.stack([norms, 0 * norms], axis=1))
+    kept = core.judge_line(IMPROVED, view)
+    ref = LEVELS.coverage(LEVELS.reference)
+    assert isinstance(kept, KeepOut) and kept.contact is Contact.ALL
+    assert kept.edge_mm == pytest.approx(2.0 + 3.0 * math.log(1.0 / ref - 1.0), abs=0.05)  # not the end, 10
+    assert level_crossing(positions, norms, 10.0, 110.0, ref) == pytest.approx(kept.edge_mm)
+    assert level_crossing(positions, norms, 10.0, 110.0, 0.03) is None  # its outer end covers more
+    assert level_crossing(positions[::-1], norms, 10.0, 110.0, ref) is None  # the object at the outer end
 
 
 def test_a_line_whose_inner_end_never_pressed_the_object_does_not_cross_the_edge() -> None:
