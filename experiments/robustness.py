@@ -23,7 +23,8 @@ import numpy as np
 from edgetrace.experiments.local import run_local
 from edgetrace.experiments.pool import run_all
 from edgetrace.services.coordinator.presets import PresetName, preset
-from edgetrace.services.coordinator.scoring import Metrics
+from edgetrace.services.coordinator.record import RunRecord
+from edgetrace.services.coordinator.scoring import score
 
 PAPER_NOISE_PX = 1.0
 WORST_SHOWN = 5
@@ -63,6 +64,10 @@ class Result:
     pins: int
     reason: str
     plot: str
+    family: str = ""
+    start: str = ""
+    restarted: bool = False
+    offset_mm: float | None = None
 
     @property
     def ok(self) -> bool:
@@ -98,16 +103,26 @@ def run_one(job: tuple[Draw, str, str]) -> Result:
     out = Path(out_root) / "runs" / f"{draw.label}_{name}"
     perimeter = _perimeter(np.asarray(stimulus.outline_mm, dtype=float))
     if (out / "metrics.json").exists() and (out / "run.png").exists():  # done by an earlier, cut run
-        m = Metrics(**json.loads((out / "metrics.json").read_text()))
+        record = RunRecord.load(out)
+        m = score(record, np.asarray(stimulus.outline_mm, dtype=float))
         wall, plot = m.wall_s, out / "run.png"
     else:
         started = time.perf_counter()
         outcome = run_local(stimulus, preset(name), draw.seed, out, sensor=profile)
-        m, wall, plot = outcome.metrics, round(time.perf_counter() - started, 2), outcome.plot
+        record, m = outcome.record, outcome.metrics
+        wall, plot = round(time.perf_counter() - started, 2), outcome.plot
     return Result(draw=draw, preset=name, completed=m.completed, tracked=bool(m.tracked),
                   mean_error_mm=m.mean_error_mm, max_error_mm=m.max_error_mm, taps_in_model=m.taps_in_model,
                   taps_total=m.taps_total, taps_per_mm=m.taps_total / perimeter, lines_added=m.lines_added,
-                  wall_s=wall, sensor=profile.name, pins=profile.pins, reason=m.reason, plot=str(plot))
+                  wall_s=wall, sensor=profile.name, pins=profile.pins, reason=m.reason, plot=str(plot),
+                  family=str(stimulus.info.get("family", "")), start=str(stimulus.info.get("start", "")),
+                  restarted=started_elsewhere(record), offset_mm=m.offset_mm)
+
+
+def started_elsewhere(record: RunRecord) -> bool:
+    """Whether the trace scored started somewhere other than where the run first started (a rule started
+    it again beside a corner and it stayed there)."""
+    return bool(record.restarts) and tuple(record.start) != tuple(record.restarts[0]["start"])
 
 
 def _perimeter(outline: np.ndarray) -> float:
@@ -160,6 +175,45 @@ def aggregate(results: Iterable[Result]) -> list[Aggregate]:
     return out
 
 
+@dataclass(frozen=True)
+class StartKind:
+    """One preset at one noise level, over the draws of one shape family started one way."""
+
+    preset: str
+    pin_jitter_px: float
+    family: str
+    start: str
+    restarted: bool
+    runs: int
+    ok: int
+    median_mean_error_mm: float | None
+    median_offset_mm: float | None
+    median_abs_offset_mm: float | None
+
+
+def by_start(results: Iterable[Result]) -> list[StartKind]:
+    """Where the error comes from: per kind of start, how many runs stayed on the edge and, over those,
+    the median mean error and the median offset (most of a trace's error is an offset set at its start)."""
+    groups: dict[tuple[str, float, str, str, bool], list[Result]] = {}
+    for r in results:
+        groups.setdefault((r.preset, r.draw.pin_jitter_px, r.family, r.start, r.restarted), []).append(r)
+    out = []
+    for (name, jitter, family, start, restarted), rs in sorted(groups.items(), key=lambda kv: (
+            kv[0][1], kv[0][0], kv[0][2], kv[0][3], kv[0][4])):
+        ok = [r for r in rs if r.ok]
+        errors = [r.mean_error_mm for r in ok if r.mean_error_mm is not None]
+        offsets = [r.offset_mm for r in ok if r.offset_mm is not None]
+        out.append(StartKind(
+            preset=name, pin_jitter_px=jitter, family=family, start=start, restarted=restarted, runs=len(rs),
+            ok=len(ok), median_mean_error_mm=_median(errors), median_offset_mm=_median(offsets),
+            median_abs_offset_mm=_median([abs(o) for o in offsets])))
+    return out
+
+
+def _median(values: Sequence[float]) -> float | None:
+    return float(np.median(values)) if len(values) else None
+
+
 def worst(results: Iterable[Result], count: int = WORST_SHOWN) -> list[Result]:
     """The runs that went worst: failures first, then by their largest error."""
     def badness(r: Result) -> tuple[int, float]:
@@ -169,6 +223,25 @@ def worst(results: Iterable[Result], count: int = WORST_SHOWN) -> list[Result]:
 
 def _mm(v: float | None) -> str:
     return "—" if v is None else f"{v:.2f}"
+
+
+def _signed(v: float | None) -> str:
+    return "—" if v is None else f"{v:+.2f}"
+
+
+def _start_table(results: list[Result]) -> list[str]:
+    lines = ["", "## Where the error comes from", "",
+             "Most traces that stay on the edge keep a nearly constant offset from it, set where they "
+             "started. Per kind of start: the runs, how many were OK, and over the OK runs the median of "
+             "their mean errors and of their offsets (the median signed distance of a run's edge estimates, "
+             "+ outside). *Started again*: a rule restarted the trace beside a corner.", "",
+             "| preset | pin jitter (px) | shape | start | started again | runs | OK | median mean error "
+             "(mm) | median offset (mm) | median \\|offset\\| (mm) |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
+    return lines + [f"| {k.preset} | {k.pin_jitter_px:g} | {k.family} | {k.start} | "
+                    f"{'yes' if k.restarted else 'no'} | {k.runs} | {k.ok} | {_mm(k.median_mean_error_mm)} | "
+                    f"{_signed(k.median_offset_mm)} | {_mm(k.median_abs_offset_mm)} |"
+                    for k in by_start(results)]
 
 
 def report(out_root: Path, results: list[Result], command: str) -> Path:
@@ -186,6 +259,7 @@ def report(out_root: Path, results: list[Result], command: str) -> Path:
     lines += [f"| {a.preset} | {a.pin_jitter_px:g} | {a.runs} | {a.ok} ({a.ok_percent:.0f} %) | "
               f"{a.completed} | {_mm(a.median_mean_error_mm)} | {a.p95_taps_in_model:.0f} / "
               f"{a.max_taps_in_model} | {a.median_taps_per_mm:.2f} | {a.median_wall_s:.1f} |" for a in aggs]
+    lines += _start_table(results)
     lines += ["", "## The worst runs", ""]
     shown = out_root / "worst"
     shown.mkdir(exist_ok=True)

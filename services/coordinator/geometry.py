@@ -107,3 +107,22 @@ def distances_to_outline(points: np.ndarray, outline: np.ndarray) -> np.ndarray:
     t = np.clip((rel * seg[None]).sum(axis=2) / length2[None], 0.0, 1.0)
     nearest = a[None] + t[..., None] * seg[None]
     return np.sqrt(((pts[:, None, :] - nearest) ** 2).sum(axis=2)).min(axis=1)
+
+
+def inside_outline(points: np.ndarray, outline: np.ndarray) -> np.ndarray:
+    """Whether each point lies inside a closed polyline (even-odd rule: a ray along +x crosses it an odd
+    number of times)."""
+    pts = np.asarray(points, dtype=float).reshape(-1, 2)
+    a = np.asarray(outline, dtype=float).reshape(-1, 2)
+    b = np.roll(a, -1, axis=0)
+    y = pts[:, 1:2]
+    spans = (a[None, :, 1] > y) != (b[None, :, 1] > y)
+    rise = np.where(b[:, 1] == a[:, 1], 1.0, b[:, 1] - a[:, 1])
+    x_cross = a[None, :, 0] + (y - a[None, :, 1]) * (b[None, :, 0] - a[None, :, 0]) / rise[None]
+    return np.asarray((spans & (pts[:, 0:1] < x_cross)).sum(axis=1) % 2 == 1)
+
+
+def signed_distances_to_outline(points: np.ndarray, outline: np.ndarray) -> np.ndarray:
+    """Distance from each point to a closed polyline, negative inside it: + is outside the object."""
+    dist = distances_to_outline(points, outline)
+    return np.where(inside_outline(points, outline), -dist, dist)

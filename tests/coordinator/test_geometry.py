@@ -93,6 +93,14 @@ def test_distance_to_a_fine_circle_is_radial() -> None:
     assert geo.distances_to_outline(pts, circle) == pytest.approx([1.0, 1.5, 3.0], abs=1e-3)
 
 
+def test_signed_distances_are_negative_inside_the_outline_even_in_a_concave_notch() -> None:
+    notched = np.array([[0, 0], [10, 0], [10, 10], [6, 10], [5, 4], [4, 10], [0, 10]], dtype=float)
+    pts = np.array([[2.0, 5.0], [5.0, 8.0], [-1.0, 5.0], [5.0, 3.0], [12.0, 10.0]])
+    assert geo.inside_outline(pts, notched).tolist() == [True, False, False, True, False]
+    assert geo.signed_distances_to_outline(pts, notched) == pytest.approx(
+        [-2.0, geo.distances_to_outline(pts[1:2], notched)[0], 1.0, -1.0, 2.0])
+
+
 def test_arc_extrapolation_stays_on_a_circle() -> None:
     r, step = 50.0, 10.0
     dtheta = 2 * math.asin(step / (2 * r))

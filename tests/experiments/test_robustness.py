@@ -13,12 +13,14 @@ from edgetrace.services.coordinator.record import RunRecord
 from edgetrace.sim import shapes
 
 
-def _result(index: int, preset: str, *, ok: bool, error: float | None, model_taps: int) -> rb.Result:
+def _result(index: int, preset: str, *, ok: bool, error: float | None, model_taps: int,
+            **start: object) -> rb.Result:
     draw = rb.Draw(index=index, sensor_seed=index, shape=f"shape:{index}", seed=index, pin_jitter_px=1.0)
     return rb.Result(draw=draw, preset=preset, completed=True, tracked=ok, mean_error_mm=error,
                      max_error_mm=None if error is None else 3 * error, taps_in_model=model_taps,
                      taps_total=4 * model_taps, taps_per_mm=0.5, lines_added=1, wall_s=1.0,
-                     sensor=f"random:{index}", pins=127, reason="back within one step", plot="/none.png")
+                     sensor=f"random:{index}", pins=127, reason="back within one step", plot="/none.png",
+                     **start)
 
 
 def test_draws_are_reproducible_and_do_not_depend_on_how_many_are_asked_for() -> None:
@@ -49,6 +51,23 @@ def test_aggregates_count_ok_runs_and_take_medians_and_tails_per_preset(tmp_path
     assert len(doc["runs"]) == 10 and doc["aggregates"][0]["runs"] == 5
 
 
+def test_the_error_is_broken_down_by_kind_of_start_over_the_runs_that_stayed_on_the_edge(
+        tmp_path: Path) -> None:
+    tip = dict(family="star", start="vertex", restarted=False)
+    results = [_result(0, "improved", ok=True, error=0.9, model_taps=22, offset_mm=0.8, **tip),
+               _result(1, "improved", ok=True, error=1.1, model_taps=22, offset_mm=1.0, **tip),
+               _result(2, "improved", ok=False, error=9.0, model_taps=99, offset_mm=-8.0, **tip),
+               _result(3, "improved", ok=True, error=0.4, model_taps=43, offset_mm=-0.2, family="polygon",
+                       start="vertex", restarted=True)]
+    polygon, star = rb.by_start(results)
+    assert (star.family, star.start, star.runs, star.ok) == ("star", "vertex", 3, 2)
+    assert star.median_mean_error_mm == pytest.approx(1.0) and star.median_offset_mm == pytest.approx(0.9)
+    assert polygon.restarted and polygon.median_offset_mm == pytest.approx(-0.2)
+    assert polygon.median_abs_offset_mm == pytest.approx(0.2)
+    text = rb.report(tmp_path, results, "edgetrace robustness --draws 4").read_text()
+    assert "| improved | 1 | star | vertex | no | 3 | 2 | 1.00 | +0.90 | 0.90 |" in text
+
+
 @pytest.mark.parametrize("index", [3])
 def test_a_random_sensor_on_a_procedural_shape_is_traced_round(index: int, tmp_path: Path) -> None:
     draw = rb.draws(index + 1, rb.PAPER_NOISE_PX)[index]
@@ -64,5 +83,6 @@ def test_a_polygon_started_on_its_sharpest_vertex_starts_again_beside_it_and_is_
     result = rb.run_one((draw, "improved", str(tmp_path)))
     record = RunRecord.load(tmp_path / "runs" / f"{draw.label}_improved")
     assert len(record.restarts) == 1 and "corner" in record.restarts[0]["reason"]
+    assert result.restarted and result.offset_mm is not None and abs(result.offset_mm) < 1.0
     assert result.ok, result.reason
     assert result.mean_error_mm is not None and result.mean_error_mm < 1.0  # 1.94 mm with 3 lines to 17 mm
