@@ -193,19 +193,29 @@ def start_beside_corner(recentre: Recentre, direction: np.ndarray,
     """The new start: on the straight edge through the corner, ``start_mm`` from it (None if the crossings
     are not on a line). Far lines may reach past the edge's other end, so the farthest is dropped, down to
     three, until the rest are straight: the longer the lines' span, the less each one's error
-    turns the edge (a line's error moves the start by start_mm / span times as much)."""
+    turns the edge (a line's error moves the start by start_mm / span times as much). Failing that, one
+    line may have misread the edge (a soft object pressed unevenly): the one farthest from the line
+    through all of them is dropped, if three remain and they are straight."""
     asides, crossings = np.asarray(recentre.asides_mm[:len(crossings_mm)]), np.asarray(crossings_mm)
     n = len(crossings)
     found = edge_beside_corner(asides, crossings, recentre.straight_mm)
     while found is None and n > 3:
         n -= 1
         found = edge_beside_corner(asides[:n], crossings[:n], recentre.straight_mm)
+    if found is None and len(crossings) > 3:
+        keep = np.arange(len(crossings)) != int(np.argmax(np.abs(_residuals(asides, crossings))))
+        found = edge_beside_corner(asides[keep], crossings[keep], recentre.straight_mm)
     if found is None:
         return None
     slope, _ = found
     f = recentre.frame
     along = geo.unit(direction + slope * geo.right_normal(direction))
     return _pose(f.point + recentre.start_mm * along, f.theta)
+
+
+def _residuals(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    slope, bias = np.polyfit(x, y, 1)
+    return np.asarray(y - (bias + slope * x))
 
 
 def restart(state: TraceState, policy: Policy, start: Pose) -> TraceState:

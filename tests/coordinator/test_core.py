@@ -360,9 +360,12 @@ def test_the_edge_beside_a_corner_is_found_whatever_the_sensors_bias() -> None:
     beyond = core.start_beside_corner(recentre, rough, past_the_end)
     assert beyond is not None and np.allclose([beyond.x_mm, beyond.y_mm], [start.x_mm, start.y_mm])
     assert core.start_beside_corner(recentre, rough, crossings[:3]) is not None  # the fourth never crossed
-    curved = [crossings[0], crossings[1] - 3.0, crossings[2], crossings[3]]  # one 3 mm off the line
-    assert core.start_beside_corner(recentre, rough, curved) is None
-    assert core.start_beside_corner(recentre, rough, curved[:3]) is None
+    misread = [crossings[0], crossings[1] - 3.0, crossings[2], crossings[3]]  # one 3 mm off the line
+    dropped = core.start_beside_corner(recentre, rough, misread)  # is dropped: the other three are straight
+    assert dropped is not None and np.allclose([dropped.x_mm, dropped.y_mm], [start.x_mm, start.y_mm])
+    assert core.start_beside_corner(recentre, rough, misread[:3]) is None  # no fourth to spare
+    bent = [crossings[0], crossings[1] - 3.0, crossings[2] + 3.0, crossings[3]]  # two off: not a line
+    assert core.start_beside_corner(recentre, rough, bent) is None
     assert edge_beside_corner(np.array([5.0, 9.0]), np.array([1.0, 1.0]), 1.0) == pytest.approx((0.0, 1.0))
 
 
