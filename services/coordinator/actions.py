@@ -91,7 +91,7 @@ class Recentre:
     edge that leaves it from lines beside it (``asides_mm`` from the corner; see rules.CornerStart) and
     start the trace again on it, ``start_mm`` from the corner, with a fresh model (a line that does not
     cross the edge is moved half its width toward it, up to ``retakes`` times; the crossings must lie
-    within ``straight_mm`` of a line, the farthest dropped down to three)."""
+    within ``straight_mm`` of a line, the farthest dropped down to three, or else one misread)."""
 
     reason: str
     frame: Frame

@@ -362,7 +362,8 @@ class CornerStart(Rule):
     in the distance (with one sensor-dependent bias, which cancels), giving the edge itself. The trace
     starts again, with a fresh model, on that edge ``start_mm`` from the corner; if the crossings are not
     within ``straight_mm`` of a line (a curved edge; the farthest are dropped down to three, as they may
-    reach past the edge's other end) it carries on as it was. The edge is pinned to the corner, so a
+    reach past the edge's other end, or else the one farthest from the line, as it may have misread the
+    edge) it carries on as it was. The edge is pinned to the corner, so a
     crossing's error turns it: at ``start_mm`` it moves the start by start_mm / span of the asides, and
     the lines are spread over 15 mm (each crossing reads the edge to about ±0.5 mm).
 
