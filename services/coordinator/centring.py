@@ -102,9 +102,15 @@ def edge_beside_corner(asides_mm: np.ndarray, crossings_mm: np.ndarray,
     whatever the sensor's bias, the edge runs along (1, slope). Returns (slope, bias), or None if a
     crossing lies more than ``straight_mm`` across from the fitted edge (the edge is not straight there;
     measured across the edge, since a line meeting it at a grazing angle places it loosely along itself)."""
+    slope, bias, across = crossing_line(asides_mm, crossings_mm)
+    if len(across) > 2 and float(np.max(across)) > straight_mm:
+        return None
+    return slope, bias
+
+
+def crossing_line(asides_mm: np.ndarray, crossings_mm: np.ndarray) -> tuple[float, float, np.ndarray]:
+    """The least-squares line c = bias + slope · aside through the crossings, and how far each crossing
+    lies across the edge from it (slope, bias, distances)."""
     d, c = np.asarray(asides_mm, dtype=float), np.asarray(crossings_mm, dtype=float)
     slope, bias = np.polyfit(d, c, 1)
-    across = np.abs(c - (bias + slope * d)) / np.hypot(1.0, slope)
-    if len(d) > 2 and float(np.max(across)) > straight_mm:
-        return None
-    return float(slope), float(bias)
+    return float(slope), float(bias), np.abs(c - (bias + slope * d)) / np.hypot(1.0, slope)

@@ -35,7 +35,13 @@ from edgetrace.services.coordinator.actions import (
     Stop,
     Turn,
 )
-from edgetrace.services.coordinator.centring import Centring, centre_by_energy, edge_beside_corner, end_means
+from edgetrace.services.coordinator.centring import (
+    Centring,
+    centre_by_energy,
+    crossing_line,
+    edge_beside_corner,
+    end_means,
+)
 from edgetrace.services.coordinator.presets import Policy
 from edgetrace.services.coordinator.rules import TurnRecovery
 from edgetrace.services.coordinator.trace import Calibration, Contact, EdgeSource, Frame, Levels, TraceState
@@ -203,7 +209,7 @@ def start_beside_corner(recentre: Recentre, direction: np.ndarray,
         n -= 1
         found = edge_beside_corner(asides[:n], crossings[:n], recentre.straight_mm)
     if found is None and len(crossings) > 3:
-        keep = np.arange(len(crossings)) != int(np.argmax(np.abs(_residuals(asides, crossings))))
+        keep = np.arange(len(crossings)) != int(np.argmax(crossing_line(asides, crossings)[2]))
         found = edge_beside_corner(asides[keep], crossings[keep], recentre.straight_mm)
     if found is None:
         return None
@@ -211,11 +217,6 @@ def start_beside_corner(recentre: Recentre, direction: np.ndarray,
     f = recentre.frame
     along = geo.unit(direction + slope * geo.right_normal(direction))
     return _pose(f.point + recentre.start_mm * along, f.theta)
-
-
-def _residuals(x: np.ndarray, y: np.ndarray) -> np.ndarray:
-    slope, bias = np.polyfit(x, y, 1)
-    return np.asarray(y - (bias + slope * x))
 
 
 def restart(state: TraceState, policy: Policy, start: Pose) -> TraceState:
