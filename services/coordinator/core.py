@@ -280,11 +280,18 @@ def tolerance(policy: Policy, r_sd_mm: float) -> float:
     return value
 
 
+def tap_edge(policy: Policy, frame: Frame, reached: Pose, r_mm: float) -> np.ndarray:
+    """Where one localisation tap puts the edge: where it was, less its predicted r along the normal (or
+    where it was, if the settings do not refine the edge)."""
+    return _xy(reached) - r_mm * frame.normal if policy.settings.refine_edge else _xy(reached)
+
+
 def after_prediction(state: TraceState, policy: Policy, frame: Frame, reached: Pose, r_mm: float,
-                     r_sd_mm: float, tap_norm: float, corrections: int,
-                     final: bool) -> Correct | AcceptEdge | CollectLine | Turn:
+                     r_sd_mm: float, tap_norm: float, corrections: int, final: bool,
+                     earlier: Sequence[np.ndarray] = ()) -> Correct | AcceptEdge | CollectLine | Turn:
     """Localisation: move by the predicted r and tap again (always once, then while it is out of
-    tolerance, up to the settings' corrections); then accept the edge or ask for a line."""
+    tolerance, up to the settings' corrections); then accept the edge (the last tap's, or a rule's pool of
+    it with the ``earlier`` taps' edges at this frame) or ask for a line."""
     s = policy.settings
     located = abs(r_mm) <= tolerance(policy, r_sd_mm)
     if corrections == 0 or (not located and corrections < s.corrections):
@@ -297,8 +304,9 @@ def after_prediction(state: TraceState, policy: Policy, frame: Frame, reached: P
             return verdict
     if not located:
         return CollectLine()
-    edge = _xy(reached) - r_mm * frame.normal if s.refine_edge else _xy(reached)
-    return AcceptEdge(edge, EdgeSource.PREDICTION)
+    estimates = [*earlier, tap_edge(policy, frame, reached, r_mm)]
+    pooled = (e for rule in policy.rules if (e := rule.edge(estimates)) is not None)
+    return AcceptEdge(next(pooled, estimates[-1]), EdgeSource.PREDICTION)
 
 
 def line_allowed(state: TraceState, policy: Policy, step: int) -> Stop | None:

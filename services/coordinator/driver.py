@@ -248,11 +248,13 @@ class ContourFollower:
         tap = self._tap(frame.pose(), Phase.LOCALISE, step)
         pred = self._predict(tap)
         corrections = 0
+        earlier: list[np.ndarray] = []
         while True:
             norm = float(np.linalg.norm(tap.taxels))
             action = core.after_prediction(self.state, self.policy, frame, tap.reached, pred.r_mm,
-                                           pred.r_sd_mm, norm, corrections, final)
+                                           pred.r_sd_mm, norm, corrections, final, earlier)
             if isinstance(action, Correct):
+                earlier.append(core.tap_edge(self.policy, frame, tap.reached, pred.r_mm))
                 tap = self._tap(action.pose, Phase.LOCALISE, step)
                 pred = self._predict(tap)
                 corrections += 1

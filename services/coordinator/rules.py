@@ -69,6 +69,9 @@ class Rule:
     def tolerance(self, r_sd_mm: float, tolerance_mm: float) -> float:
         return tolerance_mm
 
+    def edge(self, estimates: list[np.ndarray]) -> np.ndarray | None:
+        return None
+
     def on_bootstrap_line(self, levels: Levels, sigma_n_px: float | None,
                           attempt: int) -> CrossLine | Stop | None:
         return None
@@ -310,6 +313,25 @@ class AdaptiveTolerance(Rule):
 
 
 @dataclass(frozen=True)
+class PoolTaps(Rule):
+    """A localised step's edge is the mean of the edge estimates (where the tap was, less its predicted r)
+    of its last ``taps`` taps, not the last one's alone: every tap of the step is as near the edge as the
+    correction left it, and one tap's prediction scatters by about half a millimetre on a sensor whose
+    taps vary (depth, shake, hysteresis), so pooling them halves the scatter's variance without a tap
+    more."""
+
+    name: ClassVar[str] = "pool_taps"
+    taps: int = 2
+
+    def __post_init__(self) -> None:
+        _check(isinstance(self.taps, int) and 2 <= self.taps <= 10, self.name, "taps must be in [2, 10]",
+               self.taps)
+
+    def edge(self, estimates: list[np.ndarray]) -> np.ndarray:
+        return np.mean(np.asarray(estimates[-self.taps:], dtype=float), axis=0)
+
+
+@dataclass(frozen=True)
 class FeelCheck(Rule):
     """The bootstrap line must feel the object: its pressing end must move the pins more than its free
     end by ``cross_below`` × the measured σn, else (the triangle's gradient may have pointed along the
@@ -432,7 +454,7 @@ class CornerStart(Rule):
 
 RULES: dict[str, type[Rule]] = {cls.name: cls for cls in (
     MeasureNoise, ContactGate, TurnRecovery, RetakeUnbracketed, SkipExplained, ArcExploration, RealignStart,
-    AdaptiveTolerance, FeelCheck, CornerStart)}
+    AdaptiveTolerance, PoolTaps, FeelCheck, CornerStart)}
 
 
 def rule_from_dict(values: dict[str, Any]) -> Rule:

@@ -36,6 +36,7 @@ from edgetrace.services.coordinator.centring import (
 from edgetrace.services.coordinator.presets import Policy, preset
 from edgetrace.services.coordinator.settings import PolicySettings
 from edgetrace.services.coordinator.trace import Contact, EdgeSource, Frame, Levels, TraceState
+from edgetrace.shared.errors import ConfigError
 from edgetrace.shared.rig_messages import Pose
 
 PAPER = preset("paper")
@@ -56,10 +57,11 @@ def _frame(x: float = 0.0, y: float = 5.0) -> Frame:
 
 
 def _predicted(policy: Policy, r_mm: float, *, sd: float = 0.1, norm: float = 60.0, corrections: int = 1,
-               final: bool = False, state: TraceState | None = None) -> object:
+               final: bool = False, state: TraceState | None = None,
+               earlier: tuple[np.ndarray, ...] = ()) -> object:
     reached = Pose(x_mm=1.0, y_mm=5.0, theta_rad=0.0)
     return core.after_prediction(state or _state((0, 0)), policy, _frame(), reached, r_mm, sd, norm,
-                                 corrections, final)
+                                 corrections, final, earlier)
 
 
 def _outcome(edge_mm: float, *, bracketed: bool, contact: Contact = Contact.EDGE,
@@ -122,6 +124,18 @@ def test_a_second_prediction_within_tolerance_gives_the_refined_edge() -> None:
     action = _predicted(PAPER, 1.5)
     assert isinstance(action, AcceptEdge) and action.source is EdgeSource.PREDICTION
     np.testing.assert_allclose(action.point, [1.0 - 1.5, 5.0])
+
+
+def test_pooled_taps_give_the_mean_of_the_last_taps_edges_the_paper_the_last_alone() -> None:
+    earlier = (np.array([9.0, 9.0]), np.array([0.1, 5.2]))  # the first is beyond the pool of two
+    pooled = _predicted(Policy(PolicySettings(), (r.PoolTaps(taps=2),)), 1.5, earlier=earlier)
+    assert isinstance(pooled, AcceptEdge)
+    np.testing.assert_allclose(pooled.point, [(0.1 - 0.5) / 2, 5.1])
+    last = _predicted(PAPER, 1.5, earlier=earlier)
+    assert isinstance(last, AcceptEdge)
+    np.testing.assert_allclose(last.point, [1.0 - 1.5, 5.0])
+    with pytest.raises(ConfigError, match="pool_taps: taps"):
+        Policy.from_dict({"rules": [{"rule": "pool_taps", "taps": 1}]})
 
 
 def test_a_second_prediction_out_of_tolerance_asks_for_a_line_in_the_paper() -> None:
@@ -412,12 +426,10 @@ def test_the_paper_preset_is_the_default_settings_with_no_rules() -> None:
     assert PAPER.rules == () and PAPER.settings == PolicySettings()
     assert [rule.name for rule in IMPROVED.rules] == [
         "measure_noise", "feel_check", "corner_start", "contact_gate", "turn_recovery", "retake_unbracketed",
-        "skip_explained", "arc_exploration", "realign_start", "adaptive_tolerance"]
+        "skip_explained", "arc_exploration", "realign_start", "adaptive_tolerance", "pool_taps"]
 
 
 def test_a_policy_survives_its_record_and_names_what_is_wrong() -> None:
-    from edgetrace.shared.errors import ConfigError
-
     changed = IMPROVED.replace(step_mm=10.0)
     assert Policy.from_dict(changed.as_dict()) == changed
     assert Policy.from_dict({"preset": "improved", "taps_per_line": 11}).rules == IMPROVED.rules
