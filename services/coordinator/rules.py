@@ -69,7 +69,7 @@ class Rule:
     def tolerance(self, r_sd_mm: float, tolerance_mm: float) -> float:
         return tolerance_mm
 
-    def edge(self, estimates: list[np.ndarray]) -> np.ndarray | None:
+    def edge(self, estimates: list[np.ndarray], tolerance_mm: float) -> np.ndarray | None:
         return None
 
     def on_bootstrap_line(self, levels: Levels, sigma_n_px: float | None,
@@ -315,10 +315,11 @@ class AdaptiveTolerance(Rule):
 @dataclass(frozen=True)
 class PoolTaps(Rule):
     """A localised step's edge is the mean of the edge estimates (where the tap was, less its predicted r)
-    of its last ``taps`` taps, not the last one's alone: every tap of the step is as near the edge as the
-    correction left it, and one tap's prediction scatters by about half a millimetre on a sensor whose
-    taps vary (depth, shake, hysteresis), so pooling them halves the scatter's variance without a tap
-    more."""
+    of its last ``taps`` taps, not the last one's alone, counting an earlier tap only if its estimate lies
+    within the localisation tolerance of the last one's: one tap's prediction scatters by about half a
+    millimetre on a sensor whose taps vary (depth, shake, hysteresis), so pooling halves the scatter's
+    variance without a tap more, while a tap taken far from the edge, whose prediction is poorer (a long
+    step over a petal), is left out."""
 
     name: ClassVar[str] = "pool_taps"
     taps: int = 2
@@ -327,8 +328,10 @@ class PoolTaps(Rule):
         _check(isinstance(self.taps, int) and 2 <= self.taps <= 10, self.name, "taps must be in [2, 10]",
                self.taps)
 
-    def edge(self, estimates: list[np.ndarray]) -> np.ndarray:
-        return np.mean(np.asarray(estimates[-self.taps:], dtype=float), axis=0)
+    def edge(self, estimates: list[np.ndarray], tolerance_mm: float) -> np.ndarray:
+        last = estimates[-1]
+        near = [e for e in estimates[-self.taps:-1] if float(np.hypot(*(e - last))) <= tolerance_mm]
+        return np.mean(np.asarray([*near, last], dtype=float), axis=0)
 
 
 @dataclass(frozen=True)

@@ -128,9 +128,13 @@ def test_a_second_prediction_within_tolerance_gives_the_refined_edge() -> None:
 
 def test_pooled_taps_give_the_mean_of_the_last_taps_edges_the_paper_the_last_alone() -> None:
     earlier = (np.array([9.0, 9.0]), np.array([0.1, 5.2]))  # the first is beyond the pool of two
-    pooled = _predicted(Policy(PolicySettings(), (r.PoolTaps(taps=2),)), 1.5, earlier=earlier)
+    pooling = Policy(PolicySettings(tolerance_mm=2.0), (r.PoolTaps(taps=2),))
+    pooled = _predicted(pooling, 1.5, earlier=earlier)
     assert isinstance(pooled, AcceptEdge)
     np.testing.assert_allclose(pooled.point, [(0.1 - 0.5) / 2, 5.1])
+    far = _predicted(pooling, 1.5, earlier=(np.array([2.0, 5.0]),))  # 2.5 mm from the last tap's edge
+    assert isinstance(far, AcceptEdge)
+    np.testing.assert_allclose(far.point, [1.0 - 1.5, 5.0])
     last = _predicted(PAPER, 1.5, earlier=earlier)
     assert isinstance(last, AcceptEdge)
     np.testing.assert_allclose(last.point, [1.0 - 1.5, 5.0])
