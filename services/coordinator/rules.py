@@ -317,9 +317,10 @@ class PoolTaps(Rule):
     """A localised step's edge is the mean of the edge estimates (where the tap was, less its predicted r)
     of its last ``taps`` taps, not the last one's alone, counting an earlier tap only if its estimate lies
     within the localisation tolerance of the last one's: one tap's prediction scatters by about half a
-    millimetre on a sensor whose taps vary (depth, shake, hysteresis), so pooling halves the scatter's
-    variance without a tap more, while a tap taken far from the edge, whose prediction is poorer (a long
-    step over a petal), is left out."""
+    millimetre on a sensor whose taps vary (depth, shake, hysteresis), so pooling lowers the scatter
+    without a tap more, while a tap taken far from the edge, whose prediction is poorer (a long step over
+    a petal), is left out. Not in the default preset (README: it moved the benchmark's OK counts both
+    ways)."""
 
     name: ClassVar[str] = "pool_taps"
     taps: int = 2

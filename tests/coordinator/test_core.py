@@ -430,7 +430,7 @@ def test_the_paper_preset_is_the_default_settings_with_no_rules() -> None:
     assert PAPER.rules == () and PAPER.settings == PolicySettings()
     assert [rule.name for rule in IMPROVED.rules] == [
         "measure_noise", "feel_check", "corner_start", "contact_gate", "turn_recovery", "retake_unbracketed",
-        "skip_explained", "arc_exploration", "realign_start", "adaptive_tolerance", "pool_taps"]
+        "skip_explained", "arc_exploration", "realign_start", "adaptive_tolerance"]
 
 
 def test_a_policy_survives_its_record_and_names_what_is_wrong() -> None:

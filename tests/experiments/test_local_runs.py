@@ -114,3 +114,25 @@ def test_a_tap_whose_pins_were_lost_is_taken_again_and_the_run_goes_on() -> None
         record = ContourFollower(rig, online.OnlineModel(), policy).run()
     assert not record.completed and "TooFewPins" in record.reason and "call 5" in record.reason
     assert len(record.taps) == 2 and rig.calls == 5
+
+
+def test_pooling_a_steps_taps_changes_its_edges_and_still_traces_the_circle(tmp_path) -> None:
+    from edgetrace.services.coordinator import rules
+    from edgetrace.services.coordinator.presets import Policy
+
+    stim = stimuli.load("circle")
+    plain = preset("improved", step_mm=15.0, taps_per_line=11)
+    pooled = Policy(plain.settings, (*plain.rules, rules.PoolTaps(taps=2)), plain.preset)
+    records = []
+    for policy in (plain, pooled):
+        with sim_rig.SimRig(stim, seed=3) as sim:
+            records.append(ContourFollower(LocalRig(sim), online.OnlineModel(), policy).run())
+    outline = np.asarray(stim.outline_mm, dtype=float)
+    for record, where in zip(records, ("plain", "pooled"), strict=True):
+        metrics = write_outputs(record, outline, tmp_path / where).metrics
+        assert record.completed, record.reason
+        assert metrics.mean_error_mm is not None and metrics.mean_error_mm < 1.0
+    first, second = (r.edge_points() for r in records)
+    n = min(len(first), len(second))
+    assert not np.allclose(first[:n], second[:n])  # the driver hands the rule the step's earlier taps
+    assert Policy.from_dict(pooled.as_dict()).rules[-1] == rules.PoolTaps(taps=2)
