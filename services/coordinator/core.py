@@ -293,7 +293,8 @@ def after_prediction(state: TraceState, policy: Policy, frame: Frame, reached: P
     tolerance, up to the settings' corrections); then accept the edge (the last tap's, or a rule's pool of
     it with the ``earlier`` taps' edges at this frame) or ask for a line."""
     s = policy.settings
-    located = abs(r_mm) <= tolerance(policy, r_sd_mm)
+    within = tolerance(policy, r_sd_mm)
+    located = abs(r_mm) <= within
     if corrections == 0 or (not located and corrections < s.corrections):
         move = float(np.clip(r_mm, -s.max_move_mm, s.max_move_mm))
         return Correct(_pose(_xy(reached) - move * frame.normal, frame.theta))
@@ -305,7 +306,6 @@ def after_prediction(state: TraceState, policy: Policy, frame: Frame, reached: P
     if not located:
         return CollectLine()
     estimates = [*earlier, tap_edge(policy, frame, reached, r_mm)]
-    within = tolerance(policy, r_sd_mm)
     pooled = (e for rule in policy.rules if (e := rule.edge(estimates, within)) is not None)
     return AcceptEdge(next(pooled, estimates[-1]), EdgeSource.PREDICTION)
 
