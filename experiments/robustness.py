@@ -14,7 +14,7 @@ import math
 import shutil
 import time
 from collections.abc import Callable, Iterable, Sequence
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -22,8 +22,9 @@ import numpy as np
 
 from edgetrace.experiments.local import run_local
 from edgetrace.experiments.pool import run_all
+from edgetrace.services.coordinator.geometry import signed_distances_to_outline
 from edgetrace.services.coordinator.presets import PresetName, preset
-from edgetrace.services.coordinator.record import RunRecord
+from edgetrace.services.coordinator.record import CollectedLine, RunRecord
 from edgetrace.services.coordinator.scoring import score
 
 PAPER_NOISE_PX = 1.0
@@ -68,6 +69,9 @@ class Result:
     start: str = ""
     restarted: bool = False
     offset_mm: float | None = None
+    line_errors: list[tuple[str, float]] = field(default_factory=list)
+    """Each line of the scored trace that gave an edge: its kind (``line_kind``) and its edge's signed
+    distance from the true outline (mm, + outside)."""
 
     @property
     def ok(self) -> bool:
@@ -101,10 +105,11 @@ def run_one(job: tuple[Draw, str, str]) -> Result:
     profile = sensor_of(draw)
     stimulus = shapes.load(draw.shape)
     out = Path(out_root) / "runs" / f"{draw.label}_{name}"
-    perimeter = _perimeter(np.asarray(stimulus.outline_mm, dtype=float))
+    outline = np.asarray(stimulus.outline_mm, dtype=float)
+    perimeter = _perimeter(outline)
     if (out / "metrics.json").exists() and (out / "run.png").exists():  # done by an earlier, cut run
         record = RunRecord.load(out)
-        m = score(record, np.asarray(stimulus.outline_mm, dtype=float))
+        m = score(record, outline)
         wall, plot = m.wall_s, out / "run.png"
     else:
         started = time.perf_counter()
@@ -116,7 +121,34 @@ def run_one(job: tuple[Draw, str, str]) -> Result:
                   taps_total=m.taps_total, taps_per_mm=m.taps_total / perimeter, lines_added=m.lines_added,
                   wall_s=wall, sensor=profile.name, pins=profile.pins, reason=m.reason, plot=str(plot),
                   family=str(stimulus.info.get("family", "")), start=str(stimulus.info.get("start", "")),
-                  restarted=started_elsewhere(record), offset_mm=m.offset_mm)
+                  restarted=started_elsewhere(record), offset_mm=m.offset_mm,
+                  line_errors=line_errors(record, outline))
+
+
+LINE_KINDS = ("bootstrap", "added", "explained")
+
+
+def line_kind(line: CollectedLine) -> str | None:
+    """What a line of the trace was, for the report: the bootstrap line; one added to the model; one the
+    model already explained (bracketed, not added: its labelled edge was used); None for one that did not
+    cross the edge (its "edge" is an end or a level crossing) or a line beside a corner (those of a
+    restart that happened are kept with the trace before it)."""
+    if line.phase == "bootstrap_line":
+        return "bootstrap"
+    if line.phase != "line" or not line.bracketed:
+        return None
+    return "added" if line.added else "explained"
+
+
+def line_errors(record: RunRecord, outline: np.ndarray) -> list[tuple[str, float]]:
+    """Each crossing line's edge (centre + edge along its direction) against the true outline."""
+    kinds = [(line, kind) for line in record.lines if (kind := line_kind(line)) is not None]
+    if not kinds:
+        return []
+    points = np.array([np.asarray(line.centre) + line.edge_mm * np.asarray(line.direction)
+                       for line, _ in kinds])
+    signed = signed_distances_to_outline(points, outline)
+    return [(kind, float(e)) for (_, kind), e in zip(kinds, signed, strict=True)]
 
 
 def started_elsewhere(record: RunRecord) -> bool:
@@ -210,6 +242,33 @@ def by_start(results: Iterable[Result]) -> list[StartKind]:
     return out
 
 
+@dataclass(frozen=True)
+class LineAccuracy:
+    """One preset at one noise level, over every line of one kind in its scored traces."""
+
+    preset: str
+    pin_jitter_px: float
+    kind: str
+    lines: int
+    median_abs_error_mm: float
+    p90_abs_error_mm: float
+    over_2mm: int
+
+
+def line_accuracy(results: Iterable[Result]) -> list[LineAccuracy]:
+    """How far each kind of line put the edge from the true outline (a line's edge is what the model
+    learns r = 0 from, or, when the model fails, the trace's estimate)."""
+    groups: dict[tuple[str, float, str], list[float]] = {}
+    for r in results:
+        for kind, error in r.line_errors:
+            groups.setdefault((r.preset, r.draw.pin_jitter_px, kind), []).append(abs(error))
+    order = {k: i for i, k in enumerate(LINE_KINDS)}
+    return [LineAccuracy(name, jitter, kind, len(e), float(np.median(e)), float(np.percentile(e, 90)),
+                         int(np.sum(np.asarray(e) > 2.0)))
+            for (name, jitter, kind), e in sorted(groups.items(), key=lambda kv: (
+                kv[0][1], kv[0][0], order.get(kv[0][2], len(order))))]
+
+
 def _median(values: Sequence[float]) -> float | None:
     return float(np.median(values)) if len(values) else None
 
@@ -244,6 +303,19 @@ def _start_table(results: list[Result]) -> list[str]:
                     for k in by_start(results)]
 
 
+def _line_table(results: list[Result]) -> list[str]:
+    lines = ["", "## How good the lines are", "",
+             "Every line of the scored traces that crossed the edge, by kind: where its dissimilarity to "
+             "the reference tap put the edge, against the true outline. *Added*: a line the trace took "
+             "where the model could not localise, given to the model, which learns r = 0 there; "
+             "*explained*: the model already predicted it, so its edge was used and it was not added.", "",
+             r"| preset | pin jitter (px) | line | lines | median \|error\| (mm) | 90th percentile (mm) | "
+             "over 2 mm |", "|---|---|---|---|---|---|---|"]
+    return lines + [f"| {a.preset} | {a.pin_jitter_px:g} | {a.kind} | {a.lines} | "
+                    f"{a.median_abs_error_mm:.2f} | {a.p90_abs_error_mm:.2f} | {a.over_2mm} |"
+                    for a in line_accuracy(results)]
+
+
 def report(out_root: Path, results: list[Result], command: str) -> Path:
     """REPORT.md (aggregates, the worst runs as pictures, every run) and results.json under ``out_root``."""
     out_root.mkdir(parents=True, exist_ok=True)
@@ -260,6 +332,7 @@ def report(out_root: Path, results: list[Result], command: str) -> Path:
               f"{a.completed} | {_mm(a.median_mean_error_mm)} | {a.p95_taps_in_model:.0f} / "
               f"{a.max_taps_in_model} | {a.median_taps_per_mm:.2f} | {a.median_wall_s:.1f} |" for a in aggs]
     lines += _start_table(results)
+    lines += _line_table(results)
     lines += ["", "## The worst runs", ""]
     shown = out_root / "worst"
     shown.mkdir(exist_ok=True)

@@ -6,10 +6,11 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from edgetrace.experiments import robustness as rb
-from edgetrace.services.coordinator.record import RunRecord
+from edgetrace.services.coordinator.record import CollectedLine, RunRecord
 from edgetrace.sim import shapes
 
 
@@ -66,6 +67,29 @@ def test_the_error_is_broken_down_by_kind_of_start_over_the_runs_that_stayed_on_
     assert polygon.median_abs_offset_mm == pytest.approx(0.2)
     text = rb.report(tmp_path, results, "edgetrace robustness --draws 4").read_text()
     assert "| improved | 1 | star | vertex | no | 3 | 2 | 1.00 | +0.90 | 0.90 |" in text
+
+
+def _line(phase: str, edge_mm: float, *, bracketed: bool = True, added: bool = False) -> CollectedLine:
+    """A line along +x through (10, 0): its edge is at x = 10 + edge_mm."""
+    return CollectedLine(step=1, phase=phase, taps=[0], centre=(10.0, 0.0), direction=(1.0, 0.0),
+                         positions_mm=[-1.0, 1.0], edge_mm=edge_mm, phi=0.0, bracketed=bracketed, added=added,
+                         revision=-1)
+
+
+def test_each_line_that_crossed_the_edge_is_scored_against_the_outline_by_kind(tmp_path: Path) -> None:
+    square = np.array([[-10.0, -10.0], [10.0, -10.0], [10.0, 10.0], [-10.0, 10.0]])  # edge at x = 10
+    record = RunRecord(settings={}, lines=[
+        _line("bootstrap_line", 0.2, added=True), _line("line", -1.5, added=True), _line("line", 3.0),
+        _line("line", 9.0, bracketed=False), _line("recentre", 0.5)])
+    errors = rb.line_errors(record, square)
+    assert [k for k, _ in errors] == ["bootstrap", "added", "explained"]  # not the uncrossed, the corner's
+    assert np.allclose([e for _, e in errors], [0.2, -1.5, 3.0])
+    results = [_result(i, "improved", ok=True, error=0.5, model_taps=22, line_errors=errors)
+               for i in range(2)]
+    explained = next(a for a in rb.line_accuracy(results) if a.kind == "explained")
+    assert (explained.lines, explained.median_abs_error_mm, explained.over_2mm) == (2, 3.0, 2)
+    text = rb.report(tmp_path, results, "edgetrace robustness --draws 2").read_text()
+    assert "| improved | 1 | added | 2 | 1.50 | 1.50 | 0 |" in text
 
 
 @pytest.mark.parametrize("index", [3])
