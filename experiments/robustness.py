@@ -288,32 +288,37 @@ def _signed(v: float | None) -> str:
     return "—" if v is None else f"{v:+.2f}"
 
 
+def _section(title: str, intro: str, columns: Sequence[str], rows: Iterable[str]) -> list[str]:
+    """A report section: its heading, a paragraph, and a table of ``rows`` (already formatted)."""
+    return ["", f"## {title}", "", intro, "", "| " + " | ".join(columns) + " |",
+            "|" + "---|" * len(columns), *rows]
+
+
 def _start_table(results: list[Result]) -> list[str]:
-    lines = ["", "## Where the error comes from", "",
-             "Most traces that stay on the edge keep a nearly constant offset from it, set where they "
-             "started. Per kind of start: the runs, how many were OK, and over the OK runs the median of "
-             "their mean errors and of their offsets (the median signed distance of a run's edge estimates, "
-             "+ outside). *Started again*: a rule restarted the trace beside a corner.", "",
-             "| preset | pin jitter (px) | shape | start | started again | runs | OK | median mean error "
-             "(mm) | median offset (mm) | median \\|offset\\| (mm) |",
-             "|---|---|---|---|---|---|---|---|---|---|"]
-    return lines + [f"| {k.preset} | {k.pin_jitter_px:g} | {k.family} | {k.start} | "
-                    f"{'yes' if k.restarted else 'no'} | {k.runs} | {k.ok} | {_mm(k.median_mean_error_mm)} | "
-                    f"{_signed(k.median_offset_mm)} | {_mm(k.median_abs_offset_mm)} |"
-                    for k in by_start(results)]
+    return _section(
+        "Where the error comes from",
+        "Most traces that stay on the edge keep a nearly constant offset from it, set where they started. "
+        "Per kind of start: the runs, how many were OK, and over the OK runs the median of their mean errors "
+        "and of their offsets (the median signed distance of a run's edge estimates, + outside). *Started "
+        "again*: a rule restarted the trace beside a corner.",
+        ["preset", "pin jitter (px)", "shape", "start", "started again", "runs", "OK",
+         "median mean error (mm)", "median offset (mm)", r"median \|offset\| (mm)"],
+        (f"| {k.preset} | {k.pin_jitter_px:g} | {k.family} | {k.start} | {'yes' if k.restarted else 'no'} | "
+         f"{k.runs} | {k.ok} | {_mm(k.median_mean_error_mm)} | {_signed(k.median_offset_mm)} | "
+         f"{_mm(k.median_abs_offset_mm)} |" for k in by_start(results)))
 
 
 def _line_table(results: list[Result]) -> list[str]:
-    lines = ["", "## How good the lines are", "",
-             "Every line of the scored traces that crossed the edge, by kind: where its dissimilarity to "
-             "the reference tap put the edge, against the true outline. *Added*: a line the trace took "
-             "where the model could not localise, given to the model, which learns r = 0 there; "
-             "*explained*: the model already predicted it, so its edge was used and it was not added.", "",
-             r"| preset | pin jitter (px) | line | lines | median \|error\| (mm) | 90th percentile (mm) | "
-             "over 2 mm |", "|---|---|---|---|---|---|---|"]
-    return lines + [f"| {a.preset} | {a.pin_jitter_px:g} | {a.kind} | {a.lines} | "
-                    f"{a.median_abs_error_mm:.2f} | {a.p90_abs_error_mm:.2f} | {a.over_2mm} |"
-                    for a in line_accuracy(results)]
+    return _section(
+        "How good the lines are",
+        "Every line of the scored traces that crossed the edge, by kind: where its dissimilarity to the "
+        "reference tap put the edge, against the true outline. *Added*: a line the trace took where the "
+        "model could not localise, given to the model, which learns r = 0 there; *explained*: the model "
+        "already predicted it, so its edge was used and it was not added.",
+        ["preset", "pin jitter (px)", "line", "lines", r"median \|error\| (mm)", "90th percentile (mm)",
+         "over 2 mm"],
+        (f"| {a.preset} | {a.pin_jitter_px:g} | {a.kind} | {a.lines} | {a.median_abs_error_mm:.2f} | "
+         f"{a.p90_abs_error_mm:.2f} | {a.over_2mm} |" for a in line_accuracy(results)))
 
 
 def report(out_root: Path, results: list[Result], command: str) -> Path:
