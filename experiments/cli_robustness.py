@@ -20,6 +20,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help=f"draws at paper-level pin noise ({PAPER_NOISE_PX:g} px; default 60)")
     p.add_argument("--noisy-draws", type=int, default=30, metavar="N",
                    help=f"further draws at twice that noise ({2 * PAPER_NOISE_PX:g} px; default 30)")
+    p.add_argument("--seeds", type=int, default=1, metavar="N",
+                   help="trace each draw N times, each with its own noise seed (default 1)")
     p.add_argument("--presets", default=",".join(PRESETS), metavar="LIST",
                    help=f"comma-separated presets to compare (default {','.join(PRESETS)})")
     p.add_argument("--jobs", type=int, default=os.cpu_count() or 1, metavar="N",
@@ -40,8 +42,12 @@ def run(args: argparse.Namespace) -> int:
     if args.draws < 0 or args.noisy_draws < 0 or args.draws + args.noisy_draws == 0:
         print("edgetrace robustness: --draws and --noisy-draws must be >= 0, not both 0", file=sys.stderr)
         return 2
+    if args.seeds < 1:
+        print(f"edgetrace robustness: --seeds must be >= 1; got {args.seeds}", file=sys.stderr)
+        return 2
     args.out.mkdir(parents=True, exist_ok=True)
-    cases = rb.draws(args.draws, PAPER_NOISE_PX) + rb.draws(args.noisy_draws, 2 * PAPER_NOISE_PX)
+    cases = (rb.draws(args.draws, PAPER_NOISE_PX, seeds=args.seeds)
+             + rb.draws(args.noisy_draws, 2 * PAPER_NOISE_PX, seeds=args.seeds))
     started = time.time()
     with tqdm(total=len(cases) * len(presets), desc="robustness", unit="run", file=sys.stderr) as bar:
         def done(r: Result) -> None:

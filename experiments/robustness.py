@@ -33,17 +33,20 @@ WORST_SHOWN = 5
 
 @dataclass(frozen=True)
 class Draw:
-    """One benchmark case: a sensor seed, a shape spec, the run's noise seed, and the pin jitter."""
+    """One benchmark case: a sensor seed, a shape spec, the run's noise seed, and the pin jitter;
+    ``repeat`` > 0 is the same sensor and shape traced again with another noise seed."""
 
     index: int
     sensor_seed: int
     shape: str
     seed: int
     pin_jitter_px: float
+    repeat: int = 0
 
     @property
     def label(self) -> str:
-        return f"d{self.index:03d}_j{self.pin_jitter_px:g}"
+        again = f"_s{self.repeat}" if self.repeat else ""
+        return f"d{self.index:03d}_j{self.pin_jitter_px:g}{again}"
 
 
 @dataclass
@@ -79,14 +82,20 @@ class Result:
         return self.completed and self.tracked
 
 
-def draws(count: int, pin_jitter_px: float, first: int = 0, seed: int = 2026) -> list[Draw]:
-    """``count`` draws, reproducible from ``seed``; draw k is the same whatever ``count`` is."""
+def draws(count: int, pin_jitter_px: float, first: int = 0, seed: int = 2026, seeds: int = 1) -> list[Draw]:
+    """``count`` draws, reproducible from ``seed``; draw k is the same whatever ``count`` is. With
+    ``seeds`` > 1 each is traced that many times, the first with its own noise seed, the others with
+    seeds drawn from it (so a draw's outcome is not decided by one unlucky path)."""
+    if seeds < 1:
+        raise ValueError(f"seeds must be >= 1; got {seeds} instead")
     out = []
     for k in range(first, first + count):
         rng = np.random.default_rng(np.random.SeedSequence([seed, k, round(pin_jitter_px * 1000)]))
         sensor_seed, shape_seed, run_seed = (int(v) for v in rng.integers(2**31, size=3))
-        out.append(Draw(index=k, sensor_seed=sensor_seed, shape=f"shape:{shape_seed}", seed=run_seed,
-                        pin_jitter_px=pin_jitter_px))
+        more = np.random.default_rng(run_seed).integers(2**31, size=seeds - 1)
+        for repeat, noise_seed in enumerate([run_seed, *(int(v) for v in more)]):
+            out.append(Draw(index=k, sensor_seed=sensor_seed, shape=f"shape:{shape_seed}", seed=noise_seed,
+                            pin_jitter_px=pin_jitter_px, repeat=repeat))
     return out
 
 
@@ -321,13 +330,58 @@ def _line_table(results: list[Result]) -> list[str]:
          f"{a.p90_abs_error_mm:.2f} | {a.over_2mm} |" for a in line_accuracy(results)))
 
 
+def _draw_count(results: list[Result]) -> int:
+    return len({(r.draw.index, r.draw.pin_jitter_px) for r in results})
+
+
+def _seeds_said(results: list[Result]) -> str:
+    seeds = 1 + max((r.draw.repeat for r in results), default=0)
+    return f", {seeds} times each with its own noise seed" if seeds > 1 else ""
+
+
+@dataclass(frozen=True)
+class DrawOutcome:
+    """One preset at one noise level: over its draws, how many were OK in every seed, some, or none."""
+
+    preset: str
+    pin_jitter_px: float
+    draws: int
+    every: int
+    some: int
+    none: int
+
+
+def by_draw(results: Iterable[Result]) -> list[DrawOutcome]:
+    """Whether a draw's outcome depends on its noise seed: the draws OK in every, some or none of theirs."""
+    oks: dict[tuple[str, float], dict[int, list[bool]]] = {}
+    for r in results:
+        oks.setdefault((r.preset, r.draw.pin_jitter_px), {}).setdefault(r.draw.index, []).append(r.ok)
+    out = []
+    for (name, jitter), per in sorted(oks.items(), key=lambda kv: (kv[0][1], kv[0][0])):
+        every = sum(all(v) for v in per.values())
+        none = sum(not any(v) for v in per.values())
+        out.append(DrawOutcome(name, jitter, len(per), every, len(per) - every - none, none))
+    return out
+
+
+def _seed_table(results: list[Result]) -> list[str]:
+    return _section(
+        "Does the seed decide?",
+        "Each draw was traced with several noise seeds. A draw OK in some seeds and not others failed by "
+        "an unlucky path, not by its sensor and shape alone.",
+        ["preset", "pin jitter (px)", "draws", "OK in every seed", "in some", "in none"],
+        (f"| {d.preset} | {d.pin_jitter_px:g} | {d.draws} | {d.every} | {d.some} | {d.none} |"
+         for d in by_draw(results)))
+
+
 def report(out_root: Path, results: list[Result], command: str) -> Path:
     """REPORT.md (aggregates, the worst runs as pictures, every run) and results.json under ``out_root``."""
     out_root.mkdir(parents=True, exist_ok=True)
     aggs = aggregate(results)
     lines = ["# Robustness: sensors and shapes the policy was never tuned on", "",
-             f"Produced by `{command}`: {len({r.draw for r in results})} draws of (sensor, shape, seed) from "
-             "the sim's families (sim/sensor.py, sim/shapes.py), each traced by every preset. *OK* = "
+             f"Produced by `{command}`: {_draw_count(results)} draws of (sensor, shape, seed) from "
+             "the sim's families (sim/sensor.py, sim/shapes.py), each traced by every preset"
+             f"{_seeds_said(results)}. *OK* = "
              "completed **and** tracked (every edge estimate within 5 mm of the true outline): a trace "
              "that closes its loop off the edge is a failure.", "",
              "| preset | pin jitter (px) | runs | OK | completed | median of mean errors (mm) | "
@@ -338,6 +392,8 @@ def report(out_root: Path, results: list[Result], command: str) -> Path:
               f"{a.max_taps_in_model} | {a.median_taps_per_mm:.2f} | {a.median_wall_s:.1f} |" for a in aggs]
     lines += _start_table(results)
     lines += _line_table(results)
+    if max((r.draw.repeat for r in results), default=0):
+        lines += _seed_table(results)
     lines += ["", "## The worst runs", ""]
     shown = out_root / "worst"
     shown.mkdir(exist_ok=True)

@@ -31,6 +31,41 @@ def test_draws_are_reproducible_and_do_not_depend_on_how_many_are_asked_for() ->
     assert rb.sensor_of(few[0]).noise.pin_jitter_px == 1.0
 
 
+def test_a_draw_traced_with_several_seeds_keeps_its_sensor_and_shape_and_its_first_seed() -> None:
+    once, thrice = rb.draws(2, 1.0), rb.draws(2, 1.0, seeds=3)
+    assert len(thrice) == 6 and thrice[0] == once[0] and thrice[3] == once[1]
+    again = thrice[:3]
+    assert {(d.sensor_seed, d.shape) for d in again} == {(once[0].sensor_seed, once[0].shape)}
+    assert len({d.seed for d in again}) == 3 and [d.label for d in again] == [
+        "d000_j1", "d000_j1_s1", "d000_j1_s2"]
+    with pytest.raises(ValueError, match="seeds must be >= 1"):
+        rb.draws(2, 1.0, seeds=0)
+
+
+def test_the_report_says_which_draws_the_seed_decided(tmp_path: Path) -> None:
+    results = []
+    for index, oks in enumerate([(True, True), (True, False), (False, False)]):
+        for repeat, ok in enumerate(oks):
+            r = _result(index, "improved", ok=ok, error=0.5, model_taps=22)
+            r.draw = rb.Draw(index=index, sensor_seed=index, shape=f"shape:{index}", seed=10 * index + repeat,
+                             pin_jitter_px=1.0, repeat=repeat)
+            results.append(r)
+    (outcome,) = rb.by_draw(results)
+    assert (outcome.draws, outcome.every, outcome.some, outcome.none) == (3, 1, 1, 1)
+    text = rb.report(tmp_path, results, "edgetrace robustness --draws 3 --seeds 2").read_text()
+    assert "3 draws of (sensor, shape, seed)" in text and "2 times each with its own noise seed" in text
+    assert "| improved | 1 | 3 | 1 | 1 | 1 |" in text
+    assert "Does the seed decide?" not in rb.report(tmp_path, results[::2], "x").read_text()
+
+
+def test_the_benchmark_refuses_fewer_than_one_seed_before_tracing_anything(tmp_path: Path) -> None:
+    from edgetrace.services.cli import main as edgetrace
+
+    assert edgetrace(["robustness", "--draws", "1", "--noisy-draws", "0", "--seeds", "0",
+                      "--out", str(tmp_path / "out")]) == 2
+    assert not (tmp_path / "out").exists()
+
+
 def test_a_trace_that_closes_its_loop_off_the_edge_is_a_failure() -> None:
     off = _result(0, "improved", ok=False, error=20.0, model_taps=22)
     assert off.completed and not off.ok
