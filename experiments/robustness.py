@@ -72,6 +72,8 @@ class Result:
     start: str = ""
     restarted: bool = False
     offset_mm: float | None = None
+    start_off_mm: float | None = None
+    """A restarted trace's new start: its signed distance from the true outline (mm, + outside)."""
     line_errors: list[tuple[str, float]] = field(default_factory=list)
     """Each line of the scored trace that gave an edge: its kind (``line_kind``) and its edge's signed
     distance from the true outline (mm, + outside)."""
@@ -131,7 +133,7 @@ def run_one(job: tuple[Draw, str, str]) -> Result:
                   wall_s=wall, sensor=profile.name, pins=profile.pins, reason=m.reason, plot=str(plot),
                   family=str(stimulus.info.get("family", "")), start=str(stimulus.info.get("start", "")),
                   restarted=started_elsewhere(record), offset_mm=m.offset_mm,
-                  line_errors=line_errors(record, outline))
+                  start_off_mm=start_off(record, outline), line_errors=line_errors(record, outline))
 
 
 LINE_KINDS = ("bootstrap", "added", "explained")
@@ -164,6 +166,14 @@ def started_elsewhere(record: RunRecord) -> bool:
     """Whether the trace scored started somewhere other than where the run first started (a rule started
     it again beside a corner and it stayed there)."""
     return bool(record.restarts) and tuple(record.start) != tuple(record.restarts[0]["start"])
+
+
+def start_off(record: RunRecord, outline: np.ndarray) -> float | None:
+    """How far off the true outline a rule started the trace again (None if it did not): the error of
+    the new start alone, whatever the trace did from there."""
+    if not started_elsewhere(record):
+        return None
+    return float(signed_distances_to_outline(np.array([record.start[:2]], dtype=float), outline)[0])
 
 
 def _perimeter(outline: np.ndarray) -> float:
@@ -230,6 +240,8 @@ class StartKind:
     median_mean_error_mm: float | None
     median_offset_mm: float | None
     median_abs_offset_mm: float | None
+    median_abs_start_off_mm: float | None = None
+    """Over every run of a restarted kind, OK or not: how far off the outline the new start was."""
 
 
 def by_start(results: Iterable[Result]) -> list[StartKind]:
@@ -244,10 +256,11 @@ def by_start(results: Iterable[Result]) -> list[StartKind]:
         ok = [r for r in rs if r.ok]
         errors = [r.mean_error_mm for r in ok if r.mean_error_mm is not None]
         offsets = [r.offset_mm for r in ok if r.offset_mm is not None]
+        starts = [abs(r.start_off_mm) for r in rs if r.start_off_mm is not None]
         out.append(StartKind(
             preset=name, pin_jitter_px=jitter, family=family, start=start, restarted=restarted, runs=len(rs),
             ok=len(ok), median_mean_error_mm=_median(errors), median_offset_mm=_median(offsets),
-            median_abs_offset_mm=_median([abs(o) for o in offsets])))
+            median_abs_offset_mm=_median([abs(o) for o in offsets]), median_abs_start_off_mm=_median(starts)))
     return out
 
 
@@ -309,12 +322,14 @@ def _start_table(results: list[Result]) -> list[str]:
         "Most traces that stay on the edge keep a nearly constant offset from it, set where they started. "
         "Per kind of start: the runs, how many were OK, and over the OK runs the median of their mean errors "
         "and of their offsets (the median signed distance of a run's edge estimates, + outside). *Started "
-        "again*: a rule restarted the trace beside a corner.",
+        "again*: a rule restarted the trace beside a corner; *new start off*: over all those runs, OK or "
+        "not, how far from the true outline the new start was (the rule's own error, before any tracing).",
         ["preset", "pin jitter (px)", "shape", "start", "started again", "runs", "OK",
-         "median mean error (mm)", "median offset (mm)", r"median \|offset\| (mm)"],
+         "median mean error (mm)", "median offset (mm)", r"median \|offset\| (mm)",
+         r"median \|new start off\| (mm)"],
         (f"| {k.preset} | {k.pin_jitter_px:g} | {k.family} | {k.start} | {'yes' if k.restarted else 'no'} | "
          f"{k.runs} | {k.ok} | {_mm(k.median_mean_error_mm)} | {_signed(k.median_offset_mm)} | "
-         f"{_mm(k.median_abs_offset_mm)} |" for k in by_start(results)))
+         f"{_mm(k.median_abs_offset_mm)} | {_mm(k.median_abs_start_off_mm)} |" for k in by_start(results)))
 
 
 def _line_table(results: list[Result]) -> list[str]:

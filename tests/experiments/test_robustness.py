@@ -94,14 +94,19 @@ def test_the_error_is_broken_down_by_kind_of_start_over_the_runs_that_stayed_on_
                _result(1, "improved", ok=True, error=1.1, model_taps=22, offset_mm=1.0, **tip),
                _result(2, "improved", ok=False, error=9.0, model_taps=99, offset_mm=-8.0, **tip),
                _result(3, "improved", ok=True, error=0.4, model_taps=43, offset_mm=-0.2, family="polygon",
-                       start="vertex", restarted=True)]
+                       start="vertex", restarted=True, start_off_mm=-0.3),
+               _result(4, "improved", ok=False, error=7.0, model_taps=85, offset_mm=5.0, family="polygon",
+                       start="vertex", restarted=True, start_off_mm=2.0)]
     polygon, star = rb.by_start(results)
     assert (star.family, star.start, star.runs, star.ok) == ("star", "vertex", 3, 2)
     assert star.median_mean_error_mm == pytest.approx(1.0) and star.median_offset_mm == pytest.approx(0.9)
-    assert polygon.restarted and polygon.median_offset_mm == pytest.approx(-0.2)
+    assert star.median_abs_start_off_mm is None  # never started again
+    assert polygon.restarted and polygon.median_offset_mm == pytest.approx(-0.2)  # over the OK run only
     assert polygon.median_abs_offset_mm == pytest.approx(0.2)
-    text = rb.report(tmp_path, results, "edgetrace robustness --draws 4").read_text()
-    assert "| improved | 1 | star | vertex | no | 3 | 2 | 1.00 | +0.90 | 0.90 |" in text
+    assert polygon.median_abs_start_off_mm == pytest.approx(1.15)  # over both restarts, OK or not
+    text = rb.report(tmp_path, results, "edgetrace robustness --draws 5").read_text()
+    assert "| improved | 1 | star | vertex | no | 3 | 2 | 1.00 | +0.90 | 0.90 | — |" in text
+    assert "| improved | 1 | polygon | vertex | yes | 2 | 1 | 0.40 | -0.20 | 0.20 | 1.15 |" in text
 
 
 def _line(phase: str, edge_mm: float, *, bracketed: bool = True, added: bool = False) -> CollectedLine:
@@ -143,5 +148,6 @@ def test_a_polygon_started_on_its_sharpest_vertex_starts_again_beside_it_and_is_
     record = RunRecord.load(tmp_path / "runs" / f"{draw.label}_improved")
     assert len(record.restarts) == 1 and "corner" in record.restarts[0]["reason"]
     assert result.restarted and result.offset_mm is not None and abs(result.offset_mm) < 1.0
+    assert result.start_off_mm is not None and abs(result.start_off_mm) < 0.5
     assert result.ok, result.reason
     assert result.mean_error_mm is not None and result.mean_error_mm < 1.0  # 1.94 mm with 3 lines to 17 mm
