@@ -91,7 +91,9 @@ class Recentre:
     edge that leaves it from lines beside it (``asides_mm`` from the corner; see rules.CornerStart) and
     start the trace again on it, ``start_mm`` from the corner, with a fresh model (a line that does not
     cross the edge is moved half its width toward it, up to ``retakes`` times; the crossings must lie
-    within ``straight_mm`` of a line, the farthest dropped down to three, or else one misread)."""
+    within ``straight_mm`` of a line, the farthest dropped down to three, or else one misread). With
+    ``reread`` the lines are read again against a reference tap taken at the new start
+    (``core.reread_start``)."""
 
     reason: str
     frame: Frame
@@ -99,6 +101,7 @@ class Recentre:
     straight_mm: float
     retakes: int
     start_mm: float
+    reread: bool = False
 
 
 @dataclass(frozen=True)

@@ -44,7 +44,16 @@ from edgetrace.services.coordinator.centring import (
 )
 from edgetrace.services.coordinator.presets import Policy
 from edgetrace.services.coordinator.rules import TurnRecovery
-from edgetrace.services.coordinator.trace import Calibration, Contact, EdgeSource, Frame, Levels, TraceState
+from edgetrace.services.coordinator.trace import (
+    Calibration,
+    Contact,
+    CornerLine,
+    EdgeSource,
+    Frame,
+    Levels,
+    TraceState,
+)
+from edgetrace.services.model.dissimilarity import locate_edge
 from edgetrace.shared.limits import turns_to_unwind
 from edgetrace.shared.rig_messages import Pose
 
@@ -217,6 +226,36 @@ def start_beside_corner(recentre: Recentre, direction: np.ndarray,
     f = recentre.frame
     along = geo.unit(direction + slope * geo.right_normal(direction))
     return _pose(f.point + recentre.start_mm * along, f.theta)
+
+
+def reread_start(recentre: Recentre, lines: Sequence[CornerLine], reference: np.ndarray) -> Pose | None:
+    """The start beside the corner read again against ``reference``, a reference tap taken at the start
+    found from ``lines`` (see rules.CornerStart), or None if there is nothing to read again with.
+
+    The edge is pinned to the corner, so a reading's error in its direction moves the start. Each line's
+    energy half-point errs by up to a millimetre on its own. A reference on the straight edge is matched
+    sharply (as the bootstrap line matches its own) by the taps as far from the edge as it is, the same on
+    every line, so the matches too run along the edge. The two directions are blended, each weighted by
+    the inverse variance of its angle (its points' scatter about their line); None if some line does not
+    bracket its match (the reference is not on the edge those lines cross)."""
+    if not recentre.reread or len(lines) < 3:
+        return None
+    halves, matches = [], []
+    for line in lines:
+        order = np.argsort(line.positions_mm)
+        found = locate_edge(line.taxels[order], line.positions_mm[order], reference)
+        if not found.bracketed:
+            return None
+        halves.append(line.frame.point + line.crossing_mm * line.frame.normal)
+        matches.append(line.frame.point + found.edge_mm * line.frame.normal)
+    corner = recentre.frame.point
+    blended = np.zeros(2)
+    for points in (np.array(halves), np.array(matches)):
+        along, sd_rad = geo.fit_line(points)
+        if float(np.dot(points.mean(axis=0) - corner, along)) < 0:
+            along = -along
+        blended += along / max(sd_rad, 1e-6) ** 2
+    return _pose(corner + recentre.start_mm * geo.unit(blended), recentre.frame.theta)
 
 
 def restart(state: TraceState, policy: Policy, start: Pose) -> TraceState:

@@ -35,7 +35,7 @@ from edgetrace.services.coordinator.presets import Policy
 from edgetrace.services.coordinator.record import RunRecord, TapRecord
 from edgetrace.services.coordinator.recorder import Recorder
 from edgetrace.services.coordinator.rig import Model, Rig, TapSample
-from edgetrace.services.coordinator.trace import Contact, EdgeSource, Frame, Phase
+from edgetrace.services.coordinator.trace import Contact, CornerLine, EdgeSource, Frame, Phase
 from edgetrace.services.model.results import Prediction
 from edgetrace.shared.errors import Conflict, EdgetraceError, RemoteError
 from edgetrace.shared.rig_messages import Pose
@@ -111,9 +111,12 @@ class ContourFollower:
         return rec
 
     # Algorithm 4 ---------------------------------------------------------------------------------------
-    def _bootstrap(self) -> None:
+    def _bootstrap(self, refs: list[TapSample] | None = None) -> None:
+        """Algorithm 4 from the reference taps (``refs`` if already taken at the start) to the first
+        localisation; a rule may start it again elsewhere."""
         at = core.reference_pose(self.state)
-        refs = [self._tap(at, Phase.REFERENCE, 0) for _ in range(core.reference_taps(self.policy))]
+        if refs is None:
+            refs = [self._tap(at, Phase.REFERENCE, 0) for _ in range(core.reference_taps(self.policy))]
         cal = core.calibrate(self.policy, [t.taxels for t in refs])
         self.model.set_reference(cal.reference, sigma_n=cal.sigma_n_px)
         self.state = self.state.replace(model_taps=1)
@@ -182,11 +185,12 @@ class ContourFollower:
         False (carry on as before) if a line beside it did not cross it or the edge is not straight."""
         step, lines = self.state.steps, recentre.retakes + 1
         log.info("%s; finding the edge that leaves it", recentre.reason)
-        first = self._centred_line(core.rough_aside(recentre), step, -0.75 * recentre.asides_mm[0], lines)
-        if first is None:
+        rough = self._centred_line(core.rough_aside(recentre), step, -0.75 * recentre.asides_mm[0], lines)
+        if rough is None:
             log.info("the line beside the corner did not cross the edge; trying a right-angled corner's edge")
-        direction = core.rough_direction(recentre, first)
+        direction = core.rough_direction(recentre, None if rough is None else rough[0])
         crossings: list[float] = []
+        beside: list[CornerLine] = []
         for i in range(len(recentre.asides_mm)):
             crossed = self._centred_line(core.across(recentre, direction, i), step,
                                          crossings[-1] if crossings else 0.0, lines)
@@ -195,26 +199,49 @@ class ContourFollower:
             if crossed is None:
                 log.warning("a line across the edge beside the corner did not cross it; carrying on")
                 return False
-            crossings.append(crossed)
+            crossings.append(crossed[0])
+            beside.append(crossed[1])
         start = core.start_beside_corner(recentre, direction, crossings)
         if start is None:
             log.warning("the edge beside the corner is not straight (crossings %s mm); carrying on",
                         [round(c, 1) for c in crossings])
             return False
-        self._start_again(recentre.reason, start)
+        self._start_beside(recentre, start, beside, step)
         return True
 
-    def _start_again(self, reason: str, start: Pose) -> None:
-        """Start the trace again at ``start`` with a fresh model (the bootstrap included)."""
-        self.rec.restart(self.state.steps, reason, start)
+    def _start_beside(self, recentre: Recentre, start: Pose, beside: list[CornerLine], step: int) -> None:
+        """Start again at the start found beside the corner; with the rule's ``reread``, read it again
+        first against reference taps taken there (``core.reread_start``), kept if it stays."""
+        if not recentre.reread:
+            self._start_again(recentre.reason, start)
+            return
+        refs = [self._tap(start, Phase.REFERENCE, step) for _ in range(core.reference_taps(self.policy))]
+        reference = core.calibrate(self.policy, [t.taxels for t in refs]).reference
+        better = core.reread_start(recentre, beside, reference)
+        if better is None:
+            log.info("the start beside the corner, read again against a reference taken there, stays")
+            self._start_again(recentre.reason, start, refs)
+            return
+        log.info("the start beside the corner, read again against a reference taken there, moves %.2f mm",
+                 math.hypot(better.x_mm - start.x_mm, better.y_mm - start.y_mm))
+        self._start_again(recentre.reason, better, first_read=start)
+
+    def _start_again(self, reason: str, start: Pose, refs: list[TapSample] | None = None,
+                     first_read: Pose | None = None) -> None:
+        """Start the trace again at ``start`` with a fresh model (the bootstrap included; ``refs``:
+        reference taps already taken there; ``first_read``: where the start was first put, if read
+        again)."""
+        self.rec.restart(self.state.steps, reason, start, first_read)
         self.model.reset()
         self.state = core.restart(self.state, self.policy, start)
-        self._bootstrap()
+        self._bootstrap(refs)
 
-    def _centred_line(self, frame: Frame, step: int, offset: float, lines: int) -> float | None:
+    def _centred_line(self, frame: Frame, step: int, offset: float,
+                      lines: int) -> tuple[float, CornerLine] | None:
         """Where a line across the edge at ``frame``, centred ``offset`` mm along its normal, is centred by
-        its pin energy; moved half its width toward the edge while it does not cross it (at most ``lines``
-        lines; None if none crossed). Every line is kept in the record, not in the model."""
+        its pin energy, and the line that crossed; moved half its width toward the edge while it does not
+        cross it (at most ``lines`` lines; None if none crossed). Every line is kept in the record, not in
+        the model."""
         for _ in range(lines):
             taps = [self._tap(p, Phase.RECENTRE, step) for p in core.line_poses(self.policy, frame, offset)]
             positions = core.positions_along(frame, [t.commanded for t in taps], [t.reached for t in taps])
@@ -225,7 +252,8 @@ class ContourFollower:
                           offset if found.centre_mm is None else found.centre_mm, contact=contact,
                           bracketed=found.centre_mm is not None)
             if found.centre_mm is not None:
-                return found.centre_mm
+                taxels = np.array([t.taxels for t in taps])
+                return found.centre_mm, CornerLine(frame, positions, taxels, found.centre_mm)
             if not found.shift:
                 return None
             offset += found.shift * self.policy.settings.line_half_width_mm

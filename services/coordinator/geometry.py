@@ -96,6 +96,17 @@ def loop_closed(edges: Sequence[Vec], start: Vec, step_mm: float, leave_steps: f
     return bool(dist[:-1].max() >= leave_steps * step_mm and dist[-1] <= step_mm)
 
 
+def fit_line(points: np.ndarray) -> tuple[Vec, float]:
+    """The straight line closest to ``points`` (k×2, k ≥ 3; total least squares): its unit direction and
+    the standard deviation of its angle (rad), from the points' scatter about it."""
+    centred = points - points.mean(axis=0)
+    _, _, vt = np.linalg.svd(centred)
+    direction = vt[0] / np.linalg.norm(vt[0])
+    across, along = centred @ left_normal(direction), centred @ direction
+    scatter = float(np.sum(across**2)) / max(len(points) - 2, 1)
+    return direction, math.sqrt(scatter / max(float(np.sum(along**2)), 1e-12))
+
+
 def distances_to_outline(points: np.ndarray, outline: np.ndarray) -> np.ndarray:
     """Shortest distance from each point to a closed polyline (the outline's last point joins its first)."""
     pts = np.asarray(points, dtype=float).reshape(-1, 2)

@@ -78,14 +78,18 @@ class Recorder:
         self._notify("line", line)
         return line
 
-    def restart(self, step: int, reason: str, start: Pose) -> None:
+    def restart(self, step: int, reason: str, start: Pose, first_read: Pose | None = None) -> None:
         """The trace starts again from ``start``: its lines, edges and calibration so far are kept apart in
-        ``restarts`` (the taps stay: they were taken), so what is scored is the new trace."""
+        ``restarts`` (the taps stay: they were taken), so what is scored is the new trace. ``first_read``:
+        where the new start was first put, before it was read again (rules.CornerStart)."""
         rec = self.record
-        rec.restarts.append({"step": step, "reason": reason, "start": rec.start,
-                             "new_start": (start.x_mm, start.y_mm, start.theta_rad),
-                             "calibration": rec.calibration, "lines": [asdict(ln) for ln in rec.lines],
-                             "edges": [asdict(e) for e in rec.edges]})
+        entry = {"step": step, "reason": reason, "start": rec.start,
+                 "new_start": (start.x_mm, start.y_mm, start.theta_rad),
+                 "calibration": rec.calibration, "lines": [asdict(ln) for ln in rec.lines],
+                 "edges": [asdict(e) for e in rec.edges]}
+        if first_read is not None:
+            entry["first_read"] = (first_read.x_mm, first_read.y_mm, first_read.theta_rad)
+        rec.restarts.append(entry)
         rec.start = (start.x_mm, start.y_mm, start.theta_rad)
         rec.lines, rec.edges, rec.calibration = [], [], {}
 

@@ -393,6 +393,13 @@ class CornerStart(Rule):
     crossing's error turns it: at ``start_mm`` it moves the start by start_mm / span of the asides, and
     the lines are spread over 15 mm (each crossing reads the edge to about ±0.5 mm).
 
+    With ``reread`` the new start is read again before the trace starts there. Against a reference tap
+    taken at it, every line beside the corner is matched where it is as far from the edge as the
+    reference, so the matches run parallel to the edge; each of the two readings (energy half-points,
+    matches) gives the edge's direction with the scatter of its own points about their line, and the
+    start moves onto the line through the corner along their blend, each weighted by the inverse of its
+    variance (``core.reread_start``). Nothing is a threshold: a noisy reading weighs little.
+
     The new start is on a straight edge, so its reference tap covers about as much as one; if it covers
     more than ``above``, the dome is mostly on the object and the edge found is not the one that leaves
     the start (a start mid-edge whose far lines reached past a vertex, or a bend): the trace starts again
@@ -407,6 +414,7 @@ class CornerStart(Rule):
     straight_mm: float = 1.0
     retakes: int = 2
     start_mm: float = 15.0
+    reread: bool = False
 
     def __post_init__(self) -> None:
         _check(0 < self.below < 1, self.name, "below must be in (0, 1)", self.below)
@@ -424,6 +432,7 @@ class CornerStart(Rule):
         _check(self.retakes >= 0, self.name, "retakes must be >= 0", self.retakes)
         _check(math.isfinite(self.start_mm) and self.start_mm > 0, self.name, "start_mm must be positive",
                self.start_mm)
+        _check(isinstance(self.reread, bool), self.name, "reread must be true or false", self.reread)
 
     def on_start_edge(self, state: TraceState, frame: Frame) -> Recentre | StartAgain | None:
         if state.levels is None or state.restarts > 1:
@@ -453,7 +462,8 @@ class CornerStart(Rule):
                               f"start is at a corner", state.start_line)
 
     def _recentre(self, reason: str, frame: Frame) -> Recentre:
-        return Recentre(reason, frame, self.asides_mm, self.straight_mm, self.retakes, self.start_mm)
+        return Recentre(reason, frame, self.asides_mm, self.straight_mm, self.retakes, self.start_mm,
+                        self.reread)
 
 
 RULES: dict[str, type[Rule]] = {cls.name: cls for cls in (

@@ -59,6 +59,18 @@ class Frame:
 
 
 @dataclass(frozen=True)
+class CornerLine:
+    """A line across the edge beside a corner (rules.CornerStart): its frame, where its taps were along the
+    frame's normal, their taxels (kept so that it can be read again against another reference) and where
+    its pin energy put the edge along it."""
+
+    frame: Frame
+    positions_mm: np.ndarray
+    taxels: np.ndarray
+    crossing_mm: float
+
+
+@dataclass(frozen=True)
 class Levels:
     """Pin movement ‖taxels‖ measured at bootstrap: over free space, pressing on the object (the two ends
     of the bootstrap line) and at the reference tap, taken on the edge. Rules set their thresholds from

@@ -3,12 +3,14 @@ and an observation, with no simulator, no bus and no model."""
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
 import pytest
 
 from edgetrace.services.coordinator import core
+from edgetrace.services.coordinator import geometry as geo
 from edgetrace.services.coordinator import rules as r
 from edgetrace.services.coordinator.actions import (
     AcceptEdge,
@@ -35,13 +37,24 @@ from edgetrace.services.coordinator.centring import (
 )
 from edgetrace.services.coordinator.presets import Policy, preset
 from edgetrace.services.coordinator.settings import PolicySettings
-from edgetrace.services.coordinator.trace import Contact, EdgeSource, Frame, Levels, TraceState
+from edgetrace.services.coordinator.trace import Contact, CornerLine, EdgeSource, Frame, Levels, TraceState
 from edgetrace.shared.errors import ConfigError
 from edgetrace.shared.rig_messages import Pose
 
 PAPER = preset("paper")
 IMPROVED = preset("improved")
 OUT = np.array([1.0, 0.0])  # outward normal of a frame whose exploration goes along +y
+
+
+def _with_corner_start(**params: object) -> Policy:
+    """The improved preset with its corner_start rule's parameters changed."""
+    rules = tuple(dataclasses.replace(x, **params) if isinstance(x, r.CornerStart) else x  # type: ignore[arg-type]
+                  for x in IMPROVED.rules)
+    return Policy(IMPROVED.settings, rules, IMPROVED.preset)
+
+
+REREAD = _with_corner_start(reread=True)
+NO_REREAD = _with_corner_start(reread=False)
 LEVELS = Levels(free=10.0, pressing=110.0, reference=60.0)
 
 
@@ -385,6 +398,54 @@ def test_the_edge_beside_a_corner_is_found_whatever_the_sensors_bias() -> None:
     bent = [crossings[0], crossings[1] - 3.0, crossings[2] + 3.0, crossings[3]]  # two off: not a line
     assert core.start_beside_corner(recentre, rough, bent) is None
     assert edge_beside_corner(np.array([5.0, 9.0]), np.array([1.0, 1.0]), 1.0) == pytest.approx((0.0, 1.0))
+
+
+def _taxels_at(offsets_mm: np.ndarray) -> np.ndarray:
+    """A sensor's taxels as a smooth, one-to-one function of a tap's signed distance from a straight edge."""
+    centres, widths = np.linspace(-8.0, 8.0, 12), np.linspace(2.0, 5.0, 12)
+    return 10.0 * np.tanh((np.asarray(offsets_mm)[:, None] - centres) / widths)
+
+
+def test_the_start_beside_a_corner_is_read_again_by_whichever_reading_scatters_less() -> None:
+    line = Frame(np.array([0.0, 0.0]), OUT, 0.0)  # the corner at the origin, its bisector along +x
+    recentre = core.after_start_edge(_state(levels=Levels(10.0, 110.0, 60.0)), REREAD, line)
+    assert isinstance(recentre, Recentre) and recentre.reread
+    outward = np.array([1.0, 1.0]) / math.sqrt(2.0)  # a right-angled corner: the edge runs along (−1, 1)
+    rough = geo.unit(np.array([-1.0, 1.0]) + 0.08 * outward)
+    start = 1.2  # the first start, found from the energy half-points, 1.2 mm outside the edge
+    reference = _taxels_at(np.array([start]))[0]
+
+    def beside(halves_mm: list[float], matches_mm: list[float]) -> list[CornerLine]:
+        """Lines whose energy half-points err by ``halves_mm`` and whose taps look as if they erred by
+        ``matches_mm`` too (a sensor whose taps scatter), across the edge."""
+        lines = []
+        for i, (half, match) in enumerate(zip(halves_mm, matches_mm, strict=True)):
+            f = core.across(recentre, rough, i)
+            positions = np.linspace(-10.0, 10.0, 21)
+            offsets = (f.point + positions[:, None] * f.normal) @ outward
+            crossing = -float(f.point @ outward) / float(f.normal @ outward) + half
+            lines.append(CornerLine(f, positions, _taxels_at(offsets - match), crossing))
+        return lines
+
+    def off_edge(pose: Pose | None) -> float:
+        assert pose is not None and math.hypot(pose.x_mm, pose.y_mm) == pytest.approx(recentre.start_mm)
+        return float(np.array([pose.x_mm, pose.y_mm]) @ outward)
+
+    turned, level = [0.0, 0.9, 0.1, 1.2], [0.02, -0.02, 0.02, -0.02]  # the half-points scatter and turn
+    assert abs(off_edge(core.reread_start(recentre, beside(turned, level), reference))) < 0.15
+    scattered, straight = [0.9, -0.8, 0.7, -0.9], [0.0, 0.01, 0.0, 0.01]  # the matches scatter more
+    assert abs(off_edge(core.reread_start(recentre, beside(straight, scattered), reference))) < 0.15
+    off_the_lines = _taxels_at(np.array([12.0]))[0]  # matched only at a line's end: not on that edge
+    assert core.reread_start(recentre, beside(turned, level), off_the_lines) is None
+    assert core.reread_start(recentre, beside(turned, level)[:2], reference) is None  # too few to fit
+    plain = core.after_start_edge(_state(levels=Levels(10.0, 110.0, 60.0)), NO_REREAD, line)
+    assert isinstance(plain, Recentre) and core.reread_start(plain, beside(turned, level), reference) is None
+
+
+def test_reading_the_start_again_is_a_yes_or_no() -> None:
+    with pytest.raises(ConfigError, match="reread"):
+        r.CornerStart(reread="yes")  # type: ignore[arg-type]
+    assert r.rule_from_dict(r.CornerStart(reread=True).as_dict()) == r.CornerStart(reread=True)
 
 
 def test_a_restart_keeps_only_the_taps_taken_and_counts_itself() -> None:

@@ -87,6 +87,10 @@ def test_a_restart_sets_the_trace_so_far_apart_and_survives_the_files(tmp_path) 
     back = RunRecord.load(tmp_path)
     assert back.restarts[0]["reason"] == "the start is at a corner"
     assert back.restarts[0]["edges"][0]["x_mm"] == 53.0
+    assert "first_read" not in gone
+    Recorder(rec).restart(3, "again", Pose(x_mm=2.0, y_mm=14.5, theta_rad=0.3),
+                          first_read=Pose(x_mm=2.0, y_mm=14.0, theta_rad=0.3))
+    assert rec.restarts[1]["first_read"] == (2.0, 14.0, 0.3) and rec.start == (2.0, 14.5, 0.3)
 
 
 def test_corrupt_records_are_refused_with_the_file_named(tmp_path) -> None:
