@@ -30,6 +30,8 @@ CLIENT_MODULES = {
     "edgetrace.services.model.faults": "the corrupted-model-file suite (make chaos runs it)",
     "edgetrace.services.model.synthetic": "synthetic taps of a known edge, for tests and campaigns",
     "edgetrace.services.coordinator.record": "reading a saved run record",
+    "edgetrace.services.model.dissimilarity": "where a line's taps best match a reference tap (a pure "
+                                              "function: corner_start's reread uses it in the coordinator)",
 }
 # The observer is an offline tool over recordings as well as a live view: it rebuilds the run record and
 # its figure, re-runs the pin extractor on recorded frames and the model in process (edgetrace replay).
