@@ -188,19 +188,18 @@ class ContourFollower:
         rough = self._centred_line(core.rough_aside(recentre), step, -0.75 * recentre.asides_mm[0], lines)
         if rough is None:
             log.info("the line beside the corner did not cross the edge; trying a right-angled corner's edge")
-        direction = core.rough_direction(recentre, None if rough is None else rough[0])
-        crossings: list[float] = []
+        direction = core.rough_direction(recentre, None if rough is None else rough.crossing_mm)
         beside: list[CornerLine] = []
         for i in range(len(recentre.asides_mm)):
             crossed = self._centred_line(core.across(recentre, direction, i), step,
-                                         crossings[-1] if crossings else 0.0, lines)
-            if crossed is None and len(crossings) >= 3:
+                                         beside[-1].crossing_mm if beside else 0.0, lines)
+            if crossed is None and len(beside) >= 3:
                 break  # the edge ends before this line: the nearer ones suffice
             if crossed is None:
                 log.warning("a line across the edge beside the corner did not cross it; carrying on")
                 return False
-            crossings.append(crossed[0])
-            beside.append(crossed[1])
+            beside.append(crossed)
+        crossings = [line.crossing_mm for line in beside]
         start = core.start_beside_corner(recentre, direction, crossings)
         if start is None:
             log.warning("the edge beside the corner is not straight (crossings %s mm); carrying on",
@@ -236,12 +235,10 @@ class ContourFollower:
         self.state = core.restart(self.state, self.policy, start)
         self._bootstrap(refs)
 
-    def _centred_line(self, frame: Frame, step: int, offset: float,
-                      lines: int) -> tuple[float, CornerLine] | None:
-        """Where a line across the edge at ``frame``, centred ``offset`` mm along its normal, is centred by
-        its pin energy, and the line that crossed; moved half its width toward the edge while it does not
-        cross it (at most ``lines`` lines; None if none crossed). Every line is kept in the record, not in
-        the model."""
+    def _centred_line(self, frame: Frame, step: int, offset: float, lines: int) -> CornerLine | None:
+        """The line across the edge at ``frame``, centred ``offset`` mm along its normal, with where its pin
+        energy centres it; moved half its width toward the edge while it does not cross it (at most
+        ``lines`` lines; None if none crossed). Every line is kept in the record, not in the model."""
         for _ in range(lines):
             taps = [self._tap(p, Phase.RECENTRE, step) for p in core.line_poses(self.policy, frame, offset)]
             positions = core.positions_along(frame, [t.commanded for t in taps], [t.reached for t in taps])
@@ -252,8 +249,7 @@ class ContourFollower:
                           offset if found.centre_mm is None else found.centre_mm, contact=contact,
                           bracketed=found.centre_mm is not None)
             if found.centre_mm is not None:
-                taxels = np.array([t.taxels for t in taps])
-                return found.centre_mm, CornerLine(frame, positions, taxels, found.centre_mm)
+                return CornerLine(frame, positions, np.array([t.taxels for t in taps]), found.centre_mm)
             if not found.shift:
                 return None
             offset += found.shift * self.policy.settings.line_half_width_mm
