@@ -138,12 +138,16 @@ def after_bootstrap(state: TraceState, policy: Policy) -> TraceState:
 
 # Algorithm 1 -------------------------------------------------------------------------------------------
 def next_step(state: TraceState, policy: Policy) -> Explore | Stop:
-    """Stop when back within one step of the start (or at the step limit); else explore one step."""
+    """Stop when back within one step of the start (or at the step limit, or when a rule says the edge is
+    lost); else explore one step."""
     s = policy.settings
     if geo.loop_closed(state.edges, state.origin, s.step_mm, s.leave_start_steps):
         return Stop(f"back within one step of the start after {state.steps} steps", completed=True)
     if state.steps >= s.max_steps:
         return Stop(f"step limit reached: {state.steps} steps without returning to the start")
+    lost = next((v for rule in policy.rules if (v := rule.before_step(state)) is not None), None)
+    if lost is not None:
+        return lost
     return explore(state.replace(steps=state.steps + 1), policy)
 
 
@@ -166,6 +170,13 @@ def line_taken(state: TraceState, step: int, contact: Contact) -> TraceState:
         return state
     return state.replace(line_steps=(*state.line_steps, step),
                          first_contacts=(*state.first_contacts, contact))
+
+
+def line_seen(state: TraceState, step: int, contact: Contact) -> TraceState:
+    """A line was taken at ``step`` (any attempt): remember the step if it crossed the edge."""
+    if contact in (Contact.NONE, Contact.ALL) or step in state.crossed_steps:
+        return state
+    return state.replace(crossed_steps=(*state.crossed_steps, step))
 
 
 def after_step(state: TraceState, policy: Policy) -> Recentre | None:

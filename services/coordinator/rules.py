@@ -12,6 +12,7 @@ hooks it cares about:
     after_bootstrap(state)             → the state the trace starts from
     on_start_edge(state, frame)        → after the bootstrap line's edge: start again beside it, or None
     on_step(state)                     → after a step: start again beside the start, or None
+    before_step(state)                 → before the next step: stop (the edge is lost), or None
     on_localised(view)                 → what to do with a finished localisation, or None
     contact(view)                      → whether a line touched the object, if the rule can tell
     on_line(view)                      → what to do with a line of taps before the model sees it, or None
@@ -83,6 +84,9 @@ class Rule:
         return None
 
     def on_step(self, state: TraceState) -> Recentre | None:
+        return None
+
+    def before_step(self, state: TraceState) -> Stop | None:
         return None
 
     def on_localised(self, view: LocalisationView) -> CollectLine | Turn | None:
@@ -313,6 +317,32 @@ class AdaptiveTolerance(Rule):
 
 
 @dataclass(frozen=True)
+class LostEdge(Rule):
+    """The run stops, not completed, once at ``steps`` of the last ``window`` steps the model could not
+    localise and no line crossed the edge (each touched nothing or pressed all along): the trace has lost
+    the object, and without this it wanders until a tap, model or workspace limit (a weak tip on a soft
+    object: 5000 taps). A run that stays on the edge misses at most two in ten (README)."""
+
+    name: ClassVar[str] = "lost_edge"
+    steps: int = 4
+    window: int = 10
+
+    def __post_init__(self) -> None:
+        _check(isinstance(self.window, int) and self.window >= 1, self.name, "window must be an int >= 1",
+               self.window)
+        _check(isinstance(self.steps, int) and 1 <= self.steps <= self.window, self.name,
+               "steps must be an int in [1, window]", self.steps)
+
+    def before_step(self, state: TraceState) -> Stop | None:
+        missed = state.missed_steps(self.window)
+        if len(missed) < self.steps:
+            return None
+        return Stop(f"lost the edge: at {len(missed)} of the last {self.window} steps (steps "
+                    f"{', '.join(map(str, missed))}) the model could not localise and no line crossed the "
+                    "edge; the trace had left the object")
+
+
+@dataclass(frozen=True)
 class PoolTaps(Rule):
     """A localised step's edge is the mean of the edge estimates (where the tap was, less its predicted r)
     of its last ``taps`` taps, not the last one's alone, counting an earlier tap only if its estimate lies
@@ -468,7 +498,7 @@ class CornerStart(Rule):
 
 RULES: dict[str, type[Rule]] = {cls.name: cls for cls in (
     MeasureNoise, ContactGate, TurnRecovery, RetakeUnbracketed, SkipExplained, ArcExploration, RealignStart,
-    AdaptiveTolerance, PoolTaps, FeelCheck, CornerStart)}
+    AdaptiveTolerance, PoolTaps, FeelCheck, CornerStart, LostEdge)}
 
 
 def rule_from_dict(values: dict[str, Any]) -> Rule:

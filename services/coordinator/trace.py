@@ -133,6 +133,13 @@ class TraceState:
     first_contacts: tuple[Contact, ...] = ()
     """How the first line at each of ``line_steps`` touched the object (NONE: the tap was outside the edge;
     ALL: the trace had stepped onto the object)."""
+    crossed_steps: tuple[int, ...] = ()
+    """The ``line_steps`` at which some line crossed the edge (or could not tell); at the others every line
+    touched nothing or pressed all along (rules.LostEdge)."""
+
+    def missed_steps(self, last: int) -> tuple[int, ...]:
+        """Of the last ``last`` steps, those at which lines were taken and none crossed the edge."""
+        return tuple(s for s in self.line_steps if s > self.steps - last and s not in self.crossed_steps)
 
     @classmethod
     def at(cls, start: Pose) -> TraceState:

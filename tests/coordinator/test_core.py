@@ -95,6 +95,36 @@ def test_the_trace_stops_uncompleted_at_the_step_limit() -> None:
     assert isinstance(action, Stop) and not action.completed and "step limit" in action.reason
 
 
+def _missing(state: TraceState, contacts: dict[int, list[Contact]]) -> TraceState:
+    """The state after lines were taken at some steps, each step's lines touching as listed."""
+    for step, seen in contacts.items():
+        state = core.line_taken(state, step, seen[0])
+        for contact in seen:
+            state = core.line_seen(state, step, contact)
+    return state
+
+
+def test_the_trace_stops_uncompleted_once_no_line_crossed_the_edge_at_four_of_ten_steps() -> None:
+    none, onto, edge = [Contact.NONE, Contact.NONE], [Contact.ALL], [Contact.NONE, Contact.EDGE]
+    three = _missing(_state((0, 0), (0, 5)), {3: none, 5: onto, 6: edge, 8: none})
+    assert three.missed_steps(10) == (3, 5, 8)  # step 6's second line crossed the edge
+    assert isinstance(core.next_step(three.replace(steps=9), IMPROVED), Explore)
+    four = _missing(three, {9: [Contact.ALL, Contact.NONE]}).replace(steps=9)
+    stop = core.next_step(four, IMPROVED)
+    assert isinstance(stop, Stop) and not stop.completed
+    assert "lost the edge" in stop.reason and "steps 3, 5, 8, 9" in stop.reason
+    assert isinstance(core.next_step(four.replace(steps=13), IMPROVED), Explore)  # step 3 is 11 steps back
+    assert isinstance(core.next_step(four, PAPER), Explore)  # the paper wanders on
+    assert core.restart(four, IMPROVED, four.start).missed_steps(10) == ()  # a new start forgets them
+
+
+def test_the_lost_edge_rule_refuses_counts_it_cannot_use() -> None:
+    with pytest.raises(ConfigError, match="steps must be an int in"):
+        r.LostEdge(steps=11, window=10)
+    with pytest.raises(ConfigError, match="window must be"):
+        r.LostEdge(steps=1, window=0)
+
+
 def test_exploration_steps_along_the_line_through_the_last_two_edges_and_turns_the_sensor() -> None:
     action = core.next_step(_state((0, 0), (-5, 5), steps=1), PAPER)
     assert isinstance(action, Explore) and action.state.steps == 2
@@ -491,7 +521,7 @@ def test_the_paper_preset_is_the_default_settings_with_no_rules() -> None:
     assert PAPER.rules == () and PAPER.settings == PolicySettings()
     assert [rule.name for rule in IMPROVED.rules] == [
         "measure_noise", "feel_check", "corner_start", "contact_gate", "turn_recovery", "retake_unbracketed",
-        "skip_explained", "arc_exploration", "realign_start", "adaptive_tolerance"]
+        "skip_explained", "arc_exploration", "realign_start", "adaptive_tolerance", "lost_edge"]
 
 
 def test_a_policy_survives_its_record_and_names_what_is_wrong() -> None:

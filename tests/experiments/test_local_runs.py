@@ -71,11 +71,12 @@ def test_a_run_that_loses_the_stimulus_stops_at_the_step_limit(tmp_path) -> None
     assert RunRecord.load(tmp_path).reason == record.reason
 
 
-def test_the_improved_policy_keeps_free_space_lines_out_of_the_model(tmp_path) -> None:
-    policy = preset("improved", step_mm=10.0, taps_per_line=6, max_steps=4)
+def test_the_improved_policy_keeps_free_space_lines_out_of_the_model_and_stops_when_lost(tmp_path) -> None:
+    policy = preset("improved", step_mm=10.0, taps_per_line=6, max_steps=20)
     with sim_rig.SimRig("circle", seed=4) as sim:
         record = ContourFollower(RemovingRig(sim, after=12), online.OnlineModel(), policy).run()
-    assert not record.completed and "step limit" in record.reason
+    assert not record.completed and "lost the edge: at 4 of the last 10 steps" in record.reason
+    assert record.steps < policy.settings.max_steps  # lost_edge stops it, not the step limit
     blind = [line for line in record.lines if line.contact == "none"]
     assert blind and not any(line.added or line.revision >= 0 for line in blind)
     assert all(tap.phase != "localise" or tap.r_mm is not None for tap in record.taps)
