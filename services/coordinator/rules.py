@@ -321,7 +321,8 @@ class LostEdge(Rule):
     """The run stops, not completed, once at ``steps`` of the last ``window`` steps the model could not
     localise and no line crossed the edge (each touched nothing or pressed all along): the trace has lost
     the object, and without this it wanders until a tap, model or workspace limit (a weak tip on a soft
-    object: 5000 taps). A run that stays on the edge misses at most two in ten (README)."""
+    object: 5000 taps). Over 745 benchmark runs that stayed on the edge none missed more than two in ten
+    (README, "How robust it is")."""
 
     name: ClassVar[str] = "lost_edge"
     steps: int = 4
