@@ -72,7 +72,7 @@ def _improved() -> Policy:
              r.TurnRecovery(turns=2, turn_deg=45.0, grazing_fraction=0.45),
              r.RetakeUnbracketed(times=2), r.SkipExplained(),
              r.ArcExploration(max_turn_deg=30.0),
-             r.RealignStart(), r.AdaptiveTolerance(sd=2.0), r.LostEdge(steps=4, window=10))
+             r.RealignStart(), r.AdaptiveTolerance(sd=2.0, most_mm=5.0), r.LostEdge(steps=4, window=10))
     return Policy(PolicySettings(triangle_leg_mm=3.0, corrections=2), rules, PresetName.IMPROVED)
 
 

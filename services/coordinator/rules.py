@@ -304,16 +304,21 @@ class RealignStart(Rule):
 
 @dataclass(frozen=True)
 class AdaptiveTolerance(Rule):
-    """The localisation tolerance grows with the predicted r uncertainty: max(tolerance, ``sd`` × r SD)."""
+    """The localisation tolerance grows with the predicted r uncertainty, max(tolerance, ``sd`` × r SD),
+    but never past ``most_mm``: a model that barely knows where a tap is (an r SD of centimetres, its r at
+    the end of its range) has not located it, however wide its uncertainty makes the tolerance."""
 
     name: ClassVar[str] = "adaptive_tolerance"
     sd: float = 2.0
+    most_mm: float = 5.0
 
     def __post_init__(self) -> None:
         _check(math.isfinite(self.sd) and self.sd > 0, self.name, "sd must be a positive number", self.sd)
+        _check(math.isfinite(self.most_mm) and self.most_mm > 0, self.name,
+               "most_mm must be a positive number", self.most_mm)
 
     def tolerance(self, r_sd_mm: float, tolerance_mm: float) -> float:
-        return max(tolerance_mm, self.sd * r_sd_mm)
+        return max(tolerance_mm, min(self.sd * r_sd_mm, self.most_mm))
 
 
 @dataclass(frozen=True)

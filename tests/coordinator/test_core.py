@@ -193,7 +193,12 @@ def test_improved_corrects_twice_and_its_tolerance_grows_with_the_uncertainty() 
     assert isinstance(_predicted(IMPROVED, 2.5, corrections=1), Correct)
     assert isinstance(_predicted(IMPROVED, 2.5, sd=1.5, corrections=2), AcceptEdge)  # 2 × 1.5 mm
     assert isinstance(_predicted(IMPROVED, 2.5, sd=0.5, corrections=2), CollectLine)
-    assert core.tolerance(IMPROVED, 3.0) == 6.0 and core.tolerance(PAPER, 3.0) == 2.0
+    assert core.tolerance(IMPROVED, 2.0) == 4.0 and core.tolerance(PAPER, 3.0) == 2.0
+    assert core.tolerance(IMPROVED, 30.0) == 5.0  # a model that knows nothing has not located the tap
+    lost = _predicted(IMPROVED, 15.0, sd=30.0, corrections=2, norm=70.0)
+    assert isinstance(lost, CollectLine)  # r at the end of the model's range is no localisation
+    with pytest.raises(ConfigError, match="most_mm must be a positive number"):
+        r.AdaptiveTolerance(most_mm=0.0)
 
 
 def test_the_contact_gate_refuses_a_located_tap_that_touched_nothing() -> None:
