@@ -164,16 +164,12 @@ def keep_start_line(state: TraceState, frame: Frame | None) -> TraceState:
 
 
 def line_taken(state: TraceState, step: int, contact: Contact) -> TraceState:
-    """The model could not localise at ``step`` and a line was taken there, the first of them touching
-    the object as ``contact`` says."""
-    if step in state.line_steps:
-        return state
-    return state.replace(line_steps=(*state.line_steps, step),
-                         first_contacts=(*state.first_contacts, contact))
-
-
-def line_seen(state: TraceState, step: int, contact: Contact) -> TraceState:
-    """A line was taken at ``step`` (any attempt): remember the step if it crossed the edge."""
+    """The model could not localise at ``step`` and a line was taken there, touching the object as
+    ``contact`` says: the step's first line gives its first contact, any line that crossed the edge marks
+    the step crossed."""
+    if step not in state.line_steps:
+        state = state.replace(line_steps=(*state.line_steps, step),
+                              first_contacts=(*state.first_contacts, contact))
     if contact in (Contact.NONE, Contact.ALL) or step in state.crossed_steps:
         return state
     return state.replace(crossed_steps=(*state.crossed_steps, step))

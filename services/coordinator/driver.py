@@ -311,9 +311,7 @@ class ContourFollower:
                 self._tap(p, phase, step) for p in core.line_poses(self.policy, frame, centre)]
             outcome = self._offer(frame, step, phase, taps, centre)
             if phase is Phase.LINE:
-                if attempt == 0:
-                    self.state = core.line_taken(self.state, step, outcome.contact)
-                self.state = core.line_seen(self.state, step, outcome.contact)
+                self.state = core.line_taken(self.state, step, outcome.contact)
             action = core.after_line(self.policy, outcome, attempt, final)
             if isinstance(action, AcceptEdge):
                 return action.point

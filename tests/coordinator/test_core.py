@@ -98,9 +98,8 @@ def test_the_trace_stops_uncompleted_at_the_step_limit() -> None:
 def _missing(state: TraceState, contacts: dict[int, list[Contact]]) -> TraceState:
     """The state after lines were taken at some steps, each step's lines touching as listed."""
     for step, seen in contacts.items():
-        state = core.line_taken(state, step, seen[0])
         for contact in seen:
-            state = core.line_seen(state, step, contact)
+            state = core.line_taken(state, step, contact)
     return state
 
 
