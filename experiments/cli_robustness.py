@@ -10,9 +10,11 @@ import sys
 import time
 from pathlib import Path
 
+from edgetrace.experiments import reuse
 from edgetrace.experiments import robustness as rb
+from edgetrace.experiments.reuse import RunKey
 from edgetrace.experiments.robustness import PAPER_NOISE_PX, PRESETS, Result
-from edgetrace.shared.errors import EdgetraceError
+from edgetrace.shared.errors import ConfigError, EdgetraceError
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -26,6 +28,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help=f"comma-separated presets to compare (default {','.join(PRESETS)})")
     p.add_argument("--jobs", type=int, default=os.cpu_count() or 1, metavar="N",
                    help="worker processes (default: one per core)")
+    p.add_argument("--reuse", type=Path, metavar="RESULTS.json",
+                   help="read back the runs of an earlier benchmark's results.json instead of tracing them "
+                        "(those of the draws it has; the report says which runs were read back)")
+    p.add_argument("--retrace", default="", metavar="LABELS",
+                   help="with --reuse: comma-separated draw labels (d010_j1, d027_j2_s1) to trace afresh "
+                        "all the same, the runs a change can reach")
     p.add_argument("--out", type=Path, default=Path("results/robustness"), metavar="DIR",
                    help="output directory (default results/robustness)")
 
@@ -45,17 +53,23 @@ def run(args: argparse.Namespace) -> int:
     if args.seeds < 1:
         print(f"edgetrace robustness: --seeds must be >= 1; got {args.seeds}", file=sys.stderr)
         return 2
-    args.out.mkdir(parents=True, exist_ok=True)
     cases = (rb.draws(args.draws, PAPER_NOISE_PX, seeds=args.seeds)
              + rb.draws(args.noisy_draws, 2 * PAPER_NOISE_PX, seeds=args.seeds))
+    try:
+        kept = _kept(args, cases, presets)
+    except EdgetraceError as exc:
+        print(f"edgetrace robustness: {exc}", file=sys.stderr)
+        return 2
+    args.out.mkdir(parents=True, exist_ok=True)
     started = time.time()
-    with tqdm(total=len(cases) * len(presets), desc="robustness", unit="run", file=sys.stderr) as bar:
+    with tqdm(total=len(cases) * len(presets) - len(kept), desc="robustness", unit="run",
+              file=sys.stderr) as bar:
         def done(r: Result) -> None:
             bar.update()
             bar.set_postfix_str(f"{r.draw.label} {r.preset}: {'ok' if r.ok else 'FAILED'}")
 
         try:
-            results = rb.run(cases, presets, args.out, max(1, args.jobs), done)
+            results = rb.run(cases, presets, args.out, max(1, args.jobs), done, kept)
         except EdgetraceError as exc:
             print(f"edgetrace robustness: {exc}", file=sys.stderr)
             return 2
@@ -65,3 +79,14 @@ def run(args: argparse.Namespace) -> int:
     print(f"report: {path}  ({time.time() - started:.0f} s)")
     return 0
 
+
+
+def _kept(args: argparse.Namespace, cases: list[rb.Draw], presets: list[str]) -> dict[RunKey, Result]:
+    """The runs read back from ``--reuse`` (none without it); ConfigError for a bad file or label."""
+    retrace = {label.strip() for label in args.retrace.split(",") if label.strip()}
+    if args.reuse is None:
+        if retrace:
+            raise ConfigError("names runs to trace afresh, but no --reuse file to read the others from",
+                              field="--retrace")
+        return {}
+    return reuse.kept(cases, presets, reuse.load(args.reuse), retrace)

@@ -13,7 +13,7 @@ import json
 import math
 import shutil
 import time
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -77,6 +77,8 @@ class Result:
     line_errors: list[tuple[str, float]] = field(default_factory=list)
     """Each line of the scored trace that gave an edge: its kind (``line_kind``) and its edge's signed
     distance from the true outline (mm, + outside)."""
+    reused_from: str = ""
+    """The results.json this run was read back from (``--reuse``), "" if this benchmark traced it."""
 
     @property
     def ok(self) -> bool:
@@ -115,7 +117,7 @@ def run_one(job: tuple[Draw, str, str]) -> Result:
 
     profile = sensor_of(draw)
     stimulus = shapes.load(draw.shape)
-    out = Path(out_root) / "runs" / f"{draw.label}_{name}"
+    out = run_dir(Path(out_root), draw, name)
     outline = np.asarray(stimulus.outline_mm, dtype=float)
     perimeter = _perimeter(outline)
     if (out / "metrics.json").exists() and (out / "run.png").exists():  # done by an earlier, cut run
@@ -134,6 +136,11 @@ def run_one(job: tuple[Draw, str, str]) -> Result:
                   family=str(stimulus.info.get("family", "")), start=str(stimulus.info.get("start", "")),
                   restarted=started_elsewhere(record), offset_mm=m.offset_mm,
                   start_off_mm=start_off(record, outline), line_errors=line_errors(record, outline))
+
+
+def run_dir(out_root: Path, draw: Draw, name: str) -> Path:
+    """Where a run of the benchmark keeps its record, metrics and picture."""
+    return out_root / "runs" / f"{draw.label}_{name}"
 
 
 LINE_KINDS = ("bootstrap", "added", "explained")
@@ -181,10 +188,19 @@ def _perimeter(outline: np.ndarray) -> float:
 
 
 def run(cases: Sequence[Draw], presets: Sequence[str], out_root: Path, jobs: int,
-        done: Callable[[Result], None] | None = None) -> list[Result]:
-    """Every draw with every preset (the presets of one draw side by side in the results)."""
-    work = [(d, p, str(out_root)) for d in cases for p in presets]
-    return run_all(run_one, work, jobs, done)
+        done: Callable[[Result], None] | None = None,
+        kept: Mapping[tuple[str, str], Result] | None = None) -> list[Result]:
+    """Every draw with every preset (the presets of one draw side by side in the results); the runs in
+    ``kept``, by (draw label, preset), are taken as they are instead of traced. When some are kept, the
+    others are traced afresh: a run this directory already holds is not read back."""
+    kept = kept or {}
+    asked = [(d, p) for d in cases for p in presets]
+    work = [(d, p, str(out_root)) for d, p in asked if (d.label, p) not in kept]
+    if kept:
+        for d, p, _ in work:
+            shutil.rmtree(run_dir(out_root, d, p), ignore_errors=True)
+    traced = {(r.draw.label, r.preset): r for r in run_all(run_one, work, jobs, done)}
+    return [kept.get((d.label, p)) or traced[(d.label, p)] for d, p in asked]
 
 
 @dataclass(frozen=True)
@@ -349,6 +365,20 @@ def _draw_count(results: list[Result]) -> int:
     return len({(r.draw.index, r.draw.pin_jitter_px) for r in results})
 
 
+def _reuse_said(results: list[Result]) -> list[str]:
+    """Which runs this benchmark traced and which it read back (``--reuse``), if it read any back."""
+    sources = sorted({r.reused_from for r in results if r.reused_from})
+    if not sources:
+        return []
+    traced = [f"{r.draw.label} {r.preset}" for r in results if not r.reused_from]
+    named = f": {', '.join(traced)}" if 0 < len(traced) <= 30 else ""
+    back = len(results) - len(traced)
+    return ["", f"Of these {len(results)} runs, {len(traced)} {'was' if len(traced) == 1 else 'were'} traced "
+            f"by this command{named}. The other {back} {'was' if back == 1 else 'were'} read back from "
+            f"{', '.join(f'`{s}`' for s in sources)}, as an earlier benchmark traced them: they stand for "
+            "this code only where it cannot reach them."]
+
+
 def _seeds_said(results: list[Result]) -> str:
     seeds = 1 + max((r.draw.repeat for r in results), default=0)
     return f", {seeds} times each with its own noise seed" if seeds > 1 else ""
@@ -398,7 +428,7 @@ def report(out_root: Path, results: list[Result], command: str) -> Path:
              "the sim's families (sim/sensor.py, sim/shapes.py), each traced by every preset"
              f"{_seeds_said(results)}. *OK* = "
              "completed **and** tracked (every edge estimate within 5 mm of the true outline): a trace "
-             "that closes its loop off the edge is a failure.", "",
+             "that closes its loop off the edge is a failure.", *_reuse_said(results), "",
              "| preset | pin jitter (px) | runs | OK | completed | median of mean errors (mm) | "
              "model taps p95 / max | taps per mm (median) | wall s (median) |",
              "|---|---|---|---|---|---|---|---|---|"]
@@ -414,12 +444,13 @@ def report(out_root: Path, results: list[Result], command: str) -> Path:
     shown.mkdir(exist_ok=True)
     for r in worst(results):
         picture = shown / f"{r.draw.label}_{r.preset}.png"
-        if Path(r.plot).exists():
+        if Path(r.plot).exists() and Path(r.plot).resolve() != picture.resolve():
             shutil.copyfile(r.plot, picture)
         lines += [f"**{r.draw.label} {r.preset}** — {r.draw.shape}, sensor {r.sensor} ({r.pins} pins), "
                   f"seed {r.draw.seed}: {'OK' if r.ok else 'FAILED'}, mean {_mm(r.mean_error_mm)} mm, max "
                   f"{_mm(r.max_error_mm)} mm, {r.taps_in_model} model taps. {r.reason}", "",
-                  f"![{r.draw.label} {r.preset}](worst/{picture.name})", ""]
+                  f"![{r.draw.label} {r.preset}](worst/{picture.name})" if picture.exists() else
+                  f"(No picture: the run was read back from {r.reused_from}, which kept none.)", ""]
     lines += ["## Every run", "", "| draw | shape | sensor | pins | preset | OK | mean / max error (mm) | "
               "model taps | taps | taps/mm | s |", "|---|---|---|---|---|---|---|---|---|---|---|"]
     lines += [f"| {r.draw.label} | {r.draw.shape} | {r.sensor} | {r.pins} | {r.preset} | "
