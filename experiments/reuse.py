@@ -39,7 +39,7 @@ def load(path: Path) -> Earlier:
         raise ConfigError(f"{path} is not a results.json: it has no list of runs", field="--reuse")
     runs: dict[RunKey, Result] = {}
     for i, value in enumerate(doc["runs"]):
-        result = _result(value, f"{path}: runs[{i}]", path.parent)
+        result = _result(value, f"{path}: runs[{i}]", path)
         key = (result.draw.label, result.preset)
         if key in runs:
             raise ConfigError(f"{path}: runs[{i}] repeats {key[0]} {key[1]}", field="--reuse")
@@ -47,8 +47,9 @@ def load(path: Path) -> Earlier:
     return Earlier(path=path, command=str(doc.get("command", "")), runs=runs)
 
 
-def _result(value: Any, where: str, home: Path) -> Result:
-    """One run of a results.json as a Result, marked as read back from ``home``'s file."""
+def _result(value: Any, where: str, path: Path) -> Result:
+    """One run of the results.json at ``path`` as a Result, marked as read back from there (unless it
+    was read back already, from where it was traced)."""
     if not isinstance(value, dict) or not isinstance(value.get("draw"), dict):
         raise ConfigError(f"{where} is not a run (no draw)", field="--reuse")
     try:
@@ -62,8 +63,8 @@ def _result(value: Any, where: str, home: Path) -> Result:
     except (TypeError, ValueError) as exc:
         raise ConfigError(f"{where}.line_errors holds something other than (kind, mm) pairs: {exc}",
                           field="--reuse") from exc
-    result.reused_from = result.reused_from or str(home / "results.json")
-    result.plot = _picture(result, home)
+    result.reused_from = result.reused_from or str(path)
+    result.plot = _picture(result, path.parent)
     return result
 
 
