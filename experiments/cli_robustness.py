@@ -28,9 +28,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help=f"comma-separated presets to compare (default {','.join(PRESETS)})")
     p.add_argument("--jobs", type=int, default=os.cpu_count() or 1, metavar="N",
                    help="worker processes (default: one per core)")
-    p.add_argument("--reuse", type=Path, metavar="RESULTS.json",
+    p.add_argument("--reuse", type=Path, action="append", metavar="RESULTS.json",
                    help="read back the runs of an earlier benchmark's results.json instead of tracing them "
-                        "(those of the draws it has; the report says which runs were read back)")
+                        "(those of the draws it has; the report says which runs were read back); repeat "
+                        "it to join several, the later one's run standing where two hold the same")
     p.add_argument("--retrace", default="", metavar="LABELS",
                    help="with --reuse: comma-separated draw labels (d010_j1, d027_j2_s1) to trace afresh "
                         "all the same, the runs a change can reach")
@@ -89,4 +90,4 @@ def _kept(args: argparse.Namespace, cases: list[rb.Draw], presets: list[str]) ->
             raise ConfigError("names runs to trace afresh, but no --reuse file to read the others from",
                               field="--retrace")
         return {}
-    return reuse.kept(cases, presets, reuse.load(args.reuse), retrace)
+    return reuse.kept(cases, presets, [reuse.load(path) for path in args.reuse], retrace)

@@ -1,6 +1,7 @@
 """A benchmark's results.json read back, so that a change is judged by retracing only the runs it can
 reach: every other run is taken from the earlier report as it stands, and the new report says which runs
-were traced and which were read back (``edgetrace robustness --reuse FILE --retrace LABELS``)."""
+were traced and which were read back (``edgetrace robustness --reuse FILE --retrace LABELS``; several
+``--reuse`` files join, a later one's run standing where two hold the same)."""
 
 from __future__ import annotations
 
@@ -108,10 +109,11 @@ def _picture(result: Result, home: Path) -> str:
     return str(copy) if copy.exists() else result.plot
 
 
-def kept(cases: Sequence[Draw], presets: Sequence[str], earlier: Earlier,
+def kept(cases: Sequence[Draw], presets: Sequence[str], earlier: Sequence[Earlier],
          retrace: Collection[str]) -> dict[RunKey, Result]:
-    """The runs asked for that are read back: every (draw, preset) the earlier benchmark traced, except
-    the draws named in ``retrace``; a run the earlier one drew otherwise (another seed) is refused."""
+    """The runs asked for that are read back: every (draw, preset) an earlier benchmark traced (the last
+    of ``earlier`` that has it), except the draws named in ``retrace``; a run drawn otherwise (another
+    seed) is refused."""
     labels = {d.label for d in cases}
     unknown = sorted(set(retrace) - labels)
     if unknown:
@@ -120,11 +122,12 @@ def kept(cases: Sequence[Draw], presets: Sequence[str], earlier: Earlier,
     out: dict[RunKey, Result] = {}
     for draw in cases:
         for name in presets:
-            old = earlier.runs.get((draw.label, name))
-            if old is None or draw.label in retrace:
+            source = next((e for e in reversed(earlier) if (draw.label, name) in e.runs), None)
+            if source is None or draw.label in retrace:
                 continue
+            old = source.runs[(draw.label, name)]
             if old.draw != draw:
-                raise ConfigError(f"{earlier.path}: {draw.label} {name} was drawn otherwise ({old.draw}) "
+                raise ConfigError(f"{source.path}: {draw.label} {name} was drawn otherwise ({old.draw}) "
                                   f"than this benchmark draws it ({draw})", field="--reuse")
             out[(draw.label, name)] = old
     return out

@@ -37,7 +37,7 @@ def test_a_report_read_back_gives_the_same_runs_marked_with_where_they_came_from
     assert first.draw == rb.draws(1, rb.PAPER_NOISE_PX)[0] and first.taps_in_model == 50
     assert first.line_errors == [("bootstrap", 0.1)] and first.reused_from == str(path)
     cases = rb.draws(3, rb.PAPER_NOISE_PX)
-    kept = reuse.kept(cases, ["improved"], earlier, {"d001_j1"})
+    kept = reuse.kept(cases, ["improved"], [earlier], {"d001_j1"})
     assert sorted(kept) == [("d000_j1", "improved"), ("d002_j1", "improved")]
     text = rb.report(tmp_path / "again", list(kept.values()), "x").read_text()
     assert "Of these 2 runs, 0 were traced by this command. The other 2 were read back from" in text
@@ -81,10 +81,10 @@ def test_a_run_drawn_otherwise_or_an_unknown_label_is_refused(tmp_path: Path) ->
     path.write_text(json.dumps(doc))
     cases = rb.draws(3, rb.PAPER_NOISE_PX)
     with pytest.raises(ConfigError, match="d000_j1 improved was drawn otherwise"):
-        reuse.kept(cases, ["improved"], reuse.load(path), set())
-    assert reuse.kept(cases, ["improved"], reuse.load(path), {"d000_j1"})  # retraced: its seed is moot
+        reuse.kept(cases, ["improved"], [reuse.load(path)], set())
+    assert reuse.kept(cases, ["improved"], [reuse.load(path)], {"d000_j1"})  # retraced: its seed is moot
     with pytest.raises(ConfigError, match="d007_j1 are not draws of this benchmark") as raised:
-        reuse.kept(cases, ["improved"], reuse.load(path), {"d007_j1"})
+        reuse.kept(cases, ["improved"], [reuse.load(path)], {"d007_j1"})
     assert raised.value.field == "--retrace"
 
 
@@ -116,3 +116,17 @@ def test_only_the_runs_named_are_traced_afresh_the_others_are_read_back(tmp_path
     assert traced["taps_in_model"] >= 22 and (stale / "run.json").exists()
     text = (out / "REPORT.md").read_text()
     assert "Of these 3 runs, 1 was traced by this command: d002_j1 improved. The other 2 were" in text
+
+
+def test_several_files_join_and_the_later_one_stands_where_both_hold_a_run(tmp_path: Path) -> None:
+    first = reuse.load(_earlier(tmp_path / "a", count=2))
+    doc = json.loads(_earlier(tmp_path / "b", count=3).read_text())
+    doc["runs"] = doc["runs"][1:]
+    for run in doc["runs"]:
+        run["mean_error_mm"] = 0.25
+    (tmp_path / "b.json").write_text(json.dumps(doc))
+    second = reuse.load(tmp_path / "b.json")
+    kept = reuse.kept(rb.draws(3, rb.PAPER_NOISE_PX), ["improved"], [first, second], set())
+    assert [kept[(f"d00{i}_j1", "improved")].mean_error_mm for i in range(3)] == [9.99, 0.25, 0.25]
+    assert kept[("d000_j1", "improved")].reused_from == str(first.path)
+    assert kept[("d001_j1", "improved")].reused_from == str(second.path)
