@@ -352,7 +352,7 @@ def after_prediction(state: TraceState, policy: Policy, frame: Frame, reached: P
     if not located:
         return CollectLine()
     estimates = [*earlier, tap_edge(policy, frame, reached, r_mm)]
-    pooled = (e for rule in policy.rules if (e := rule.edge(estimates, within)) is not None)
+    pooled = (e for rule in policy.rules if (e := rule.edge(state, estimates, within)) is not None)
     return AcceptEdge(next(pooled, estimates[-1]), EdgeSource.PREDICTION)
 
 

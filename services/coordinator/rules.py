@@ -16,6 +16,7 @@ hooks it cares about:
     on_localised(view)                 → what to do with a finished localisation, or None
     contact(view)                      → whether a line touched the object, if the rule can tell
     on_line(view)                      → what to do with a line of taps before the model sees it, or None
+    edge(state, estimates, tolerance)  → a localised step's edge from its taps' estimates, or None
     on_labels(view, labels)            → whether the model already explains the line, or None
     after_line(outcome, attempt, final)→ what follows a line: accept its edge, retake, turn; or None
 
@@ -70,7 +71,8 @@ class Rule:
     def tolerance(self, r_sd_mm: float, tolerance_mm: float) -> float:
         return tolerance_mm
 
-    def edge(self, estimates: list[np.ndarray], tolerance_mm: float) -> np.ndarray | None:
+    def edge(self, state: TraceState, estimates: list[np.ndarray],
+             tolerance_mm: float) -> np.ndarray | None:
         return None
 
     def on_bootstrap_line(self, levels: Levels, sigma_n_px: float | None,
@@ -355,17 +357,24 @@ class PoolTaps(Rule):
     within the localisation tolerance of the last one's: one tap's prediction scatters by about half a
     millimetre on a sensor whose taps vary (depth, shake, hysteresis), so pooling lowers the scatter
     without a tap more, while a tap taken far from the edge, whose prediction is poorer (a long step over
-    a petal), is left out. Not in the default preset (README: it moved the benchmark's OK counts both
-    ways)."""
+    a petal), is left out. Steps before ``from_step`` (counted from each start) take the last tap's
+    alone: a corner start shows itself in the first steps by failures to localise
+    (``CornerStart.early_steps``), and pooling would hide them. Not in the default preset (README: with
+    or without ``from_step`` it moved the benchmark's OK counts both ways)."""
 
     name: ClassVar[str] = "pool_taps"
     taps: int = 2
+    from_step: int = 0
 
     def __post_init__(self) -> None:
         _check(isinstance(self.taps, int) and 2 <= self.taps <= 10, self.name, "taps must be in [2, 10]",
                self.taps)
+        _check(isinstance(self.from_step, int) and self.from_step >= 0, self.name,
+               "from_step must be an integer >= 0", self.from_step)
 
-    def edge(self, estimates: list[np.ndarray], tolerance_mm: float) -> np.ndarray:
+    def edge(self, state: TraceState, estimates: list[np.ndarray], tolerance_mm: float) -> np.ndarray | None:
+        if state.steps < self.from_step:
+            return None
         last = estimates[-1]
         near = [e for e in estimates[-self.taps:-1] if float(np.hypot(*(e - last))) <= tolerance_mm]
         return np.mean(np.asarray([*near, last], dtype=float), axis=0)

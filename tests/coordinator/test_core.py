@@ -184,6 +184,19 @@ def test_pooled_taps_give_the_mean_of_the_last_taps_edges_the_paper_the_last_alo
         Policy.from_dict({"rules": [{"rule": "pool_taps", "taps": 1}]})
 
 
+def test_pooling_waits_out_the_first_steps_a_corner_start_reads() -> None:
+    earlier = (np.array([0.1, 5.2]),)
+    waiting = Policy(PolicySettings(tolerance_mm=2.0), (r.PoolTaps(taps=2, from_step=7),))
+    early = _predicted(waiting, 1.5, earlier=earlier, state=_state((0, 0), steps=6))
+    assert isinstance(early, AcceptEdge)
+    np.testing.assert_allclose(early.point, [1.0 - 1.5, 5.0])
+    later = _predicted(waiting, 1.5, earlier=earlier, state=_state((0, 0), steps=7))
+    assert isinstance(later, AcceptEdge)
+    np.testing.assert_allclose(later.point, [(0.1 - 0.5) / 2, 5.1])
+    with pytest.raises(ConfigError, match="pool_taps: from_step"):
+        Policy.from_dict({"rules": [{"rule": "pool_taps", "from_step": -1}]})
+
+
 def test_a_second_prediction_out_of_tolerance_asks_for_a_line_in_the_paper() -> None:
     assert isinstance(_predicted(PAPER, 2.5), CollectLine)
 
