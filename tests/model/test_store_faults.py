@@ -10,6 +10,7 @@ from collections.abc import Iterator
 from pathlib import Path
 
 import msgspec
+import numpy as np
 import pytest
 
 from edgetrace.services.model import faults, store
@@ -67,12 +68,17 @@ def test_random_bit_flips_anywhere_are_all_found(good: tuple[Path, dict[str, byt
 
 def test_without_the_checksum_a_bit_flip_loads_silently_and_the_suite_says_so(
         good: tuple[Path, dict[str, bytes]]) -> None:
-    """The suite has teeth: the same taxel flip in a bare document (no checksum) changes predictions."""
+    """The suite has teeth: a taxel's bit flipped in a bare document (no checksum) changes predictions. The
+    flip is of the middle taxel's top mantissa bit: its lowest bit (the checksummed kind's) can round away
+    on some CPUs, and a finite value still loads."""
     base, baseline = good
 
     def bare_flip(folder: Path, name: str, s: faults.Sample) -> str:
-        flipped = faults._in_array("taxels")(faults.Sample(s.document, s.document, s.other_file))
-        (folder / f"{name}{store.SUFFIX}").write_bytes(flipped)
+        taxels = msgspec.msgpack.decode(s.document)["taxels"]
+        data, item = bytes(taxels["data"]), np.dtype(taxels["dtype"]).itemsize
+        assert item == 8 and s.document.count(data) == 1
+        top = s.document.find(data) + (len(data) // 2) // item * item + 6  # bits 48-55, little-endian
+        (folder / f"{name}{store.SUFFIX}").write_bytes(faults._flip(s.document, top, 3))  # bit 51
         return name
 
     row = faults.trial("bare flip", bare_flip, base, baseline)
