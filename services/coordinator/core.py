@@ -157,6 +157,16 @@ def after_start_edge(state: TraceState, policy: Policy, frame: Frame) -> Recentr
     return next((v for rule in policy.rules if (v := rule.on_start_edge(state, frame)) is not None), None)
 
 
+def start_learnt(state: TraceState) -> Stop | None:
+    """Before the first localisation: stop, saying why, if the model learnt no line at the start (no
+    line across it bracketed the edge, so there is nothing to predict with)."""
+    if state.lines_added:
+        return None
+    return Stop(f"the model learnt no line at the start ({state.start.x_mm:.1f}, {state.start.y_mm:.1f}) mm: "
+                "no line across it bracketed the edge (the sensor barely tells the object from free space "
+                "there, or the start is not on the edge)")
+
+
 def keep_start_line(state: TraceState, frame: Frame | None) -> TraceState:
     """The trace goes on from its start: keep the bootstrap line (None: not) so that a rule may still start
     again beside it after the first steps."""

@@ -142,6 +142,9 @@ class ContourFollower:
             return
         if verdict is not None and self._recentre(verdict):
             return
+        unlearnt = core.start_learnt(self.state)
+        if unlearnt is not None:
+            raise RunStopped(unlearnt)
         self.state = core.keep_start_line(self.state, frame if verdict is None else None)
         self._report("bootstrap")
         self.state, first = core.first_localisation(self.state, self.policy, frame)

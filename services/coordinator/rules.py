@@ -448,7 +448,9 @@ class CornerStart(Rule):
     The new start is on a straight edge, so its reference tap covers about as much as one; if it covers
     more than ``above``, the dome is mostly on the object and the edge found is not the one that leaves
     the start (a start mid-edge whose far lines reached past a vertex, or a bend): the trace starts again
-    where it first started, as it would have without this rule."""
+    where it first started, as it would have without this rule. So it does if no line across the new
+    start bracketed its edge (the model would have learnt nothing there: a weak tip, or a start found
+    off the edge)."""
 
     name: ClassVar[str] = "corner_start"
     below: float = 0.44
@@ -484,11 +486,17 @@ class CornerStart(Rule):
             return None
         coverage = state.levels.coverage(state.levels.reference)
         if state.restarts:
-            if state.first_start is None or not coverage > self.above:
+            if state.first_start is None:
                 return None
-            reason = (f"the start beside the corner covered {coverage:.2f} of the way from free space to "
-                      f"pressing (a straight edge covers about 0.5): it is on the object, not its edge; "
-                      f"starting again where the trace first started")
+            if state.lines_added == 0:
+                reason = ("no line across the start beside the corner bracketed its edge, so the model "
+                          "learnt nothing there; starting again where the trace first started")
+            elif coverage > self.above:
+                reason = (f"the start beside the corner covered {coverage:.2f} of the way from free space "
+                          f"to pressing (a straight edge covers about 0.5): it is on the object, not its "
+                          f"edge; starting again where the trace first started")
+            else:
+                return None
             return StartAgain(reason, state.first_start)
         if not coverage < self.below:
             return None

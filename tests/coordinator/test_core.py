@@ -379,6 +379,7 @@ def test_a_start_beside_a_corner_that_is_on_the_object_goes_back_to_the_first_st
     first = Pose(x_mm=3.0, y_mm=-4.0, theta_rad=0.2)
     beside = core.restart(TraceState.at(first), IMPROVED, Pose(x_mm=-6.0, y_mm=14.0, theta_rad=0.2))
     assert beside.restarts == 1 and beside.first_start == first and beside.start.y_mm == 14.0
+    beside = beside.replace(lines_added=1)
     on_object = Levels(free=10.0, pressing=110.0, reference=100.0)  # covers 0.83
     back = core.after_start_edge(beside.replace(levels=on_object), IMPROVED, line)
     assert isinstance(back, StartAgain) and back.start == first and "on the object" in back.reason
@@ -388,6 +389,22 @@ def test_a_start_beside_a_corner_that_is_on_the_object_goes_back_to_the_first_st
     assert again.restarts == 2 and again.first_start == first  # the first start is kept, not the last
     assert core.after_start_edge(again.replace(levels=on_object), IMPROVED, line) is None  # once only
     assert core.after_start_edge(beside.replace(levels=on_object), PAPER, line) is None
+
+
+def test_a_start_beside_a_corner_whose_lines_taught_the_model_nothing_goes_back_to_the_first_start() -> None:
+    line = Frame(np.array([0.0, 0.0]), OUT, 0.2)
+    first = Pose(x_mm=3.0, y_mm=-4.0, theta_rad=0.2)
+    straight = Levels(free=10.0, pressing=110.0, reference=78.0)  # an edge's level, yet no line was added
+    beside = core.restart(TraceState.at(first), IMPROVED, Pose(x_mm=-6.0, y_mm=14.0, theta_rad=0.2))
+    back = core.after_start_edge(beside.replace(levels=straight), IMPROVED, line)
+    assert isinstance(back, StartAgain) and back.start == first and "learnt nothing" in back.reason
+    assert core.after_start_edge(beside.replace(levels=straight, lines_added=1), IMPROVED, line) is None
+    again = core.restart(beside, IMPROVED, first).replace(levels=straight)
+    assert core.after_start_edge(again, IMPROVED, line) is None  # once only: then the core stops the run
+    stop = core.start_learnt(again)
+    assert isinstance(stop, Stop) and not stop.completed and "learnt no line at the start" in stop.reason
+    assert "(3.0, -4.0) mm" in stop.reason
+    assert core.start_learnt(again.replace(lines_added=1)) is None
 
 
 def test_a_start_whose_first_steps_needed_lines_is_recentred_beside_it_once() -> None:
