@@ -86,6 +86,15 @@ class CrossLine:
 
 
 @dataclass(frozen=True)
+class Deepen:
+    """Bootstrap: the object is felt only faintly against the taxel noise: start again where the trace
+    started, with a fresh model, every tap pressing to ``depth_mm`` (deeper than the rig's usual)."""
+
+    reason: str
+    depth_mm: float
+
+
+@dataclass(frozen=True)
 class Recentre:
     """The start looks like a corner (``frame``: the bootstrap line's, at the corner): find the straight
     edge that leaves it from lines beside it (``asides_mm`` from the corner; see rules.CornerStart) and

@@ -22,6 +22,7 @@ from edgetrace.services.coordinator.actions import (
     CollectLine,
     Correct,
     CrossLine,
+    Deepen,
     Explained,
     Explore,
     KeepOut,
@@ -104,11 +105,28 @@ def line_through_start(state: TraceState, policy: Policy, direction: np.ndarray)
     return [_pose(state.origin + o * direction, state.theta) for o in offsets]
 
 
-def after_bootstrap_line(policy: Policy, levels: Levels, sigma_n_px: float | None,
-                         attempt: int) -> CrossLine | Stop | None:
-    """After the ``attempt``-th bootstrap line (0 first): a rule may cross it or stop the run."""
-    found = (v for rule in policy.rules if (v := rule.on_bootstrap_line(levels, sigma_n_px, attempt)))
+def after_bootstrap_line(policy: Policy, levels: Levels, sigma_n_px: float | None, attempt: int,
+                         state: TraceState | None = None) -> CrossLine | Deepen | Stop | None:
+    """After the ``attempt``-th bootstrap line (0 first): a rule may cross it, start again tapping deeper
+    (once a run: not if ``state``'s taps were deepened already), or stop the run."""
+    depth = None if state is None else tap_depth(state, policy)
+    deepened = state is not None and state.tap_depth_mm is not None
+    found = (v for rule in policy.rules
+             if (v := rule.on_bootstrap_line(levels, sigma_n_px, attempt, depth, deepened)))
     return next(found, None)
+
+
+def deepen(state: TraceState, policy: Policy, depth_mm: float) -> TraceState:
+    """The state before a new reference tap where this start began, every tap pressing to ``depth_mm``:
+    everything learnt is dropped but the taps taken; restarts and the first start are kept (a deeper
+    tap is not a new start)."""
+    return begin(policy, state.start).replace(taps=state.taps, restarts=state.restarts,
+                                              first_start=state.first_start, tap_depth_mm=depth_mm)
+
+
+def tap_depth(state: TraceState, policy: Policy) -> float | None:
+    """How deep the next tap presses: the run's deepened depth, else the settings' (None: the rig's)."""
+    return state.tap_depth_mm if state.tap_depth_mm is not None else policy.settings.tap_depth_mm
 
 
 def orient(state: TraceState, descent: np.ndarray, norms: np.ndarray,
@@ -279,7 +297,8 @@ def restart(state: TraceState, policy: Policy, start: Pose) -> TraceState:
     """The state before a new reference tap at ``start``: everything learnt is dropped but the taps
     taken and the restarts made."""
     return begin(policy, start).replace(taps=state.taps, restarts=state.restarts + 1,
-                                        first_start=state.first_start or state.start)
+                                        first_start=state.first_start or state.start,
+                                        tap_depth_mm=state.tap_depth_mm)
 
 
 def tap_allowed(state: TraceState, policy: Policy) -> Stop | None:

@@ -19,6 +19,7 @@ from edgetrace.services.coordinator.actions import (
     CollectLine,
     Correct,
     CrossLine,
+    Deepen,
     Explained,
     Explore,
     KeepOut,
@@ -83,6 +84,7 @@ class ContourFollower:
         self.record.start = (self.state.start.x_mm, self.state.start.y_mm, self.state.start.theta_rad)
         self.rec = Recorder(self.record)
         self.on_progress = on_progress
+        self._deepened = ""
 
     def run(self) -> RunRecord:
         """Trace the contour; always returns the record, with ``completed`` and ``reason`` set."""
@@ -120,12 +122,17 @@ class ContourFollower:
         cal = core.calibrate(self.policy, [t.taxels for t in refs])
         self.model.set_reference(cal.reference, sigma_n=cal.sigma_n_px)
         self.state = self.state.replace(model_taps=1)
-        self.record.calibration = {"reference_taps": len(refs), "sigma_n_px": cal.sigma_n_px}
+        self.record.calibration = {"reference_taps": len(refs), "sigma_n_px": cal.sigma_n_px,
+                                   **self._depth_said()}
         triangle = [self._tap(p, Phase.TRIANGLE, 0) for p in core.triangle(self.state, self.policy)]
         seen = [t.taxels for t in triangle]
         descent, poses = core.bootstrap_line(self.state, self.policy, cal.reference, seen)
         reference_norm = float(np.mean([np.linalg.norm(t.taxels) for t in refs]))
-        taps, frame, reverse = self._bootstrap_line(descent, poses, reference_norm, cal.sigma_n_px)
+        line = self._bootstrap_line(descent, poses, reference_norm, cal.sigma_n_px)
+        if isinstance(line, Deepen):
+            self._deepen(line)
+            return
+        taps, frame, reverse = line
         levels = self.state.levels
         assert levels is not None
         self.record.calibration.update(free_level_px=levels.free, pressing_level_px=levels.pressing,
@@ -152,14 +159,15 @@ class ContourFollower:
         self.state = core.after_bootstrap(self.state, self.policy)
 
     def _bootstrap_line(self, descent: np.ndarray, poses: list[Pose], reference_norm: float,
-                        sigma_n_px: float | None) -> tuple[list[TapSample], Frame, bool]:
+                        sigma_n_px: float | None) -> tuple[list[TapSample], Frame, bool] | Deepen:
         """The bootstrap line's taps and frame; crossed by a second line at right angles if a rule says
-        the first barely felt the object (the one that felt more is kept)."""
+        the first barely felt the object (the one that felt more is kept); or a rule's word to start
+        again tapping deeper."""
         start = self.state
         taps = [self._tap(p, Phase.BOOTSTRAP_LINE, 0) for p in poses]
         state, frame, reverse = core.orient(start, descent, _norms(taps), reference_norm)
         assert state.levels is not None
-        verdict = core.after_bootstrap_line(self.policy, state.levels, sigma_n_px, 0)
+        verdict = core.after_bootstrap_line(self.policy, state.levels, sigma_n_px, 0, start)
         if isinstance(verdict, CrossLine):
             log.info("bootstrap: %s; crossing it at right angles", verdict.reason)
             across = geo.left_normal(descent)
@@ -170,11 +178,27 @@ class ContourFollower:
             if state2.levels.contrast(1.0) > state.levels.contrast(1.0):
                 state, frame, reverse, taps = state2, frame2, reverse2, cross
             assert state.levels is not None
-            verdict = core.after_bootstrap_line(self.policy, state.levels, sigma_n_px, 1)
+            verdict = core.after_bootstrap_line(self.policy, state.levels, sigma_n_px, 1, start)
         self.state = state.replace(taps=self.state.taps)
         if isinstance(verdict, Stop):
             raise RunStopped(verdict)
+        if isinstance(verdict, Deepen):
+            return verdict
         return taps, frame, reverse
+
+    def _deepen(self, deepen: Deepen) -> None:
+        """Start again where this start began, with a fresh model, every tap pressing to the new depth."""
+        log.info("bootstrap: %s", deepen.reason)
+        self._deepened = deepen.reason
+        self.model.reset()
+        self.state = core.deepen(self.state, self.policy, deepen.depth_mm)
+        self._bootstrap()
+
+    def _depth_said(self) -> dict[str, object]:
+        """The run's tap depth and why, for the record, once a rule deepened the taps (else nothing)."""
+        if self.state.tap_depth_mm is None:
+            return {}
+        return {"tap_depth_mm": self.state.tap_depth_mm, "deepened": self._deepened}
 
     def _after_step(self) -> None:
         """Start again beside the start if a rule says the first steps show it was a corner (tried once)."""
@@ -401,7 +425,7 @@ class ContourFollower:
         for attempt in range(retries + 1):
             try:
                 with self.rec.timed("taps"):
-                    sample = self.rig.tap(pose, self.policy.settings.tap_depth_mm)
+                    sample = self.rig.tap(pose, core.tap_depth(self.state, self.policy))
                 break
             except EdgetraceError as exc:
                 if exc.code not in UNREADABLE or attempt == retries:

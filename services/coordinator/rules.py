@@ -8,7 +8,9 @@ hooks it cares about:
     calibrate(taps)                    → the reference tap and the taxel noise σn from those taps, or None
     explore(state, step_mm)            → the next exploration point and direction, or None
     tolerance(pred, tolerance_mm)      → the localisation tolerance for this prediction
-    on_bootstrap_line(levels, σn, n)   → after the n-th bootstrap line: cross it, stop, or carry on (None)
+    on_bootstrap_line(levels, σn, n, depth, deepened)
+                                       → after the n-th bootstrap line: cross it, tap deeper, stop, or
+                                         carry on (None)
     after_bootstrap(state)             → the state the trace starts from
     on_start_edge(state, frame)        → after the bootstrap line's edge: start again beside it, or None
     on_step(state)                     → after a step: start again beside the start, or None
@@ -37,6 +39,7 @@ from edgetrace.services.coordinator.actions import (
     AddLine,
     CollectLine,
     CrossLine,
+    Deepen,
     Explained,
     KeepOut,
     LabelLine,
@@ -52,6 +55,7 @@ from edgetrace.services.coordinator.actions import (
 from edgetrace.services.coordinator.centring import end_means, level_crossing
 from edgetrace.services.coordinator.trace import Calibration, Contact, EdgeSource, Frame, Levels, TraceState
 from edgetrace.shared.errors import ConfigError
+from edgetrace.shared.limits import TAP_DEPTH_TEXT, is_tap_depth
 
 
 class Rule:
@@ -75,8 +79,8 @@ class Rule:
              tolerance_mm: float) -> np.ndarray | None:
         return None
 
-    def on_bootstrap_line(self, levels: Levels, sigma_n_px: float | None,
-                          attempt: int) -> CrossLine | Stop | None:
+    def on_bootstrap_line(self, levels: Levels, sigma_n_px: float | None, attempt: int,
+                          depth_mm: float | None, deepened: bool) -> CrossLine | Deepen | Stop | None:
         return None
 
     def after_bootstrap(self, state: TraceState) -> TraceState:
@@ -202,29 +206,38 @@ class TurnRecovery(Rule):
     """A step whose line touched nothing, or whose failed localisation only grazed the object (below
     ``grazing_fraction`` of the way from free space to the reference tap's movement), overshot a corner or
     a petal tip: it is retried from the last edge point, turned toward the object by ``turn_deg`` more each
-    time, at most ``turns`` times (0 for ``grazing_fraction`` turns the grazing test off)."""
+    time, at most ``turns`` times (0 for ``grazing_fraction`` turns the grazing test off). With
+    ``located_grazing`` a localisation the model accepted turns too if its tap only grazes: a tap just
+    past a convex corner presses a wedge of the object, and a model learnt on a straight edge may read
+    it as on the edge, millimetres outside. Off in the default preset: on the benchmark it gained and
+    lost runs alike (README, "How robust it is")."""
 
     name: ClassVar[str] = "turn_recovery"
     turns: int = 2
     turn_deg: float = 45.0
     grazing_fraction: float = 0.45
+    located_grazing: bool = False
 
     def __post_init__(self) -> None:
         _check(self.turns >= 1, self.name, "turns must be >= 1", self.turns)
         _check(0 < self.turn_deg <= 90, self.name, "turn_deg must be in (0, 90]", self.turn_deg)
         _check(0 <= self.grazing_fraction < 1, self.name, "grazing_fraction must be in [0, 1)",
                self.grazing_fraction)
+        _check(isinstance(self.located_grazing, bool), self.name, "located_grazing must be true or false",
+               self.located_grazing)
 
     def turn_rad(self, attempt: int) -> float:
         return math.radians((attempt + 1) * self.turn_deg)
 
     def on_localised(self, view: LocalisationView) -> Turn | None:
-        if view.located or view.final or self.grazing_fraction <= 0:
+        if (view.located and not self.located_grazing) or view.final or self.grazing_fraction <= 0:
             return None
         assert view.state.levels is not None
-        if view.tap_norm < view.state.levels.between_free_and_reference(self.grazing_fraction):
-            return Turn(reason="the model failed on a tap that only grazes the object (overshot a corner)")
-        return None
+        if view.tap_norm >= view.state.levels.between_free_and_reference(self.grazing_fraction):
+            return None
+        if view.located:
+            return Turn(reason="the model placed the edge where a tap only grazes the object (past a corner)")
+        return Turn(reason="the model failed on a tap that only grazes the object (overshot a corner)")
 
     def after_line(self, outcome: LineOutcome, attempt: int, final: bool) -> AcceptEdge | Turn | None:
         if outcome.contact is not Contact.NONE:
@@ -386,25 +399,43 @@ class FeelCheck(Rule):
     end by ``cross_below`` × the measured σn, else (the triangle's gradient may have pointed along the
     edge) a second line is taken at right angles and the one that felt more is kept; below ``give_up`` ×
     σn on both the run stops at once, saying so, instead of tracing noise (a very soft object, a weak
-    sensor or too shallow a tap)."""
+    sensor or too shallow a tap).
+
+    With ``deepen_below`` (0: never) a line that felt the object less than that many σn, the better of
+    two if it was crossed, starts the run again where it started, once, every tap pressing to
+    ``deeper_mm`` (if that is deeper than the taps were): a weak tip or a soft object then moves the
+    pins further above their noise, and the start-up is measured again at that depth. Giving up waits
+    for the deeper line. Off in the default preset: ``corner_start``'s coverage levels were set at the
+    usual depth, and a deeper reference tap on a straight edge can cover less than 0.44 (README)."""
 
     name: ClassVar[str] = "feel_check"
     cross_below: float = 8.0
     give_up: float = 3.0
+    deepen_below: float = 0.0
+    deeper_mm: float = 7.0
 
     def __post_init__(self) -> None:
         _check(math.isfinite(self.give_up) and self.give_up >= 0, self.name, "give_up must be >= 0",
                self.give_up)
         _check(math.isfinite(self.cross_below) and self.cross_below >= self.give_up, self.name,
                "cross_below must be >= give_up", self.cross_below)
+        _check(math.isfinite(self.deepen_below) and self.deepen_below >= 0, self.name,
+               "deepen_below must be >= 0", self.deepen_below)
+        _check(is_tap_depth(self.deeper_mm), self.name, f"deeper_mm must be a tap depth {TAP_DEPTH_TEXT}",
+               self.deeper_mm)
 
-    def on_bootstrap_line(self, levels: Levels, sigma_n_px: float | None,
-                          attempt: int) -> CrossLine | Stop | None:
+    def on_bootstrap_line(self, levels: Levels, sigma_n_px: float | None, attempt: int,
+                          depth_mm: float | None, deepened: bool) -> CrossLine | Deepen | Stop | None:
         if sigma_n_px is None:
             return None
         contrast = levels.contrast(sigma_n_px)
         if attempt == 0 and contrast < self.cross_below:
             return CrossLine(f"the bootstrap line felt the object at only {contrast:.1f} σn")
+        deeper = depth_mm is None or depth_mm < self.deeper_mm
+        if contrast < self.deepen_below and deeper and not deepened:
+            return Deepen(f"the bootstrap line felt the object at only {contrast:.1f} σn (under "
+                          f"{self.deepen_below:g}); starting again with taps {self.deeper_mm:g} mm deep",
+                          self.deeper_mm)
         if attempt > 0 and contrast < self.give_up:
             return Stop(f"the sensor barely feels the object: the better of two bootstrap lines across the "
                         f"start moved the pins {contrast:.1f} σn more pressing than in free space (at least "

@@ -126,6 +126,8 @@ class TraceState:
     restarts: int = 0
     first_start: Pose | None = None
     """Where the trace first started, once it has started again elsewhere."""
+    tap_depth_mm: float | None = None
+    """The depth every tap presses to once a rule deepened the taps (None: the settings' depth)."""
     start_line: Frame | None = None
     """The bootstrap line's frame while a rule may still start again beside it (rules.CornerStart)."""
     line_steps: tuple[int, ...] = ()

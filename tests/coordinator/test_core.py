@@ -18,6 +18,7 @@ from edgetrace.services.coordinator.actions import (
     CollectLine,
     Correct,
     CrossLine,
+    Deepen,
     Explained,
     Explore,
     KeepOut,
@@ -226,6 +227,20 @@ def test_a_failed_localisation_that_only_grazes_turns_unless_it_is_the_last_try(
     assert isinstance(_predicted(IMPROVED, 5.0, norm=50.0, corrections=2), CollectLine)
 
 
+def test_a_localisation_the_model_accepts_at_a_tap_that_only_grazes_turns_past_the_corner() -> None:
+    grazing = 0.3 * (60.0 - 10.0) + 10.0  # touches (above the contact gate's 20) but only grazes
+    rules = tuple(dataclasses.replace(x, located_grazing=True) if isinstance(x, r.TurnRecovery) else x
+                  for x in IMPROVED.rules)
+    located = Policy(IMPROVED.settings, rules, IMPROVED.preset)
+    turn = _predicted(located, 0.2, norm=grazing)
+    assert isinstance(turn, Turn) and "past a corner" in turn.reason
+    assert isinstance(_predicted(located, 0.2, norm=grazing, final=True), AcceptEdge)  # the last try
+    assert isinstance(_predicted(located, 0.2, norm=50.0), AcceptEdge)  # presses as an edge does
+    assert isinstance(_predicted(IMPROVED, 0.2, norm=grazing), AcceptEdge)  # off in the default
+    with pytest.raises(ConfigError, match="located_grazing"):
+        r.TurnRecovery(located_grazing="yes")  # type: ignore[arg-type]
+
+
 # lines -------------------------------------------------------------------------------------------------
 def _view(norms: list[float], policy: Policy = IMPROVED, **state: object) -> object:
     positions = np.linspace(-10, 10, len(norms))
@@ -356,6 +371,33 @@ def test_a_bootstrap_line_that_barely_felt_the_object_is_crossed_then_the_run_gi
     assert isinstance(stop, Stop) and "barely feels" in stop.reason and not stop.completed
     assert core.after_bootstrap_line(PAPER, faint, 2.0, 0) is None  # the paper always goes on
     assert core.after_bootstrap_line(feel, faint, None, 0) is None  # no measured noise, no verdict
+
+
+def test_a_start_felt_faintly_starts_again_tapping_deeper_once_before_the_run_gives_up() -> None:
+    deep = Policy(PolicySettings(), (r.FeelCheck(cross_below=8.0, give_up=3.0, deepen_below=12.0,
+                                                 deeper_mm=7.0),))
+    state = _state()
+    middling = Levels(free=10.0, pressing=30.0, reference=20.0)  # 10 σn at σn = 2: no cross, but deepen
+    weak = Levels(free=10.0, pressing=20.0, reference=15.0)  # 5 σn: cross first
+    faint = Levels(free=10.0, pressing=12.0, reference=11.0)  # 1 σn
+    verdict = core.after_bootstrap_line(deep, middling, 2.0, 0, state)
+    assert isinstance(verdict, Deepen) and verdict.depth_mm == 7.0 and "10.0 σn" in verdict.reason
+    assert isinstance(core.after_bootstrap_line(deep, weak, 2.0, 0, state), CrossLine)
+    assert isinstance(core.after_bootstrap_line(deep, faint, 2.0, 1, state), Deepen)  # before giving up
+    assert core.after_bootstrap_line(deep, LEVELS, 2.0, 0, state) is None  # 50 σn: as it was
+    deeper = core.deepen(state.replace(taps=40, restarts=1, first_start=state.start), deep, 7.0)
+    assert deeper.tap_depth_mm == 7.0 and deeper.taps == 40 and deeper.restarts == 1
+    assert deeper.first_start == state.start and deeper.levels is None and not deeper.edges
+    assert core.tap_depth(deeper, deep) == 7.0 and core.tap_depth(state, deep) is None
+    assert core.restart(deeper, deep, Pose(x_mm=1.0, y_mm=2.0, theta_rad=0.0)).tap_depth_mm == 7.0
+    assert core.after_bootstrap_line(deep, middling, 2.0, 0, deeper) is None  # once a run
+    stop = core.after_bootstrap_line(deep, faint, 2.0, 1, deeper)
+    assert isinstance(stop, Stop) and "barely feels" in stop.reason
+    set_deep = deep.replace(tap_depth_mm=8.0)  # the taps already press deeper than the rule would
+    assert core.after_bootstrap_line(set_deep, middling, 2.0, 0, state) is None
+    assert core.tap_depth(state, set_deep) == 8.0
+    with pytest.raises(ConfigError, match="deeper_mm"):
+        r.FeelCheck(deepen_below=12.0, deeper_mm=12.0)
 
 
 def test_a_start_whose_reference_covered_little_is_recentred_once_beside_it() -> None:

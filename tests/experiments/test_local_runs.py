@@ -3,20 +3,24 @@ and a run whose stimulus disappears ends at the step limit with its record saved
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
 from edgetrace.experiments.local import LocalRig
 from edgetrace.services.coordinator.driver import ContourFollower, Progress
-from edgetrace.services.coordinator.presets import preset
+from edgetrace.services.coordinator.presets import Policy, preset
 from edgetrace.services.coordinator.record import RunRecord
 from edgetrace.services.coordinator.rig import TapSample
+from edgetrace.services.coordinator.rules import FeelCheck
 from edgetrace.services.coordinator.runner import write_outputs
 from edgetrace.shared.rig_messages import Pose
 
 sim_rig = pytest.importorskip("edgetrace.sim.rig")
 stimuli = pytest.importorskip("edgetrace.sim.stimuli")
 online = pytest.importorskip("edgetrace.services.model.online")
+sensor = pytest.importorskip("edgetrace.sim.sensor")
 
 
 class RemovingRig:
@@ -137,3 +141,40 @@ def test_pooling_a_steps_taps_changes_its_edges_and_still_traces_the_circle(tmp_
     n = min(len(first), len(second))
     assert not np.allclose(first[:n], second[:n])  # the driver hands the rule the step's earlier taps
     assert Policy.from_dict(pooled.as_dict()).rules[-1] == rules.PoolTaps(taps=2)
+
+
+class DepthRig:
+    """The local rig, noting how deep each tap was asked to press and how far its pins moved."""
+
+    def __init__(self, sim: object) -> None:
+        self.local = LocalRig(sim)
+        self.depths: list[float | None] = []
+        self.norms: list[float] = []
+
+    def tap(self, pose: Pose, depth_mm: float | None = None) -> TapSample:
+        sample = self.local.tap(pose, depth_mm)
+        self.depths.append(depth_mm)
+        self.norms.append(float(np.linalg.norm(sample.taxels)))
+        return sample
+
+    def unwind(self, turns: int) -> None:
+        self.local.unwind(turns)
+
+
+def test_a_start_felt_faintly_is_tapped_again_deeper_and_every_later_tap_presses_as_deep() -> None:
+    small = sensor.PROFILES["stiff-small"]  # displacements ×0.5–0.6; at 1.5 px jitter the start reads 10 σn
+    weak = dataclasses.replace(small, name="weak", noise=dataclasses.replace(small.noise, pin_jitter_px=1.5))
+    improved = preset("improved", max_steps=1)
+    feel = FeelCheck(deepen_below=12.0, deeper_mm=7.0)
+    rules = tuple(feel if isinstance(x, FeelCheck) else x for x in improved.rules)
+    policy = Policy(improved.settings, rules, improved.preset)
+    with sim_rig.SimRig(stimuli.load("circle"), seed=3, sensor=weak) as sim:
+        rig = DepthRig(sim)
+        record = ContourFollower(rig, online.OnlineModel(), policy).run()
+    assert record.calibration["tap_depth_mm"] == feel.deeper_mm
+    assert "σn" in record.calibration["deepened"] and record.reason.startswith("step limit")
+    first = rig.depths.index(feel.deeper_mm)
+    assert first == 3 + 3 + policy.settings.taps_per_line  # the reference, triangle and line abandoned
+    assert set(rig.depths[:first]) == {None} and set(rig.depths[first:]) == {feel.deeper_mm}
+    assert np.mean(rig.norms[first:first + 3]) > np.mean(rig.norms[:3])  # pressed deeper, the pins move more
+    assert not record.restarts  # a deeper tap is not a new start
