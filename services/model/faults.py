@@ -188,7 +188,9 @@ def _entry(make: Callable[[Path, Sample], None]) -> Corrupt:
 
 
 def _symlink_to_copy(path: Path, s: Sample) -> None:
-    outside = Path(tempfile.mkdtemp(prefix="edgetrace-faults-link-")) / path.name
+    """A symlink to a good copy outside the store folder, beside it (so it goes with the trial's folder)."""
+    outside = path.parent.parent / f"{path.parent.name}-outside" / path.name
+    outside.parent.mkdir(exist_ok=True)
     outside.write_bytes(s.file)
     path.symlink_to(outside)
 
