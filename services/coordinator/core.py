@@ -116,12 +116,22 @@ def after_bootstrap_line(policy: Policy, levels: Levels, sigma_n_px: float | Non
     return next(found, None)
 
 
-def deepen(state: TraceState, policy: Policy, depth_mm: float) -> TraceState:
+def start_settled(state: TraceState, policy: Policy, sigma_n_px: float | None) -> Deepen | None:
+    """The start stands (no rule starts again elsewhere): a rule may start it again tapping deeper (once a
+    run: not if the taps were deepened already)."""
+    if state.tap_depth_mm is not None:
+        return None
+    depth = tap_depth(state, policy)
+    return next((v for rule in policy.rules if (v := rule.on_start_settled(state, sigma_n_px, depth))), None)
+
+
+def deepen(state: TraceState, policy: Policy, depth_mm: float, judged: bool) -> TraceState:
     """The state before a new reference tap where this start began, every tap pressing to ``depth_mm``:
     everything learnt is dropped but the taps taken; restarts and the first start are kept (a deeper
-    tap is not a new start)."""
+    tap is not a new start), and a start already ``judged`` where it is is not judged again."""
     return begin(policy, state.start).replace(taps=state.taps, restarts=state.restarts,
-                                              first_start=state.first_start, tap_depth_mm=depth_mm)
+                                              first_start=state.first_start, tap_depth_mm=depth_mm,
+                                              start_judged=judged)
 
 
 def tap_depth(state: TraceState, policy: Policy) -> float | None:

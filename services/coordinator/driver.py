@@ -130,7 +130,7 @@ class ContourFollower:
         reference_norm = float(np.mean([np.linalg.norm(t.taxels) for t in refs]))
         line = self._bootstrap_line(descent, poses, reference_norm, cal.sigma_n_px)
         if isinstance(line, Deepen):
-            self._deepen(line)
+            self._deepen(line, judged=False)
             return
         taps, frame, reverse = line
         levels = self.state.levels
@@ -148,6 +148,10 @@ class ContourFollower:
             self._start_again(verdict.reason, verdict.start)
             return
         if verdict is not None and self._recentre(verdict):
+            return
+        deeper = core.start_settled(self.state, self.policy, cal.sigma_n_px)
+        if deeper is not None:
+            self._deepen(deeper, judged=True)
             return
         unlearnt = core.start_learnt(self.state)
         if unlearnt is not None:
@@ -186,12 +190,13 @@ class ContourFollower:
             return verdict
         return taps, frame, reverse
 
-    def _deepen(self, deepen: Deepen) -> None:
-        """Start again where this start began, with a fresh model, every tap pressing to the new depth."""
+    def _deepen(self, deepen: Deepen, judged: bool) -> None:
+        """Start again where this start began, with a fresh model, every tap pressing to the new depth
+        (``judged``: the start was judged where it is, and is not judged again)."""
         log.info("bootstrap: %s", deepen.reason)
         self._deepened = deepen.reason
         self.model.reset()
-        self.state = core.deepen(self.state, self.policy, deepen.depth_mm)
+        self.state = core.deepen(self.state, self.policy, deepen.depth_mm, judged)
         self._bootstrap()
 
     def _depth_said(self) -> dict[str, object]:

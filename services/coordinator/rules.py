@@ -13,6 +13,7 @@ hooks it cares about:
                                          carry on (None)
     after_bootstrap(state)             → the state the trace starts from
     on_start_edge(state, frame)        → after the bootstrap line's edge: start again beside it, or None
+    on_start_settled(state, σn, depth) → the start stands: start it again tapping deeper, or None
     on_step(state)                     → after a step: start again beside the start, or None
     before_step(state)                 → before the next step: stop (the edge is lost), or None
     on_localised(view)                 → what to do with a finished localisation, or None
@@ -85,6 +86,10 @@ class Rule:
 
     def after_bootstrap(self, state: TraceState) -> TraceState:
         return state
+
+    def on_start_settled(self, state: TraceState, sigma_n_px: float | None,
+                         depth_mm: float | None) -> Deepen | None:
+        return None
 
     def on_start_edge(self, state: TraceState, frame: Frame) -> Recentre | StartAgain | None:
         return None
@@ -401,12 +406,14 @@ class FeelCheck(Rule):
     σn on both the run stops at once, saying so, instead of tracing noise (a very soft object, a weak
     sensor or too shallow a tap).
 
-    With ``deepen_below`` (0: never) a line that felt the object less than that many σn, the better of
-    two if it was crossed, starts the run again where it started, once, every tap pressing to
+    With ``deepen_below`` (0: never) a start whose bootstrap line felt the object less than that many
+    σn, the better of two if it was crossed, is traced again from there, once, every tap pressing to
     ``deeper_mm`` (if that is deeper than the taps were): a weak tip or a soft object then moves the
-    pins further above their noise, and the start-up is measured again at that depth. Giving up waits
-    for the deeper line. Off in the default preset: ``corner_start``'s coverage levels were set at the
-    usual depth, and a deeper reference tap on a straight edge can cover less than 0.44 (README)."""
+    pins further above their noise, and the start-up is measured again at that depth. It waits until
+    the start stands: ``corner_start`` judges a start by coverage levels set at the usual depth (a
+    deeper reference tap covers a different share), so it judges first, and a deepened start is not
+    judged again. Giving up does not wait: a line under ``give_up`` is taken again deeper at once. Off
+    in the default preset (README)."""
 
     name: ClassVar[str] = "feel_check"
     cross_below: float = 8.0
@@ -431,16 +438,27 @@ class FeelCheck(Rule):
         contrast = levels.contrast(sigma_n_px)
         if attempt == 0 and contrast < self.cross_below:
             return CrossLine(f"the bootstrap line felt the object at only {contrast:.1f} σn")
-        deeper = depth_mm is None or depth_mm < self.deeper_mm
-        if contrast < self.deepen_below and deeper and not deepened:
-            return Deepen(f"the bootstrap line felt the object at only {contrast:.1f} σn (under "
-                          f"{self.deepen_below:g}); starting again with taps {self.deeper_mm:g} mm deep",
-                          self.deeper_mm)
         if attempt > 0 and contrast < self.give_up:
+            if not deepened and (deep := self._deepen(contrast, depth_mm)) is not None:
+                return deep
             return Stop(f"the sensor barely feels the object: the better of two bootstrap lines across the "
                         f"start moved the pins {contrast:.1f} σn more pressing than in free space (at least "
                         f"{self.give_up:g} needed); tap deeper (--tap-depth), or check the sensor and object")
         return None
+
+    def on_start_settled(self, state: TraceState, sigma_n_px: float | None,
+                         depth_mm: float | None) -> Deepen | None:
+        if sigma_n_px is None or state.levels is None:
+            return None
+        return self._deepen(state.levels.contrast(sigma_n_px), depth_mm)
+
+    def _deepen(self, contrast: float, depth_mm: float | None) -> Deepen | None:
+        """Tap deeper if the line felt the object under ``deepen_below`` σn and the taps can go deeper."""
+        if not contrast < self.deepen_below or (depth_mm is not None and depth_mm >= self.deeper_mm):
+            return None
+        return Deepen(f"the bootstrap line felt the object at only {contrast:.1f} σn (under "
+                      f"{self.deepen_below:g}); starting again with taps {self.deeper_mm:g} mm deep",
+                      self.deeper_mm)
 
 
 @dataclass(frozen=True)
@@ -481,7 +499,8 @@ class CornerStart(Rule):
     the start (a start mid-edge whose far lines reached past a vertex, or a bend): the trace starts again
     where it first started, as it would have without this rule. So it does if no line across the new
     start bracketed its edge (the model would have learnt nothing there: a weak tip, or a start found
-    off the edge)."""
+    off the edge). A start judged here and then tapped deeper (``feel_check``) is not judged again: its
+    deeper reference tap covers a different share of the way."""
 
     name: ClassVar[str] = "corner_start"
     below: float = 0.44
@@ -522,6 +541,8 @@ class CornerStart(Rule):
             if state.lines_added == 0:
                 reason = ("no line across the start beside the corner bracketed its edge, so the model "
                           "learnt nothing there; starting again where the trace first started")
+            elif state.start_judged:
+                return None
             elif coverage > self.above:
                 reason = (f"the start beside the corner covered {coverage:.2f} of the way from free space "
                           f"to pressing (a straight edge covers about 0.5): it is on the object, not its "
@@ -529,7 +550,7 @@ class CornerStart(Rule):
             else:
                 return None
             return StartAgain(reason, state.first_start)
-        if not coverage < self.below:
+        if state.start_judged or not coverage < self.below:
             return None
         return self._recentre(f"the reference tap covered {coverage:.2f} of the way from free space to "
                               f"pressing (a straight edge covers about 0.5): the start is at a corner", frame)

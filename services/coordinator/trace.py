@@ -128,6 +128,8 @@ class TraceState:
     """Where the trace first started, once it has started again elsewhere."""
     tap_depth_mm: float | None = None
     """The depth every tap presses to once a rule deepened the taps (None: the settings' depth)."""
+    start_judged: bool = False
+    """This start was judged at the usual depth before its taps were deepened: not judged again."""
     start_line: Frame | None = None
     """The bootstrap line's frame while a rule may still start again beside it (rules.CornerStart)."""
     line_steps: tuple[int, ...] = ()

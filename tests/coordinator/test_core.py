@@ -373,31 +373,52 @@ def test_a_bootstrap_line_that_barely_felt_the_object_is_crossed_then_the_run_gi
     assert core.after_bootstrap_line(feel, faint, None, 0) is None  # no measured noise, no verdict
 
 
-def test_a_start_felt_faintly_starts_again_tapping_deeper_once_before_the_run_gives_up() -> None:
+def test_a_start_felt_faintly_is_tapped_deeper_once_it_stands_or_at_once_before_the_run_gives_up() -> None:
     deep = Policy(PolicySettings(), (r.FeelCheck(cross_below=8.0, give_up=3.0, deepen_below=12.0,
                                                  deeper_mm=7.0),))
     state = _state()
     middling = Levels(free=10.0, pressing=30.0, reference=20.0)  # 10 σn at σn = 2: no cross, but deepen
     weak = Levels(free=10.0, pressing=20.0, reference=15.0)  # 5 σn: cross first
     faint = Levels(free=10.0, pressing=12.0, reference=11.0)  # 1 σn
-    verdict = core.after_bootstrap_line(deep, middling, 2.0, 0, state)
+    assert core.after_bootstrap_line(deep, middling, 2.0, 0, state) is None  # judged first, deepened after
+    verdict = core.start_settled(state.replace(levels=middling), deep, 2.0)
     assert isinstance(verdict, Deepen) and verdict.depth_mm == 7.0 and "10.0 σn" in verdict.reason
     assert isinstance(core.after_bootstrap_line(deep, weak, 2.0, 0, state), CrossLine)
     assert isinstance(core.after_bootstrap_line(deep, faint, 2.0, 1, state), Deepen)  # before giving up
-    assert core.after_bootstrap_line(deep, LEVELS, 2.0, 0, state) is None  # 50 σn: as it was
-    deeper = core.deepen(state.replace(taps=40, restarts=1, first_start=state.start), deep, 7.0)
+    assert core.start_settled(state, deep, 2.0) is None  # 50 σn: as it was
+    assert core.start_settled(state.replace(levels=middling), deep, None) is None  # no measured noise
+    assert core.start_settled(state.replace(levels=middling), PAPER, 2.0) is None
+    deeper = core.deepen(state.replace(taps=40, restarts=1, first_start=state.start), deep, 7.0, True)
     assert deeper.tap_depth_mm == 7.0 and deeper.taps == 40 and deeper.restarts == 1
     assert deeper.first_start == state.start and deeper.levels is None and not deeper.edges
+    assert deeper.start_judged and not core.deepen(state, deep, 7.0, False).start_judged
     assert core.tap_depth(deeper, deep) == 7.0 and core.tap_depth(state, deep) is None
-    assert core.restart(deeper, deep, Pose(x_mm=1.0, y_mm=2.0, theta_rad=0.0)).tap_depth_mm == 7.0
-    assert core.after_bootstrap_line(deep, middling, 2.0, 0, deeper) is None  # once a run
+    moved = core.restart(deeper, deep, Pose(x_mm=1.0, y_mm=2.0, theta_rad=0.0))
+    assert moved.tap_depth_mm == 7.0 and not moved.start_judged  # a new start is judged where it is
+    assert core.start_settled(deeper.replace(levels=middling), deep, 2.0) is None  # once a run
     stop = core.after_bootstrap_line(deep, faint, 2.0, 1, deeper)
     assert isinstance(stop, Stop) and "barely feels" in stop.reason
     set_deep = deep.replace(tap_depth_mm=8.0)  # the taps already press deeper than the rule would
-    assert core.after_bootstrap_line(set_deep, middling, 2.0, 0, state) is None
+    assert core.start_settled(state.replace(levels=middling), set_deep, 2.0) is None
+    assert isinstance(core.after_bootstrap_line(set_deep, faint, 2.0, 1, state), Stop)
     assert core.tap_depth(state, set_deep) == 8.0
     with pytest.raises(ConfigError, match="deeper_mm"):
         r.FeelCheck(deepen_below=12.0, deeper_mm=12.0)
+
+
+def test_a_start_judged_at_the_usual_depth_is_not_judged_again_once_its_taps_are_deeper() -> None:
+    line = Frame(np.array([0.0, 0.0]), OUT, 0.2)
+    corner = Levels(free=10.0, pressing=110.0, reference=60.0)  # covers 0.29: a corner, by its level
+    on_object = Levels(free=10.0, pressing=110.0, reference=100.0)  # covers 0.83
+    first = Pose(x_mm=3.0, y_mm=-4.0, theta_rad=0.2)
+    judged = core.deepen(_state(), IMPROVED, 7.0, True).replace(levels=corner)
+    assert core.after_start_edge(judged, IMPROVED, line) is None
+    assert isinstance(core.after_start_edge(judged.replace(start_judged=False), IMPROVED, line), Recentre)
+    beside = core.restart(TraceState.at(first), IMPROVED, Pose(x_mm=-6.0, y_mm=14.0, theta_rad=0.2))
+    deeper = core.deepen(beside, IMPROVED, 7.0, True).replace(levels=on_object, lines_added=1)
+    assert core.after_start_edge(deeper, IMPROVED, line) is None
+    empty = core.after_start_edge(deeper.replace(lines_added=0), IMPROVED, line)
+    assert isinstance(empty, StartAgain) and empty.start == first  # learnt nothing: still goes back
 
 
 def test_a_start_whose_reference_covered_little_is_recentred_once_beside_it() -> None:
