@@ -68,15 +68,20 @@ class SetReferenceRequest(Message):
 
 
 class AddLineRequest(Message):
-    """A line of k ≤ MAX_LINE_TAPS taps (k×D) at increasing positions along the line (k, mm)."""
+    """A line of k ≤ MAX_LINE_TAPS taps (k×D) at increasing positions along the line (k, mm); the edge is
+    placed by dissimilarity to the reference (the paper) unless ``edge_mm`` gives it (mm along the line,
+    found by the caller, e.g. from pin energy)."""
 
     taxels: Array
     positions_mm: Array
+    edge_mm: float | None = None
 
     def __post_init__(self) -> None:
         super().__post_init__()
         _taxel_array(self.taxels, "taxels", rows=True, max_rows=MAX_LINE_TAPS)
         finite_array(self.positions_mm, "positions_mm", shape=(None,), max_rows=MAX_LINE_TAPS)
+        if self.edge_mm is not None:
+            check_finite(edge_mm=self.edge_mm)
 
 
 class LabelLineRequest(Message):

@@ -73,6 +73,8 @@ class LineDone(msgspec.Struct, kw_only=True):
     added: bool
     revision: int
     contact: str = ""
+    labels: str = ""
+    """"" edge placed by the model's dissimilarity; "energy" by the coordinator from pin energy."""
 
 
 class EdgeDone(msgspec.Struct, kw_only=True):

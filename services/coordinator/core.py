@@ -417,6 +417,20 @@ def line_view(state: TraceState, policy: Policy, positions_mm: np.ndarray, taxel
                     s.tolerance_mm)
 
 
+def start_energy(state: TraceState, view: LineView) -> TraceState:
+    """The bootstrap line given to the model: keep where its pin energy crossed half way from free space
+    to pressing, so that a later line's half-point can be read from it (rules.EnergyLabels)."""
+    assert state.levels is not None, "levels are measured at bootstrap"
+    half = centre_by_energy(view.positions_mm, view.norms, state.levels.free, state.levels.pressing)
+    return state.replace(start_half_mm=half.centre_mm)
+
+
+def line_edge(policy: Policy, view: LineView) -> float | None:
+    """Where a line added at a step has its edge (mm along it) if a rule places it; None: the model does,
+    by dissimilarity to the reference (the paper)."""
+    return next((v for rule in policy.rules if (v := rule.line_edge(view)) is not None), None)
+
+
 def line_contact(policy: Policy, view: LineView) -> Contact:
     """What a line touched, as the first rule that can tell says (unknown without one)."""
     found = (c for rule in policy.rules if (c := rule.contact(view)) is not None)

@@ -376,7 +376,7 @@ class ContourFollower:
                 self.rec.line(step, phase, entries, frame, positions, explained.edge_mm, contact=contact,
                               bracketed=True)
                 return LineOutcome(frame, explained.edge_mm, True, contact, centre, half)
-        return self._add(frame, step, phase, entries, taxels, positions, contact, centre)
+        return self._add(frame, step, phase, entries, view, taxels, contact, centre)
 
     def _explained(self, view: LineView, taxels: np.ndarray, positions: np.ndarray,
                    ask: LabelLine) -> Explained | None:
@@ -390,11 +390,14 @@ class ContourFollower:
         assert isinstance(verdict, AddLine)
         return None
 
-    def _add(self, frame: Frame, step: int, phase: Phase, entries: list[TapRecord], taxels: np.ndarray,
-             positions: np.ndarray, contact: Contact, centre: float) -> LineOutcome:
+    def _add(self, frame: Frame, step: int, phase: Phase, entries: list[TapRecord], view: LineView,
+             taxels: np.ndarray, contact: Contact, centre: float) -> LineOutcome:
+        """Give the line to the model, its edge placed by a rule (a line at a step) or by the model."""
+        positions = view.positions_mm
+        edge = core.line_edge(self.policy, view) if phase is Phase.LINE else None
         try:
             with self.rec.timed("add_line"):
-                res = self.model.add_line(taxels, positions)
+                res = self.model.add_line(taxels, positions, edge)
         except (Conflict, RemoteError) as exc:
             if isinstance(exc, RemoteError) and exc.code != Conflict.code:
                 raise
@@ -406,9 +409,11 @@ class ContourFollower:
         self.state = self.state.replace(lines_offered=self.state.lines_offered + 1,
                                         lines_added=self.state.lines_added + int(res.added),
                                         model_taps=self.state.model_taps + (res.n_taps if res.added else 0))
+        if phase is Phase.BOOTSTRAP_LINE:
+            self.state = core.start_energy(self.state, view)
         self.rec.line(step, phase, entries, frame, positions, res.edge_mm, contact=contact,
                       bracketed=bool(res.bracketed), added=bool(res.added), revision=int(res.revision),
-                      phi=float(res.phi))
+                      phi=float(res.phi), labels="" if edge is None else "energy")
         return LineOutcome(frame, float(res.edge_mm), bool(res.bracketed), contact, centre,
                            self.policy.settings.line_half_width_mm)
 

@@ -41,7 +41,7 @@ def line_done(ln: CollectedLine) -> LineDone:
     return LineDone(step=ln.step, phase=ln.phase, taps=list(ln.taps), centre_mm=list(ln.centre),
                     direction=list(ln.direction), positions_mm=list(ln.positions_mm), edge_mm=ln.edge_mm,
                     phi=ln.phi, bracketed=ln.bracketed, added=ln.added, revision=ln.revision,
-                    contact=ln.contact)
+                    contact=ln.contact, labels=ln.labels)
 
 
 class RunEvents:

@@ -56,6 +56,9 @@ class CollectedLine:
     revision: int
     contact: str = ""
     """"none" (every tap over free space), "all" (every tap on the object) or "edge" (both)."""
+    labels: str = ""
+    """How its edge was placed when it was added: "" by the model (dissimilarity to the reference), "energy"
+    by the coordinator from the line's pin energy (rules.EnergyLabels), given to the model as edge_mm."""
 
 
 @dataclass

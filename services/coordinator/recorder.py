@@ -66,14 +66,14 @@ class Recorder:
 
     def line(self, step: int, phase: Phase, taps: Sequence[TapRecord], frame: Frame, positions: np.ndarray,
              edge_mm: float, *, contact: Contact, bracketed: bool = False, added: bool = False,
-             revision: int = -1, phi: float = 0.0) -> CollectedLine:
+             revision: int = -1, phi: float = 0.0, labels: str = "") -> CollectedLine:
         """A line of taps: given to the model (``revision`` ≥ 0) or kept in the record only (−1)."""
         line = CollectedLine(step=step, phase=str(phase), taps=[t.index for t in taps],
                              centre=(float(frame.point[0]), float(frame.point[1])),
                              direction=(float(frame.normal[0]), float(frame.normal[1])),
                              positions_mm=positions.tolist(), edge_mm=float(edge_mm),
                              phi=finite_or_none(phi) or 0.0, bracketed=bracketed, added=added,
-                             revision=revision, contact=str(contact))
+                             revision=revision, contact=str(contact), labels=labels)
         self.record.lines.append(line)
         self._notify("line", line)
         return line

@@ -19,6 +19,8 @@ hooks it cares about:
     on_localised(view)                 → what to do with a finished localisation, or None
     contact(view)                      → whether a line touched the object, if the rule can tell
     on_line(view)                      → what to do with a line of taps before the model sees it, or None
+    line_edge(view)                    → where a line added at a step has its edge, if not where the model
+                                         would put it (dissimilarity to the reference), or None
     edge(state, estimates, tolerance)  → a localised step's edge from its taps' estimates, or None
     on_labels(view, labels)            → whether the model already explains the line, or None
     after_line(outcome, attempt, final)→ what follows a line: accept its edge, retake, turn; or None
@@ -53,7 +55,7 @@ from edgetrace.services.coordinator.actions import (
     Stop,
     Turn,
 )
-from edgetrace.services.coordinator.centring import end_means, level_crossing
+from edgetrace.services.coordinator.centring import centre_by_energy, end_means, level_crossing
 from edgetrace.services.coordinator.trace import Calibration, Contact, EdgeSource, Frame, Levels, TraceState
 from edgetrace.shared.errors import ConfigError
 from edgetrace.shared.limits import TAP_DEPTH_TEXT, is_tap_depth
@@ -111,6 +113,9 @@ class Rule:
 
     def on_labels(self, view: LineView, edge_mm: float, bracketed: bool, r_mm: np.ndarray,
                   predicted_r_mm: np.ndarray) -> Explained | AddLine | None:
+        return None
+
+    def line_edge(self, view: LineView) -> float | None:
         return None
 
     def after_line(self, outcome: LineOutcome, attempt: int,
@@ -292,6 +297,39 @@ class SkipExplained(Rule):
         if bool(np.all(errors <= view.tolerance_mm)):
             return Explained(edge_mm=edge_mm)
         return AddLine()
+
+
+@dataclass(frozen=True)
+class EnergyLabels(Rule):
+    """A line added at a step is labelled where its pin energy crosses half way from free space to pressing
+    (``centring.centre_by_energy``), measured from where the bootstrap line's did, not at its least
+    dissimilar tap to the reference (the paper). Such a line is taken where the model failed, often at
+    another sensor angle to the edge than the reference's, where the taps least unlike the reference are
+    off the edge; pin energy hardly depends on that angle. Against the true outline, over the robustness
+    benchmark's records at 1 px, the dissimilarity edge of an added line erred by a median 2.4 mm, this one
+    by 1.2 (README). The bootstrap line keeps the paper's labels (the reference tap is on it, at 0), and so
+    does a line whose energy does not cross half way inside it.
+
+    With ``from_step`` N, the lines of a start's steps before step N keep them too: the start may still be
+    a corner, whose bootstrap half-point says nothing of a straight edge's, and ``corner_start`` reads a
+    corner from the steps the model could not localise among the first six."""
+
+    name: ClassVar[str] = "energy_labels"
+    from_step: int = 0
+
+    def __post_init__(self) -> None:
+        _check(isinstance(self.from_step, int) and self.from_step >= 0, self.name,
+               "from_step must be an integer >= 0", self.from_step)
+
+    def line_edge(self, view: LineView) -> float | None:
+        state = view.state
+        if state.levels is None or state.start_half_mm is None or state.steps < self.from_step:
+            return None
+        half = centre_by_energy(view.positions_mm, view.norms, state.levels.free, state.levels.pressing)
+        if half.centre_mm is None:
+            return None
+        edge = half.centre_mm - state.start_half_mm
+        return edge if view.positions_mm[0] < edge < view.positions_mm[-1] else None
 
 
 @dataclass(frozen=True)
@@ -572,8 +610,8 @@ class CornerStart(Rule):
 
 
 RULES: dict[str, type[Rule]] = {cls.name: cls for cls in (
-    MeasureNoise, ContactGate, TurnRecovery, RetakeUnbracketed, SkipExplained, ArcExploration, RealignStart,
-    AdaptiveTolerance, PoolTaps, FeelCheck, CornerStart, LostEdge)}
+    MeasureNoise, ContactGate, TurnRecovery, RetakeUnbracketed, SkipExplained, EnergyLabels, ArcExploration,
+    RealignStart, AdaptiveTolerance, PoolTaps, FeelCheck, CornerStart, LostEdge)}
 
 
 def rule_from_dict(values: dict[str, Any]) -> Rule:

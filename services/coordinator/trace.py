@@ -128,6 +128,9 @@ class TraceState:
     """Where the trace first started, once it has started again elsewhere."""
     tap_depth_mm: float | None = None
     """The depth every tap presses to once a rule deepened the taps (None: the settings' depth)."""
+    start_half_mm: float | None = None
+    """Where the bootstrap line's pin energy crossed half way from free space to pressing (mm along it; the
+    reference tap is at 0), None until then or if it did not cross (rules.EnergyLabels)."""
     start_judged: bool = False
     """This start was judged at the usual depth before its taps were deepened: not judged again."""
     start_line: Frame | None = None

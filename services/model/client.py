@@ -68,9 +68,11 @@ class ModelClient:
                        sigma_n=sigma_n)
         return self.bus.request(self._key(ModelOp.SET_REFERENCE), req, ModelInfo, timeout_s=QUICK_S)
 
-    def add_line(self, taxels: np.ndarray, positions_mm: np.ndarray, timeout_s: float = FIT_S) -> LineResult:
+    def add_line(self, taxels: np.ndarray, positions_mm: np.ndarray, edge_mm: float | None = None,
+                 timeout_s: float = FIT_S) -> LineResult:
         req = _checked(AddLineRequest, taxels=Array.of(np.asarray(taxels, dtype=np.float64)),
-                             positions_mm=Array.of(np.asarray(positions_mm, dtype=np.float64)))
+                       positions_mm=Array.of(np.asarray(positions_mm, dtype=np.float64)),
+                       edge_mm=None if edge_mm is None else float(edge_mm))
         r = self.bus.request(self._key(ModelOp.ADD_LINE), req, LineReply, timeout_s=timeout_s)
         return LineResult(r.edge_mm, r.phi, r.bracketed, r.added, r.revision, r.n_taps,
                           np.array(r.r_mm.numpy()), np.array(r.dissimilarity.numpy()))

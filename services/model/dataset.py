@@ -125,6 +125,15 @@ def check_distance(value: float | None, name: str) -> float | None:
     return float(value)
 
 
+def check_position(value: object, name: str) -> float | None:
+    """``value`` if it is None or a finite position (mm); else a MessageError naming ``name``."""
+    if value is None:
+        return None
+    if isinstance(value, bool) or not isinstance(value, numbers.Real) or not math.isfinite(value):
+        raise MessageError(f"{name} must be a finite position in mm; got {value!r} instead", field=name)
+    return float(value)
+
+
 def _numeric(values: object) -> bool:
     try:
         return np.asarray(values).dtype.kind in "fiu"

@@ -9,6 +9,7 @@ one the minimum is not bracketed by the line, and the estimate says so.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -50,6 +51,16 @@ def locate_edge(taxels: np.ndarray, positions_mm: np.ndarray, reference: np.ndar
     res = optimize.minimize_scalar(lambda p: float(gp.mean(np.array([p]))[0]), bounds=(a, b),
                                    method="bounded", options={"xatol": 1e-6 * (hi - lo)})
     return EdgeEstimate(float(res.x), 0 < i < k - 1, i, d)
+
+
+def given_edge(edge_mm: float) -> Callable[[np.ndarray, np.ndarray, np.ndarray], EdgeEstimate]:
+    """A labeller putting the edge at ``edge_mm`` along the line (the caller found it otherwise, e.g. by
+    pin energy): bracketed when it lies between the first and last tap; the dissimilarity profile is
+    still reported."""
+    def label(taxels: np.ndarray, positions_mm: np.ndarray, reference: np.ndarray) -> EdgeEstimate:
+        return EdgeEstimate(edge_mm, bool(positions_mm[0] < edge_mm < positions_mm[-1]),
+                            int(np.argmin(np.abs(positions_mm - edge_mm))), dissimilarity(taxels, reference))
+    return label
 
 
 def known_edge(taxels: np.ndarray, r_mm: np.ndarray, reference: np.ndarray) -> EdgeEstimate:

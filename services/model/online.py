@@ -17,8 +17,14 @@ from dataclasses import dataclass
 import numpy as np
 
 from edgetrace.services.model import labelling
-from edgetrace.services.model.dataset import check_distance, check_line, check_taxels, check_width
-from edgetrace.services.model.dissimilarity import EdgeEstimate, known_edge, locate_edge
+from edgetrace.services.model.dataset import (
+    check_distance,
+    check_line,
+    check_position,
+    check_taxels,
+    check_width,
+)
+from edgetrace.services.model.dissimilarity import EdgeEstimate, given_edge, known_edge, locate_edge
 from edgetrace.services.model.predict import Estimate, Predictor
 from edgetrace.services.model.results import LineLabels, LineResult, Prediction
 from edgetrace.services.model.settings import ModelSettings
@@ -86,11 +92,14 @@ class OnlineModel:
         with self._lock:
             self._live = None
 
-    def add_line(self, taxels: object, positions_mm: object) -> LineResult:
-        """Label a line of taps by dissimilarity to the reference, find its φ, refit, and add it —
-        unless the line does not bracket the edge (then reported, and added only if the settings say so)."""
+    def add_line(self, taxels: object, positions_mm: object, edge_mm: object = None) -> LineResult:
+        """Label a line of taps by dissimilarity to the reference (or with its edge at ``edge_mm`` along
+        it, if the caller found the edge otherwise), find its φ, refit, and add it — unless the line does
+        not bracket the edge (then reported, and added only if the settings say so)."""
         y, p = self._line(taxels, positions_mm)
-        return self._add(y, p, locate_edge, require_bracket=not self.settings.add_unbracketed)
+        given = check_position(edge_mm, "edge_mm")
+        label = locate_edge if given is None else given_edge(given)
+        return self._add(y, p, label, require_bracket=not self.settings.add_unbracketed)
 
     def add_labelled_line(self, taxels: object, r_mm: object) -> LineResult:
         """Add a line whose r labels are known (taps at known offsets from the edge, increasing, mm; the

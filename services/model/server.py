@@ -125,7 +125,7 @@ class ModelServer:
             if have + more > MAX_MODEL_TAPS:
                 raise Conflict(f"model {name!r} holds {have} taps; {more} more would pass the limit of "
                                f"{MAX_MODEL_TAPS} taps per model", field="taxels")
-            res = model.add_line(req.taxels.numpy(), req.positions_mm.numpy())
+            res = model.add_line(req.taxels.numpy(), req.positions_mm.numpy(), req.edge_mm)
         return LineReply(edge_mm=res.edge_mm, phi=res.phi, bracketed=res.bracketed, added=res.added,
                          revision=res.revision, n_taps=res.n_taps, r_mm=Array.of(res.r_mm),
                          dissimilarity=Array.of(res.dissimilarity))

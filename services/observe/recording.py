@@ -75,7 +75,7 @@ class Recording:
                                    direction=(ln.direction[0], ln.direction[1]),
                                    positions_mm=list(ln.positions_mm), edge_mm=ln.edge_mm, phi=ln.phi,
                                    bracketed=ln.bracketed, added=ln.added, revision=ln.revision,
-                                   contact=ln.contact) for ln in self.lines]
+                                   contact=ln.contact, labels=ln.labels) for ln in self.lines]
         rec.edges = [EdgeRecord(step=e.step, x_mm=e.x_mm, y_mm=e.y_mm, source=e.source) for e in self.edges]
         if self.end is not None:
             rec.completed, rec.reason, rec.steps = self.end.completed, self.end.reason, self.end.steps

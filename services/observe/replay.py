@@ -117,7 +117,8 @@ def _offer(model: OnlineModel, rec: Recording, at: int, taxels: dict[int, np.nda
            result: Replay) -> None:
     line = rec.lines[at]
     result.lines_offered += 1
-    res = model.add_line(np.stack([taxels[i] for i in line.taps]), np.asarray(line.positions_mm))
+    given = line.edge_mm if line.labels == "energy" else None  # the coordinator placed its edge
+    res = model.add_line(np.stack([taxels[i] for i in line.taps]), np.asarray(line.positions_mm), given)
     result.lines_added += int(res.added)
     result.edge_diff_mm.append(float(res.edge_mm) - line.edge_mm)
 

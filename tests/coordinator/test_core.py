@@ -618,7 +618,8 @@ def test_the_paper_preset_is_the_default_settings_with_no_rules() -> None:
     assert PAPER.rules == () and PAPER.settings == PolicySettings()
     assert [rule.name for rule in IMPROVED.rules] == [
         "measure_noise", "feel_check", "corner_start", "contact_gate", "turn_recovery", "retake_unbracketed",
-        "skip_explained", "arc_exploration", "realign_start", "adaptive_tolerance", "lost_edge"]
+        "skip_explained", "energy_labels", "arc_exploration", "realign_start", "adaptive_tolerance",
+        "lost_edge"]
 
 
 def test_a_policy_survives_its_record_and_names_what_is_wrong() -> None:
@@ -671,3 +672,30 @@ def test_measure_noise_takes_the_reference_pose_again_and_pools_the_scatter() ->
     np.testing.assert_allclose(measured.reference, np.mean(taps, axis=0))
     paper = core.calibrate(PAPER, taps[:1])
     assert paper.sigma_n_px is None and np.array_equal(paper.reference, taps[0])
+
+
+def _energy_line(half_mm: float, free: float = 10.0, pressing: float = 110.0) -> list[float]:
+    """Pin movements along a 21-tap line (−10…10 mm, outward) whose energy falls from pressing to free
+    space through half way at ``half_mm``."""
+    positions = np.linspace(-10, 10, 21)
+    coverage = 1.0 / (1.0 + np.exp((positions - half_mm) / 1.5))
+    return list(np.sqrt(free**2 + coverage * (pressing**2 - free**2)))
+
+
+def test_a_line_added_at_a_step_is_labelled_by_its_energy_half_point_from_the_bootstrap_lines() -> None:
+    boot = _view(_energy_line(0.6))
+    started = core.start_energy(_state((0, 0)), boot)
+    assert started.start_half_mm == pytest.approx(0.6, abs=0.01)
+    line = _view(_energy_line(3.1), start_half_mm=started.start_half_mm, steps=7)
+    assert core.line_edge(IMPROVED, line) == pytest.approx(2.5, abs=0.02)
+    early = _view(_energy_line(3.1), start_half_mm=started.start_half_mm, steps=6)
+    assert core.line_edge(IMPROVED, early) is None  # corner_start may still read the first steps
+    with pytest.raises(ConfigError, match="from_step"):
+        r.EnergyLabels(from_step=-1)
+    assert core.line_edge(PAPER, line) is None  # the paper: the model's dissimilarity labels
+    assert core.line_edge(IMPROVED, _view(_energy_line(3.1), steps=9)) is None  # no bootstrap half-point
+    pressing_all = _view([110.0] * 21, start_half_mm=0.6, steps=9)  # never reaches free space: no crossing
+    assert core.line_edge(IMPROVED, pressing_all) is None
+    beyond = _view(_energy_line(9.5), start_half_mm=-1.0, steps=9)  # the edge would lie past the line's end
+    assert core.line_edge(IMPROVED, beyond) is None
+    assert "energy_labels" in [r["rule"] for r in IMPROVED.as_dict()["rules"]]

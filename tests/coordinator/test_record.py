@@ -28,7 +28,7 @@ def test_improved_changes_only_two_constants_besides_its_rules() -> None:
     paper, better = preset("paper"), preset("improved")
     before, after = paper.settings.as_dict(), better.settings.as_dict()
     assert {k for k in before if before[k] != after[k]} == {"triangle_leg_mm", "corrections"}
-    assert paper.rules == () and len(better.rules) == 11
+    assert paper.rules == () and len(better.rules) == 12
 
 
 @pytest.mark.parametrize("bad", [{"step_mm": 0.0}, {"step_mm": math.nan}, {"taps_per_line": 2},

@@ -11,7 +11,7 @@ import pytest
 from edgetrace.experiments.local import LocalRig
 from edgetrace.services.coordinator.driver import ContourFollower, Progress
 from edgetrace.services.coordinator.presets import Policy, preset
-from edgetrace.services.coordinator.record import RunRecord
+from edgetrace.services.coordinator.record import CollectedLine, RunRecord
 from edgetrace.services.coordinator.rig import TapSample
 from edgetrace.services.coordinator.rules import FeelCheck
 from edgetrace.services.coordinator.runner import write_outputs
@@ -184,3 +184,35 @@ def test_a_start_felt_faintly_is_tapped_again_deeper_and_every_later_tap_presses
     assert len(shallow) >= 3 and np.mean(rig.norms[first:first + 3]) > np.mean(shallow)
     assert len(record.restarts) <= 1  # a deeper tap is not a new start
     assert not any("σn" in x["reason"] for x in record.restarts)
+
+
+def test_lines_at_later_steps_are_labelled_by_pin_energy_and_the_model_keeps_those_edges() -> None:
+    from edgetrace.services.coordinator import rules as r
+    from edgetrace.services.coordinator.centring import centre_by_energy
+
+    # a tolerance no prediction meets: every step takes a line, so each later one is energy-labelled
+    base = preset("improved", max_steps=3, tolerance_mm=0.01, corrections=1)
+    kept = tuple(r.EnergyLabels(from_step=1) if isinstance(x, r.EnergyLabels) else x for x in base.rules
+                 if not isinstance(x, (r.AdaptiveTolerance, r.SkipExplained)))
+    policy = Policy(base.settings, kept, base.preset)
+    model = online.OnlineModel()
+    with sim_rig.SimRig(stimuli.load("circle"), seed=1) as sim:
+        record = ContourFollower(LocalRig(sim), model, policy).run()
+    added = [ln for ln in record.lines if ln.added]
+    assert [(ln.step, ln.labels) for ln in added if ln.phase == "line"] == [
+        (0, ""), (1, "energy"), (2, "energy"), (3, "energy")]  # step 0 is before from_step
+    cal = record.calibration
+    free, pressing = cal["free_level_px"], cal["pressing_level_px"]
+    taxels = {t.index: t.taxels for t in record.taps}
+
+    def half(line: CollectedLine) -> float | None:
+        norms = np.array([np.linalg.norm(taxels[i]) for i in line.taps])
+        return centre_by_energy(np.asarray(line.positions_mm), norms, free, pressing).centre_mm
+
+    start = half(added[0])
+    assert added[0].phase == "bootstrap_line" and start is not None
+    for line in added:
+        at = half(line)
+        if line.labels == "energy":
+            assert at is not None and line.edge_mm == pytest.approx(at - start, abs=1e-5)  # as recorded
+    assert [ln.edge_mm for ln in model.info().lines] == [ln.edge_mm for ln in added]

@@ -4,6 +4,7 @@ restart with identical answers, and the CLI."""
 from __future__ import annotations
 
 import json
+import math
 import subprocess
 import sys
 from collections.abc import Mapping
@@ -52,6 +53,12 @@ def test_a_model_served_across_a_restart_answers_identically(router: Any, tmp_pa
         before = _answers(bus, taxels)
         assert before[0] == 3
         line = sensor(seed=41).line(POSITIONS, 0.7)
+        with pytest.raises(MessageError, match="edge_mm"):  # refused at the client, nothing sent
+            client.add_line(line, POSITIONS, float("nan"))
+        given = ModelClient(bus, "given")  # an edge the caller found (rules.EnergyLabels) crosses the bus
+        given.set_reference(s.tap(0.0))
+        placed = given.add_line(line, POSITIONS, -1.25)
+        assert placed.added and placed.edge_mm == -1.25 and np.allclose(placed.r_mm, POSITIONS + 1.25)
         labels = client.label_line(line, POSITIONS, predict_within_mm=4.0)
         assert isinstance(labels, LineLabels) and labels.revision == 3 and labels.bracketed
         near = np.flatnonzero(np.abs(labels.r_mm) <= 4.0)
@@ -71,6 +78,9 @@ def test_a_model_served_across_a_restart_answers_identically(router: Any, tmp_pa
                                 "positions_mm": Array.of(np.array([0.0, 0.0, 1.0]))}, "positions_mm"),
             (ModelOp.ADD_LINE, {"taxels": Array.of(np.zeros((1, 254))),
                                 "positions_mm": Array.of(np.zeros(1))}, "taxels"),
+            (ModelOp.ADD_LINE, {"taxels": Array.of(np.zeros((3, 254))),
+                                "positions_mm": Array.of(np.array([0.0, 1.0, 2.0])), "edge_mm": math.nan},
+             "edge_mm"),
         ):
             err = _raw_error(bus, keys.model("proc", op), fields)
             assert (err.code, err.field) == ("bad_message", field) and "must" in err.message
@@ -86,7 +96,8 @@ def test_a_model_served_across_a_restart_answers_identically(router: Any, tmp_pa
     router.spawn("edgetrace.services.model", wait_for="model", **env)
     with Bus(router.config) as bus:
         assert _answers(bus, taxels) == before
-        assert [m.name for m in ModelClient.list(bus).models] == ["proc"]
+        assert [m.name for m in ModelClient.list(bus).models] == ["given", "proc"]
+        assert [ln.edge_mm for ln in ModelClient(bus, "given").info().lines] == [-1.25]
     assert (tmp_path / "proc.gplvm").read_bytes() == file_bytes
     out = subprocess.run([sys.executable, "-m", "edgetrace.services.cli", "model", "info", "proc",
                           "--connect", router.endpoint],

@@ -181,6 +181,24 @@ def test_a_labelled_line_takes_the_same_path_as_add_line_with_its_r_given() -> N
     assert [line.edge_mm for line in labelled.info().lines] == [0.0, 0.0]
 
 
+def test_a_line_whose_edge_the_caller_gives_is_labelled_there_and_a_bad_edge_changes_nothing() -> None:
+    s = sensor(seed=23)
+    first, second = lines(s)
+    model = OnlineModel(name="g")
+    model.set_reference(s.tap(0.0))
+    located = model.label_line(first, POSITIONS).edge_mm
+    given = model.add_line(first, POSITIONS, located + 1.5)
+    assert given.added and given.bracketed and given.edge_mm == located + 1.5
+    assert np.allclose(given.r_mm, POSITIONS - (located + 1.5))
+    assert model.info().lines[0].edge_mm == located + 1.5
+    for bad in (float("nan"), float("inf"), "2.0", True):
+        with pytest.raises(MessageError, match="edge_mm"):
+            model.add_line(second, POSITIONS, bad)
+    outside = model.add_line(second, POSITIONS, float(POSITIONS[-1]) + 1.0)  # not inside the line
+    assert not outside.bracketed and not outside.added
+    assert model.revision == 2 and model.info().n_lines == 1
+
+
 def test_a_labelled_line_is_added_even_if_its_labels_do_not_cross_zero() -> None:
     s = sensor(seed=19)
     model = OnlineModel(name="k")

@@ -48,6 +48,17 @@ def _batch(server: ModelServer, name: str) -> tuple[int, bytes]:
     return reply.revision, encode(reply)
 
 
+def test_a_line_sent_with_its_edge_is_labelled_there_and_kept_so_across_a_restart(folder: Path) -> None:
+    server = _server(folder)
+    line = sensor(seed=31).line(POSITIONS, 0.7)
+    reply = server.add_line("b", AddLineRequest(taxels=Array.of(line), positions_mm=Array.of(POSITIONS),
+                                                edge_mm=-1.25))
+    assert reply.added and reply.edge_mm == -1.25 and np.allclose(reply.r_mm.numpy(), POSITIONS + 1.25)
+    assert [ln.edge_mm for ln in _server(folder).info("b", Empty()).lines] == [-1.25]
+    with pytest.raises(ValueError, match="edge_mm"):
+        AddLineRequest(taxels=Array.of(line), positions_mm=Array.of(POSITIONS), edge_mm=float("nan"))
+
+
 def test_every_change_is_on_disk_and_a_restart_answers_identically(folder: Path) -> None:
     first = _server(folder)
     again = _server(folder)
