@@ -420,9 +420,7 @@ def line_view(state: TraceState, policy: Policy, positions_mm: np.ndarray, taxel
 def start_energy(state: TraceState, view: LineView) -> TraceState:
     """The bootstrap line given to the model: keep where its pin energy crossed half way from free space
     to pressing, so that a later line's half-point can be read from it (rules.EnergyLabels)."""
-    assert state.levels is not None, "levels are measured at bootstrap"
-    half = centre_by_energy(view.positions_mm, view.norms, state.levels.free, state.levels.pressing)
-    return state.replace(start_half_mm=half.centre_mm)
+    return state.replace(start_half_mm=centre_line(state, view.positions_mm, view.norms).centre_mm)
 
 
 def line_edge(policy: Policy, view: LineView) -> float | None:
