@@ -10,7 +10,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from edgetrace.services.coordinator.trace import Contact, EdgeSource, Frame, TraceState
+from edgetrace.services.coordinator.trace import Contact, EdgeSource, Frame, Phase, TraceState
 from edgetrace.shared.rig_messages import Pose
 
 
@@ -151,13 +151,16 @@ class LocalisationView:
 
 @dataclass(frozen=True)
 class LineView:
-    """A line of taps before the model sees it: positions along the normal (mm) and ‖taxels‖ per tap."""
+    """A line of taps before the model sees it: positions along the normal (mm) and ‖taxels‖ per tap, why
+    it was taken, and how many times this line was already retaken (0: the first)."""
 
     state: TraceState
     positions_mm: np.ndarray
     norms: np.ndarray
     half_width_mm: float
     tolerance_mm: float
+    phase: Phase = Phase.LINE
+    attempt: int = 0
 
 
 @dataclass(frozen=True)

@@ -52,6 +52,7 @@ from edgetrace.services.coordinator.trace import (
     EdgeSource,
     Frame,
     Levels,
+    Phase,
     TraceState,
 )
 from edgetrace.services.model.dissimilarity import locate_edge
@@ -411,10 +412,11 @@ def line_poses(policy: Policy, frame: Frame, centre_mm: float) -> list[Pose]:
     return [frame.pose(o) for o in geo.line_positions(s.taps_per_line, s.line_half_width_mm, centre_mm)]
 
 
-def line_view(state: TraceState, policy: Policy, positions_mm: np.ndarray, taxels: np.ndarray) -> LineView:
+def line_view(state: TraceState, policy: Policy, positions_mm: np.ndarray, taxels: np.ndarray,
+              phase: Phase = Phase.LINE, attempt: int = 0) -> LineView:
     s = policy.settings
     return LineView(state, positions_mm, np.linalg.norm(taxels, axis=1), s.line_half_width_mm,
-                    s.tolerance_mm)
+                    s.tolerance_mm, phase, attempt)
 
 
 def start_energy(state: TraceState, view: LineView) -> TraceState:

@@ -341,7 +341,7 @@ class ContourFollower:
                 raise RunStopped(stop)
             taps = taken if attempt == 0 and taken else [
                 self._tap(p, phase, step) for p in core.line_poses(self.policy, frame, centre)]
-            outcome = self._offer(frame, step, phase, taps, centre)
+            outcome = self._offer(frame, step, phase, taps, centre, attempt)
             if phase is Phase.LINE:
                 self.state = core.line_taken(self.state, step, outcome.contact)
             action = core.after_line(self.policy, outcome, attempt, final)
@@ -356,12 +356,12 @@ class ContourFollower:
             centre, attempt = action.centre_mm, attempt + 1
 
     def _offer(self, frame: Frame, step: int, phase: Phase, taps: list[TapSample],
-               centre: float) -> LineOutcome:
+               centre: float, attempt: int) -> LineOutcome:
         """Show the line to the core (and, if it asks, to the model) and record what became of it."""
         entries = [self._entry(t) for t in taps]
         positions = core.positions_along(frame, [t.commanded for t in taps], [t.reached for t in taps])
         taxels = np.stack([t.taxels for t in taps])
-        view = core.line_view(self.state, self.policy, positions, taxels)
+        view = core.line_view(self.state, self.policy, positions, taxels, phase, attempt)
         verdict = core.judge_line(self.policy, view)
         half = self.policy.settings.line_half_width_mm
         if isinstance(verdict, KeepOut):

@@ -55,8 +55,16 @@ from edgetrace.services.coordinator.actions import (
     Stop,
     Turn,
 )
-from edgetrace.services.coordinator.centring import centre_by_energy, end_means, level_crossing
-from edgetrace.services.coordinator.trace import Calibration, Contact, EdgeSource, Frame, Levels, TraceState
+from edgetrace.services.coordinator.centring import Centring, centre_by_energy, end_means, level_crossing
+from edgetrace.services.coordinator.trace import (
+    Calibration,
+    Contact,
+    EdgeSource,
+    Frame,
+    Levels,
+    Phase,
+    TraceState,
+)
 from edgetrace.shared.errors import ConfigError
 from edgetrace.shared.limits import TAP_DEPTH_TEXT, is_tap_depth
 
@@ -310,26 +318,50 @@ class EnergyLabels(Rule):
     by 1.2 (README). The bootstrap line keeps the paper's labels (the reference tap is on it, at 0), and so
     does a line whose energy does not cross half way inside it.
 
-    With ``from_step`` N, the lines of a start's steps before step N keep them too: the start may still be
-    a corner, whose bootstrap half-point says nothing of a straight edge's, and ``corner_start`` reads a
-    corner from the steps the model could not localise among the first six."""
+    With ``retakes`` N, such a line at a step is not given to the model (nor to ``skip_explained``) the
+    first N times: it did not straddle the edge, so whatever labels the taps least unlike the reference
+    give it are off the edge, by a median 2.6 mm over the benchmark's records (README). It is kept out,
+    its edge at its end nearest the edge, so that ``retake_unbracketed`` takes it again shifted that way;
+    a line still not crossing after N retakes is given to the model as the paper would. Put this rule
+    before ``skip_explained`` (rules are asked in order).
+
+    With ``from_step`` N, the lines of a start's steps before step N keep the paper's labels and are never
+    kept out: the start may still be a corner, whose bootstrap half-point says nothing of a straight
+    edge's, and ``corner_start`` reads a corner from the steps the model could not localise among the
+    first six."""
 
     name: ClassVar[str] = "energy_labels"
     from_step: int = 0
+    retakes: int = 0
 
     def __post_init__(self) -> None:
         _check(isinstance(self.from_step, int) and self.from_step >= 0, self.name,
                "from_step must be an integer >= 0", self.from_step)
+        _check(isinstance(self.retakes, int) and self.retakes >= 0, self.name,
+               "retakes must be an integer >= 0", self.retakes)
+
+    def on_line(self, view: LineView) -> KeepOut | None:
+        half = self._half(view)
+        if half is None or half.shift == 0 or view.attempt >= self.retakes:
+            return None
+        end = view.positions_mm[0] if half.shift < 0 else view.positions_mm[-1]
+        return KeepOut(edge_mm=float(end), contact=Contact.UNKNOWN)
 
     def line_edge(self, view: LineView) -> float | None:
+        half = self._half(view)
         state = view.state
-        if state.levels is None or state.start_half_mm is None or state.steps < self.from_step:
-            return None
-        half = centre_by_energy(view.positions_mm, view.norms, state.levels.free, state.levels.pressing)
-        if half.centre_mm is None:
+        if half is None or half.centre_mm is None or state.start_half_mm is None:
             return None
         edge = half.centre_mm - state.start_half_mm
         return edge if view.positions_mm[0] < edge < view.positions_mm[-1] else None
+
+    def _half(self, view: LineView) -> Centring | None:
+        """Where a step's line crosses half way in pin energy, or which way it misses (None: not judged)."""
+        state = view.state
+        if (view.phase is not Phase.LINE or state.levels is None or state.start_half_mm is None
+                or state.steps < self.from_step):
+            return None
+        return centre_by_energy(view.positions_mm, view.norms, state.levels.free, state.levels.pressing)
 
 
 @dataclass(frozen=True)
