@@ -38,7 +38,15 @@ from edgetrace.services.coordinator.centring import (
 )
 from edgetrace.services.coordinator.presets import Policy, preset
 from edgetrace.services.coordinator.settings import PolicySettings
-from edgetrace.services.coordinator.trace import Contact, CornerLine, EdgeSource, Frame, Levels, TraceState
+from edgetrace.services.coordinator.trace import (
+    Contact,
+    CornerLine,
+    EdgeSource,
+    Frame,
+    Levels,
+    Phase,
+    TraceState,
+)
 from edgetrace.shared.errors import ConfigError
 from edgetrace.shared.rig_messages import Pose
 
@@ -242,10 +250,10 @@ def test_a_localisation_the_model_accepts_at_a_tap_that_only_grazes_turns_past_t
 
 
 # lines -------------------------------------------------------------------------------------------------
-def _view(norms: list[float], policy: Policy = IMPROVED, **state: object) -> object:
+def _view(norms: list[float], policy: Policy = IMPROVED, attempt: int = 0, **state: object) -> object:
     positions = np.linspace(-10, 10, len(norms))
     taxels = np.array([[n, 0.0] for n in norms])
-    return core.line_view(_state((0, 0), **state), policy, positions, taxels)
+    return core.line_view(_state((0, 0), **state), policy, positions, taxels, attempt=attempt)
 
 
 def test_the_paper_gives_every_line_to_the_model() -> None:
@@ -618,7 +626,7 @@ def test_the_paper_preset_is_the_default_settings_with_no_rules() -> None:
     assert PAPER.rules == () and PAPER.settings == PolicySettings()
     assert [rule.name for rule in IMPROVED.rules] == [
         "measure_noise", "feel_check", "corner_start", "contact_gate", "turn_recovery", "retake_unbracketed",
-        "skip_explained", "energy_labels", "arc_exploration", "realign_start", "adaptive_tolerance",
+        "energy_labels", "skip_explained", "arc_exploration", "realign_start", "adaptive_tolerance",
         "lost_edge"]
 
 
@@ -699,3 +707,44 @@ def test_a_line_added_at_a_step_is_labelled_by_its_energy_half_point_from_the_bo
     beyond = _view(_energy_line(9.5), start_half_mm=-1.0, steps=9)  # the edge would lie past the line's end
     assert core.line_edge(IMPROVED, beyond) is None
     assert "energy_labels" in [r["rule"] for r in IMPROVED.as_dict()["rules"]]
+
+
+def _coverage_line(coverage: list[float], free: float = 10.0, pressing: float = 110.0) -> list[float]:
+    """Pin movements of a line whose taps cover ``coverage`` of the way from free space to pressing."""
+    return list(np.sqrt(free**2 + np.asarray(coverage) * (pressing**2 - free**2)))
+
+
+def test_a_step_line_whose_energy_never_crosses_half_way_is_retaken_toward_the_edge_not_learnt() -> None:
+    # inner quarter presses only 0.35 of the way, the outer end touches nothing: the contact gate lets it
+    # through (it touches, and presses over 0.2), but the line lies outside the edge
+    outside = _coverage_line([0.35] * 6 + list(np.linspace(0.3, 0.0, 7)) + [0.0] * 8)
+    inside = _coverage_line([1.0] * 14 + [0.9, 0.7, 0.6, 0.5, 0.4, 0.2, 0.0])  # outer quarter 0.34 > 0.25
+    started = {"start_half_mm": 0.6, "steps": 9, "lines_added": 1}
+    for norms, end, way in ((outside, -10.0, -1.0), (inside, 10.0, 1.0)):
+        view = _view(norms, **started)
+        assert core.line_contact(IMPROVED, view) is Contact.EDGE
+        kept = core.judge_line(IMPROVED, view)
+        assert isinstance(kept, KeepOut) and kept.edge_mm == end and kept.contact is Contact.UNKNOWN
+        outcome = LineOutcome(Frame(np.zeros(2), np.array([1.0, 0.0]), 0.0), kept.edge_mm, False,
+                              kept.contact, 0.0, 10.0)
+        retake = core.after_line(IMPROVED, outcome, 0, final=False)
+        assert isinstance(retake, Retake) and retake.centre_mm == way * 10.0
+        # still not crossing after the rule's two retakes: the model labels it, as the paper would
+        assert isinstance(core.judge_line(IMPROVED, _view(norms, attempt=1, **started)), KeepOut)
+        assert isinstance(core.judge_line(IMPROVED, _view(norms, attempt=2, **started)), LabelLine)
+    assert isinstance(core.judge_line(IMPROVED, _view(_energy_line(3.1), **started)), LabelLine)  # crosses
+    early = _view(outside, start_half_mm=0.6, steps=6, lines_added=1)  # corner_start may still read it
+    assert isinstance(core.judge_line(IMPROVED, early), LabelLine)
+    assert isinstance(core.judge_line(PAPER, _view(outside, PAPER, **started)), AddLine)
+    off = Policy(IMPROVED.settings, tuple(dataclasses.replace(x, retakes=0) if isinstance(x, r.EnergyLabels)
+                                          else x for x in IMPROVED.rules), IMPROVED.preset)
+    assert isinstance(core.judge_line(off, _view(outside, off, **started)), LabelLine)
+    with pytest.raises(ConfigError, match="retakes"):
+        r.EnergyLabels(retakes=-1)
+
+
+def test_a_bootstrap_line_is_never_kept_out_by_its_energy() -> None:
+    outside = _coverage_line([0.35] * 6 + list(np.linspace(0.3, 0.0, 7)) + [0.0] * 8)
+    view = core.line_view(_state((0, 0), start_half_mm=0.6, steps=9), IMPROVED, np.linspace(-10, 10, 21),
+                          np.array([[n, 0.0] for n in outside]), phase=Phase.BOOTSTRAP_LINE)
+    assert not isinstance(core.judge_line(IMPROVED, view), KeepOut)
