@@ -44,10 +44,12 @@ class Turn:
 @dataclass(frozen=True)
 class KeepOut:
     """Keep the line in the record but not in the model; ``edge_mm`` is where its pin energy falls through
-    the reference tap's level, if it does, else its end nearest the edge."""
+    the reference tap's level, if it does, else its end nearest the edge; ``reason``
+    says why (for the log)."""
 
     edge_mm: float
     contact: Contact
+    reason: str = "the line did not cross the edge"
 
 
 @dataclass(frozen=True)

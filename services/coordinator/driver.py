@@ -365,8 +365,8 @@ class ContourFollower:
         verdict = core.judge_line(self.policy, view)
         half = self.policy.settings.line_half_width_mm
         if isinstance(verdict, KeepOut):
-            log.info("step %d: the line did not cross the edge (contact %s); not given to the model", step,
-                     verdict.contact)
+            log.info("step %d: %s (contact %s); not given to the model", step, verdict.reason,
+                     verdict.contact or "not judged")
             self.rec.line(step, phase, entries, frame, positions, verdict.edge_mm, contact=verdict.contact)
             return LineOutcome(frame, verdict.edge_mm, False, verdict.contact, centre, half)
         contact = core.line_contact(self.policy, view)

@@ -344,8 +344,11 @@ class EnergyLabels(Rule):
         half = self._half(view)
         if half is None or half.shift == 0 or view.attempt >= self.retakes:
             return None
-        end = view.positions_mm[0] if half.shift < 0 else view.positions_mm[-1]
-        return KeepOut(edge_mm=float(end), contact=Contact.UNKNOWN)
+        outside = half.shift < 0
+        end = view.positions_mm[0] if outside else view.positions_mm[-1]
+        side = "outside" if outside else "inside"
+        return KeepOut(edge_mm=float(end), contact=Contact.UNKNOWN,
+                       reason=f"the line's pin energy never crossed half way (it lies {side} the edge)")
 
     def line_edge(self, view: LineView) -> float | None:
         half = self._half(view)

@@ -720,11 +720,12 @@ def test_a_step_line_whose_energy_never_crosses_half_way_is_retaken_toward_the_e
     outside = _coverage_line([0.35] * 6 + list(np.linspace(0.3, 0.0, 7)) + [0.0] * 8)
     inside = _coverage_line([1.0] * 14 + [0.9, 0.7, 0.6, 0.5, 0.4, 0.2, 0.0])  # outer quarter 0.34 > 0.25
     started = {"start_half_mm": 0.6, "steps": 9, "lines_added": 1}
-    for norms, end, way in ((outside, -10.0, -1.0), (inside, 10.0, 1.0)):
+    for norms, end, way, side in ((outside, -10.0, -1.0, "outside"), (inside, 10.0, 1.0, "inside")):
         view = _view(norms, **started)
         assert core.line_contact(IMPROVED, view) is Contact.EDGE
         kept = core.judge_line(IMPROVED, view)
         assert isinstance(kept, KeepOut) and kept.edge_mm == end and kept.contact is Contact.UNKNOWN
+        assert f"lies {side} the edge" in kept.reason
         outcome = LineOutcome(Frame(np.zeros(2), np.array([1.0, 0.0]), 0.0), kept.edge_mm, False,
                               kept.contact, 0.0, 10.0)
         retake = core.after_line(IMPROVED, outcome, 0, final=False)
