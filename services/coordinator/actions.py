@@ -168,7 +168,7 @@ class LineView:
 @dataclass(frozen=True)
 class LineOutcome:
     """What became of a line: its edge (mm along the normal; the point in the plane), whether the edge was
-    bracketed, what it touched, and where the line was centred."""
+    bracketed, what it touched, and where the line (and the step's lines before it) were centred."""
 
     frame: Frame
     edge_mm: float
@@ -176,6 +176,8 @@ class LineOutcome:
     contact: Contact
     centre_mm: float
     half_width_mm: float
+    tried_mm: tuple[float, ...] = ()
+    """Where the step's earlier lines were centred (mm along the normal), before this retake."""
 
     @property
     def edge_point(self) -> np.ndarray:

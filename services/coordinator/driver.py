@@ -7,7 +7,7 @@ import logging
 import math
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -335,13 +335,14 @@ class ContourFollower:
         """Lines across the edge until the core accepts an edge (returned) or turns the step (None)."""
         centre = 0.0
         attempt = 0
+        tried: list[float] = []
         while True:
             stop = core.line_allowed(self.state, self.policy, step)
             if stop is not None:
                 raise RunStopped(stop)
             taps = taken if attempt == 0 and taken else [
                 self._tap(p, phase, step) for p in core.line_poses(self.policy, frame, centre)]
-            outcome = self._offer(frame, step, phase, taps, centre, attempt)
+            outcome = replace(self._offer(frame, step, phase, taps, centre, attempt), tried_mm=tuple(tried))
             if phase is Phase.LINE:
                 self.state = core.line_taken(self.state, step, outcome.contact)
             action = core.after_line(self.policy, outcome, attempt, final)
@@ -353,6 +354,7 @@ class ContourFollower:
             assert isinstance(action, Retake)
             log.info("step %d: line edge at %.1f mm not bracketed (contact %s); retaking centred at %.1f mm",
                      step, outcome.edge_mm, outcome.contact, action.centre_mm)
+            tried.append(centre)
             centre, attempt = action.centre_mm, attempt + 1
 
     def _offer(self, frame: Frame, step: int, phase: Phase, taps: list[TapSample],

@@ -268,7 +268,9 @@ class TurnRecovery(Rule):
 @dataclass(frozen=True)
 class RetakeUnbracketed(Rule):
     """A line whose edge is not bracketed (its dissimilarity minimum falls at an end, or it did not cross
-    the edge) is retaken up to ``times`` times, shifted one half width toward where the edge must be."""
+    the edge) is retaken up to ``times`` times, shifted one half width toward where the edge must be. If
+    one of the step's earlier lines lies that way within a half width, the edge is between the two (one
+    outside it, one on the object): the retake is centred half way to it, not on the earlier line again."""
 
     name: ClassVar[str] = "retake_unbracketed"
     times: int = 2
@@ -280,7 +282,12 @@ class RetakeUnbracketed(Rule):
         if outcome.bracketed or attempt >= self.times:
             return None
         way = {Contact.NONE: -1.0, Contact.ALL: 1.0}.get(outcome.contact, outcome.edge_mm - outcome.centre_mm)
-        return Retake(centre_mm=outcome.centre_mm + math.copysign(outcome.half_width_mm, way))
+        shift = math.copysign(outcome.half_width_mm, way)
+        ahead = [abs(c - outcome.centre_mm) for c in outcome.tried_mm
+                 if 0 < (c - outcome.centre_mm) * shift <= shift * shift + 1e-6]
+        if ahead:
+            shift = math.copysign(0.5 * min(ahead), shift)
+        return Retake(centre_mm=outcome.centre_mm + shift)
 
 
 @dataclass(frozen=True)

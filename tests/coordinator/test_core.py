@@ -333,6 +333,17 @@ def test_an_unbracketed_line_is_retaken_toward_the_edge_until_its_retakes_are_us
     assert isinstance(core.after_line(IMPROVED, _outcome(9.5, bracketed=False), 2, False), AcceptEdge)
 
 
+def test_a_retake_that_would_go_back_to_an_earlier_line_goes_half_way_to_it() -> None:
+    # the first line (at 0) lay outside the edge, its retake (at -10) pressed the object all along: the
+    # edge is between them, so the next line is centred at -5, not at 0 again
+    pressing = _outcome(-10.0, bracketed=False, contact=Contact.ALL, centre=-10.0)
+    retake = core.after_line(IMPROVED, dataclasses.replace(pressing, tried_mm=(0.0,)), 1, False)
+    assert isinstance(retake, Retake) and retake.centre_mm == -5.0
+    behind = dataclasses.replace(pressing, tried_mm=(-20.0,))  # the earlier line lies the other way
+    onward = core.after_line(IMPROVED, behind, 1, False)
+    assert isinstance(onward, Retake) and onward.centre_mm == 0.0
+
+
 def test_a_line_that_touched_nothing_turns_the_step_before_any_retake() -> None:
     blind = _outcome(-10.0, bracketed=False, contact=Contact.NONE)
     assert isinstance(core.after_line(IMPROVED, blind, 0, False), Turn)
