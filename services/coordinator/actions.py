@@ -178,6 +178,8 @@ class LineOutcome:
     half_width_mm: float
     tried_mm: tuple[float, ...] = ()
     """Where the step's earlier lines were centred (mm along the normal), before this retake."""
+    step: int = 0
+    """The step the line was taken at, counted from its start (a new start counts from 0 again)."""
 
     @property
     def edge_point(self) -> np.ndarray:

@@ -342,7 +342,8 @@ class ContourFollower:
                 raise RunStopped(stop)
             taps = taken if attempt == 0 and taken else [
                 self._tap(p, phase, step) for p in core.line_poses(self.policy, frame, centre)]
-            outcome = replace(self._offer(frame, step, phase, taps, centre, attempt), tried_mm=tuple(tried))
+            outcome = replace(self._offer(frame, step, phase, taps, centre, attempt), tried_mm=tuple(tried),
+                              step=step)
             if phase is Phase.LINE:
                 self.state = core.line_taken(self.state, step, outcome.contact)
             action = core.after_line(self.policy, outcome, attempt, final)

@@ -70,7 +70,8 @@ def _improved() -> Policy:
                            straight_mm=1.0, retakes=2, start_mm=15.0),
              r.ContactGate(fraction=0.1, inner_coverage=0.2),
              r.TurnRecovery(turns=2, turn_deg=45.0, grazing_fraction=0.45),
-             r.RetakeUnbracketed(times=2), r.EnergyLabels(from_step=7, retakes=2), r.SkipExplained(),
+             r.RetakeUnbracketed(times=2, halve_from=7), r.EnergyLabels(from_step=7, retakes=2),
+             r.SkipExplained(),
              r.ArcExploration(max_turn_deg=30.0),
              r.RealignStart(), r.AdaptiveTolerance(sd=2.0, most_mm=5.0), r.LostEdge(steps=4, window=10))
     return Policy(PolicySettings(triangle_leg_mm=3.0, corrections=2), rules, PresetName.IMPROVED)

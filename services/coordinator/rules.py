@@ -270,13 +270,20 @@ class RetakeUnbracketed(Rule):
     """A line whose edge is not bracketed (its dissimilarity minimum falls at an end, or it did not cross
     the edge) is retaken up to ``times`` times, shifted one half width toward where the edge must be. If
     one of the step's earlier lines lies that way within a half width, the edge is between the two (one
-    outside it, one on the object): the retake is centred half way to it, not on the earlier line again."""
+    outside it, one on the object): the retake is centred half way to it, not on the earlier line again.
+    With ``halve_from`` N that is so only from a start's step N on (-1: never): before it, a line goes
+    back where it was, as the paper's would, since ``corner_start`` reads a corner from what the first
+    six steps' lines teach the model (a halved retake at step 1 of the paper's flower at 10 mm steps
+    changed that model, and the flower was taken for a corner)."""
 
     name: ClassVar[str] = "retake_unbracketed"
     times: int = 2
+    halve_from: int = -1
 
     def __post_init__(self) -> None:
         _check(self.times >= 1, self.name, "times must be >= 1", self.times)
+        _check(isinstance(self.halve_from, int) and self.halve_from >= -1, self.name,
+               "halve_from must be an integer >= -1", self.halve_from)
 
     def after_line(self, outcome: LineOutcome, attempt: int, final: bool) -> Retake | None:
         if outcome.bracketed or attempt >= self.times:
@@ -285,7 +292,7 @@ class RetakeUnbracketed(Rule):
         shift = math.copysign(outcome.half_width_mm, way)
         ahead = [abs(c - outcome.centre_mm) for c in outcome.tried_mm
                  if 0 < (c - outcome.centre_mm) * shift <= shift * shift + 1e-6]
-        if ahead:
+        if ahead and 0 <= self.halve_from <= outcome.step:
             shift = math.copysign(0.5 * min(ahead), shift)
         return Retake(centre_mm=outcome.centre_mm + shift)
 

@@ -336,12 +336,21 @@ def test_an_unbracketed_line_is_retaken_toward_the_edge_until_its_retakes_are_us
 def test_a_retake_that_would_go_back_to_an_earlier_line_goes_half_way_to_it() -> None:
     # the first line (at 0) lay outside the edge, its retake (at -10) pressed the object all along: the
     # edge is between them, so the next line is centred at -5, not at 0 again
-    pressing = _outcome(-10.0, bracketed=False, contact=Contact.ALL, centre=-10.0)
+    at_seven = _outcome(-10.0, bracketed=False, contact=Contact.ALL, centre=-10.0)
+    pressing = dataclasses.replace(at_seven, step=7)
     retake = core.after_line(IMPROVED, dataclasses.replace(pressing, tried_mm=(0.0,)), 1, False)
     assert isinstance(retake, Retake) and retake.centre_mm == -5.0
     behind = dataclasses.replace(pressing, tried_mm=(-20.0,))  # the earlier line lies the other way
     onward = core.after_line(IMPROVED, behind, 1, False)
     assert isinstance(onward, Retake) and onward.centre_mm == 0.0
+    early = dataclasses.replace(pressing, tried_mm=(0.0,), step=6)  # corner_start reads the first steps
+    back = core.after_line(IMPROVED, early, 1, False)
+    assert isinstance(back, Retake) and back.centre_mm == 0.0
+    never = Policy(PolicySettings(), (r.RetakeUnbracketed(times=2),))  # halve_from -1: the rule's default
+    again = core.after_line(never, dataclasses.replace(pressing, tried_mm=(0.0,)), 1, False)
+    assert isinstance(again, Retake) and again.centre_mm == 0.0
+    with pytest.raises(ConfigError, match="halve_from"):
+        r.RetakeUnbracketed(halve_from=-2)
 
 
 def test_a_line_that_touched_nothing_turns_the_step_before_any_retake() -> None:
