@@ -44,8 +44,7 @@ class Turn:
 @dataclass(frozen=True)
 class KeepOut:
     """Keep the line in the record but not in the model; ``edge_mm`` is where its pin energy falls through
-    the reference tap's level, if it does, else its end nearest the edge; ``reason``
-    says why (for the log)."""
+    the reference tap's level, if it does, else its end nearest the edge; ``reason`` says why (the log)."""
 
     edge_mm: float
     contact: Contact

@@ -334,7 +334,7 @@ class EnergyLabels(Rule):
 
     With ``retakes`` N, such a line at a step is not given to the model (nor to ``skip_explained``) the
     first N times: it did not straddle the edge, so whatever labels the taps least unlike the reference
-    give it are off the edge, by a median 2.6 mm over the benchmark's records (README). It is kept out,
+    give it are off the edge (by a median 2.6 mm in the benchmark's records at 1 px; README). It is kept out,
     its edge at its end nearest the edge, so that ``retake_unbracketed`` takes it again shifted that way;
     a line still not crossing after N retakes is given to the model as the paper would. Put this rule
     before ``skip_explained`` (rules are asked in order).
