@@ -216,3 +216,39 @@ def test_lines_at_later_steps_are_labelled_by_pin_energy_and_the_model_keeps_tho
         if line.labels == "energy":
             assert at is not None and line.edge_mm == pytest.approx(at - start, abs=1e-5)  # as recorded
     assert [ln.edge_mm for ln in model.info().lines] == [ln.edge_mm for ln in added]
+
+
+def test_each_retake_of_a_line_knows_its_attempt_its_step_and_where_the_steps_lines_were_centred() -> None:
+    from edgetrace.services.coordinator import rules as r
+    from edgetrace.services.coordinator.actions import LineOutcome, LineView
+
+    seen: list[tuple[str, int, int, tuple[float, ...], float]] = []
+
+    @dataclasses.dataclass(frozen=True)
+    class Spy(r.Rule):
+        name = "spy"
+
+        def on_line(self, view: LineView) -> None:
+            seen.append(("view", view.state.steps, view.attempt, (), float(np.mean(view.positions_mm))))
+
+        def after_line(self, outcome: LineOutcome, attempt: int, final: bool) -> None:
+            seen.append(("outcome", outcome.step, attempt, outcome.tried_mm, outcome.centre_mm))
+
+    # 20 mm steps, 6 mm lines and a tolerance no prediction meets: lines are retaken at several steps
+    base = preset("improved", max_steps=3, step_mm=20.0, line_half_width_mm=3.0, tolerance_mm=0.01,
+                  corrections=1)
+    kept = tuple(x for x in base.rules
+                 if not isinstance(x, (r.AdaptiveTolerance, r.SkipExplained, r.CornerStart)))  # one start
+    policy = Policy(base.settings, (Spy(), *kept), base.preset)
+    with sim_rig.SimRig(stimuli.load("circle"), seed=1) as sim:
+        record = ContourFollower(LocalRig(sim), online.OnlineModel(), policy).run()
+    lines = [ln for ln in record.lines if ln.phase in ("bootstrap_line", "line")]
+    outcomes = [x for x in seen if x[0] == "outcome"]
+    views = [x for x in seen if x[0] == "view"]
+    assert len(outcomes) == len(views) == len(lines) and any(x[2] > 0 for x in outcomes)  # some retaken
+    for k, ((_, step, attempt, tried, centre), line) in enumerate(zip(outcomes, lines, strict=True)):
+        assert step == line.step and centre == pytest.approx(float(np.mean(line.positions_mm)), abs=0.3)
+        earlier = lines[k - attempt:k]  # this line's loop took the ``attempt`` lines before it
+        assert all(ln.step == step for ln in earlier)
+        assert tried == pytest.approx([float(np.mean(ln.positions_mm)) for ln in earlier], abs=0.3)
+        assert views[k][2] == attempt  # the line's view knew its attempt before the model saw it
