@@ -10,9 +10,7 @@ from __future__ import annotations
 
 import json
 import math
-import multiprocessing
 from collections.abc import Callable, Iterable
-from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
@@ -27,6 +25,7 @@ from edgetrace.experiments.paper_targets import (
     PAPER_OTHER,
     PAPER_TABLE_I,
 )
+from edgetrace.experiments.pool import run_all
 from edgetrace.services.coordinator import presets
 from edgetrace.services.coordinator.record import RECORD_JSON
 from edgetrace.services.coordinator.runner import METRICS_JSON, PLOT_PNG
@@ -110,6 +109,10 @@ def saved_results(out_root: Path, seeds: int, preset: str,
     return found
 
 
+def _run_item(item: tuple[Config, int, str, str]) -> RunResult:
+    return run_one(*item)
+
+
 def run_one(config: Config, seed: int, preset: str, out_root: str) -> RunResult:
     """One online run (top level so worker processes can call it)."""
     from edgetrace.experiments.local import run_local
@@ -128,20 +131,8 @@ def run_online(seeds: int, preset: str, out_root: Path, jobs: int,
     every = [(c, s) for c in configs for s in range(seeds)]
     saved = saved or {}
     work = [(c, s) for c, s in every if (c.label, s) not in saved]
-    results: list[RunResult] = list(saved.values())
-    if jobs <= 1:
-        for c, s in work:
-            results.append(run_one(c, s, preset, str(out_root)))
-            if done:
-                done(results[-1])
-    else:
-        ctx = multiprocessing.get_context("spawn")
-        with ProcessPoolExecutor(max_workers=jobs, mp_context=ctx) as pool:
-            futures = [pool.submit(run_one, c, s, preset, str(out_root)) for c, s in work]
-            for fut in as_completed(futures):
-                results.append(fut.result())
-                if done:
-                    done(results[-1])
+    items = [(c, s, preset, str(out_root)) for c, s in work]
+    results = [*saved.values(), *run_all(_run_item, items, jobs, done)]
     order = {(c.label, s): i for i, (c, s) in enumerate(every)}
     return sorted(results, key=lambda r: order[(r.label, r.seed)])
 

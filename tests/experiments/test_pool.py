@@ -71,3 +71,20 @@ def test_workers_end_once_the_process_that_started_them_is_killed(tmp_path: Path
         for p in tmp_path.glob("*.pid"):
             with contextlib.suppress(ProcessLookupError):
                 os.kill(int(p.stem), signal.SIGKILL)
+
+
+def test_the_paper_runs_its_jobs_in_the_pool_whose_workers_end_with_their_parent(monkeypatch) -> None:
+    from edgetrace.experiments import paper
+
+    calls: list[tuple[object, list[object], int]] = []
+
+    def fake_run_all(job: object, work: list[object], jobs: int, done: object = None) -> list[object]:
+        calls.append((job, list(work), jobs))
+        return []
+
+    monkeypatch.setattr(paper, "run_all", fake_run_all)
+    configs = paper.CONFIGS[:2]
+    assert paper.run_online(2, "improved", Path("unused"), jobs=2, configs=configs) == []
+    [(job, work, jobs)] = calls
+    assert job is paper._run_item and jobs == 2
+    assert [(c.label, s) for c, s, _, _ in work] == [(c.label, s) for c in configs for s in range(2)]
