@@ -59,7 +59,9 @@ class PredictionDone(msgspec.Struct, kw_only=True):
 
 class LineDone(msgspec.Struct, kw_only=True):
     """A line of taps across the edge: the taps (indices), where they lay along it, the edge found on it,
-    and whether the model took it (``added``, ``revision`` −1 when it was not offered)."""
+    and whether the model took it (``added``, ``revision`` −1 when it was not offered). ``contact``: "none"
+    (it touched nothing), "all" (it pressed the object all along), "edge" (it crossed the edge), or ""
+    (not judged: no contact gate, or kept out because its pin energy never crossed half way)."""
 
     step: int
     phase: str
